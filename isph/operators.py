@@ -1,0 +1,413 @@
+"""SPH differential operators as per-pair weights on a neighbour list.
+
+Every operator here is returned as *weights* on the stored pairs of a
+:class:`~isph.neighbours.NeighbourList` (self pair included), such that
+
+    (D u)_i = sum_j w_ij u_j,       w_ii = -sum_{j != i} w_ij,
+
+so constants are annihilated exactly and the same weights serve as sparse-matrix
+rows (Neumann conditions, the consistent Laplacian) and as a fast contraction
+(:func:`apply_weights`).
+
+Operators
+---------
+``kernel_gradient_factor``
+    F_ij with grad_i W_ij = F_ij (x_i - x_j), F_ij = (1/(h_ij r_ij)) dW/dR.
+``corrected_gradient_weights``
+    Kernel gradient with the renormalisation matrix of Bonet & Lok (1999),
+    *Comput. Methods Appl. Mech. Engrg.* 180:97-115:
+
+        grad u_i = sum_j V_j (u_j - u_i) B_i^{-1} grad_i W_ij,
+        B_i = sum_j V_j grad_i W_ij (x_j - x_i)^T,
+
+    exact for linear fields on any non-degenerate neighbourhood.
+``least_squares_weights``
+    Gradient and Laplacian from a kernel-weighted least-squares fit of a
+    quadratic Taylor polynomial (generalised finite differences: Liszka &
+    Orkisz 1980, *Comput. Struct.* 11:83-95; Benito, Urena & Gavete 2001,
+    *Adv. Eng. Softw.* 32:941-953):
+
+        min_a sum_j omega_ij (u_j - u_i - P(x_j - x_i) . a)^2,
+        omega_ij = V_j W_ij,  P = [xi_1..xi_d, xi_a xi_b (a <= b, 1/2 on a == b)],
+
+    exact for quadratic fields, including next to boundaries where the kernel
+    support is truncated; one small (d + d(d+1)/2)^2 SPD solve per particle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .errors import NeighbourError
+from .kernels import Kernel, get_kernel, kernel_value
+from .neighbours import NeighbourList
+from .validation import as_field
+
+__all__ = [
+    "apply_weights",
+    "corrected_gradient_weights",
+    "divergence",
+    "gradient",
+    "kernel_gradient_factor",
+    "least_squares_weights",
+    "neumann_laplacian_weights",
+]
+
+
+def kernel_gradient_factor(nl: NeighbourList, kernel: str | Kernel = "quartic") -> np.ndarray:
+    """F_ij = (1/(h_ij r_ij)) dW/dR for every stored pair (0 on the self pair).
+
+    ``grad_i W_ij = F_ij * nl.dx[p]``.
+    """
+    bounds, _, dw = get_kernel(kernel).table(nl.dim)
+    out = np.empty(nl.nnz)
+    _gradient_factor(nl.indptr, nl.indices, nl.r, nl.h, nl.dim, bounds, dw, out)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _gradient_factor(indptr, indices, r, h, dim, bounds, dw, out):
+    for i in prange(indptr.shape[0] - 1):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j == i or r[p] == 0.0:
+                out[p] = 0.0
+                continue
+            hij = 0.5 * (h[i] + h[j])
+            out[p] = kernel_value(r[p] / hij, bounds, dw) / (hij ** (dim + 1) * r[p])
+
+
+def corrected_gradient_weights(
+    nl: NeighbourList, volume: float | np.ndarray, kernel: str | Kernel = "quartic"
+) -> np.ndarray:
+    """Bonet-Lok corrected gradient weights, shape (nnz, d); see the module docstring.
+
+    Raises
+    ------
+    NeighbourError
+        If B_i is singular (too few or collinear neighbours); names the particle.
+    """
+    v = as_field(volume, nl.n, "volume", positive=True)
+    F = kernel_gradient_factor(nl, kernel)
+    out = np.empty((nl.nnz, nl.dim))
+    status = np.zeros(nl.n, dtype=np.int8)
+    _corrected_gradient(nl.indptr, nl.indices, nl.dx, F, v, out, status)
+    _raise_degenerate(status, nl, "the corrected SPH gradient")
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _corrected_gradient(indptr, indices, dx, F, v, out, status):
+    d = dx.shape[1]
+    for i in prange(indptr.shape[0] - 1):
+        B = np.zeros((d, d))
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            for a in range(d):
+                for b in range(d):
+                    # V_j grad_i W_ij (x_j - x_i)^T, with x_j - x_i = -dx
+                    B[a, b] -= v[j] * F[p] * dx[p, a] * dx[p, b]
+        scale = 0.0
+        for a in range(d):
+            scale += abs(B[a, a])
+        if scale == 0.0 or abs(np.linalg.det(B)) <= 1e-10 * (scale / d) ** d:
+            status[i] = 1
+            for p in range(indptr[i], indptr[i + 1]):
+                for a in range(d):
+                    out[p, a] = 0.0
+            continue
+        Binv = np.linalg.inv(B)
+        diag = np.zeros(d)
+        self_p = -1
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j == i:
+                self_p = p
+                continue
+            for a in range(d):
+                s = 0.0
+                for b in range(d):
+                    s += Binv[a, b] * dx[p, b]
+                out[p, a] = v[j] * F[p] * s
+                diag[a] -= out[p, a]
+        for a in range(d):
+            out[self_p, a] = diag[a]
+
+
+def least_squares_weights(
+    nl: NeighbourList,
+    volume: float | np.ndarray,
+    kernel: str | Kernel = "quartic",
+    *,
+    order: int = 2,
+    rows: np.ndarray | None = None,
+) -> np.ndarray:
+    """Gradient and Laplacian weights of the least-squares Taylor fit.
+
+    Parameters
+    ----------
+    order : {1, 2}
+        Degree of the fitted polynomial: 2 (exact for quadratics, gives the
+        Laplacian) or 1 (exact for linear fields; gradient only, Laplacian 0),
+        the more robust choice on one-sided neighbourhoods.
+    rows : bool array (n,), optional
+        Particles to compute; the weights of other rows are zero.
+
+    Returns
+    -------
+    ndarray, shape (nnz, d + 1)
+        Columns 0..d-1: gradient components; column d: Laplacian.
+
+    Raises
+    ------
+    NeighbourError
+        If a particle's neighbourhood cannot determine the polynomial (too few
+        neighbours, or all on a line/plane); names the particle.
+    """
+    if order not in (1, 2):
+        raise ValueError(f"order must be 1 or 2; got {order!r}")
+    return _fit(nl, volume, kernel, order, rows, None)[0]
+
+
+def neumann_laplacian_weights(
+    nl: NeighbourList,
+    volume: float | np.ndarray,
+    kernel: str | Kernel,
+    normals: np.ndarray,
+    rows: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Laplacian rows at Neumann particles from a fit constrained by n . grad u = g.
+
+    At a boundary particle the quadratic fit is solved under the equality
+    constraint n_i . grad u_i = g_i (a Lagrange multiplier), and the PDE is
+    collocated there:
+
+        sum_j w_ij u_j = f_i + c_i g_i,
+
+    which keeps the row a (diagonally dominant) Laplacian row instead of a
+    one-sided derivative row, the robust way to impose Neumann conditions in
+    generalised finite differences (Benito et al. 2001).  Exact for quadratic
+    fields with exact g.
+
+    Returns
+    -------
+    weights : ndarray (nnz,)
+        Row weights (zero outside `rows`).
+    coefficient : ndarray (n,)
+        c_i, the factor of g_i on the right-hand side.
+    """
+    out, gcoef = _fit(nl, volume, kernel, 2, rows, normals)
+    return np.ascontiguousarray(out[:, nl.dim]), gcoef
+
+
+def _fit(nl, volume, kernel, order, rows, normals):
+    v = as_field(volume, nl.n, "volume", positive=True)
+    bounds, w, _ = get_kernel(kernel).table(nl.dim)
+    out = np.empty((nl.nnz, nl.dim + 1))
+    gcoef = np.zeros(nl.n)
+    status = np.zeros(nl.n, dtype=np.int8)
+    todo = np.ones(nl.n, dtype=np.bool_) if rows is None else np.asarray(rows, dtype=np.bool_)
+    nrm = np.zeros((nl.n, nl.dim)) if normals is None else np.ascontiguousarray(normals)
+    _least_squares(
+        nl.indptr, nl.indices, nl.dx, nl.r, nl.h, v, bounds, w, order, todo, nrm, out, gcoef, status
+    )
+    _raise_degenerate(status, nl, "the least-squares (consistent) operator")
+    return out, gcoef
+
+
+@njit(cache=True, inline="always")
+def _basis(dx, p, hi, d, order, P):
+    """Taylor basis at xi = (x_j - x_i)/h_i: linear terms, then xi_a xi_b (a <= b)."""
+    for a in range(d):
+        P[a] = -dx[p, a] / hi
+    if order == 2:
+        k = d
+        for a in range(d):
+            for b in range(a, d):
+                P[k] = P[a] * P[b] * (0.5 if a == b else 1.0)
+                k += 1
+
+
+@njit(cache=True, inline="always")
+def _fit_weight(vj, q, bounds, w):
+    # The Liu quartic dips slightly below zero near R = 2; a negative weight
+    # could make the normal matrix indefinite, so the fit uses max(W, 0).
+    return vj * max(kernel_value(q, bounds, w), 0.0)
+
+
+@njit(cache=True, inline="always")
+def _is_square_term(a, d):
+    """1 if basis term a (>= d) is a square xi_b^2/2, i.e. part of the Laplacian."""
+    k = d
+    for b in range(d):
+        if a == k:
+            return 1.0
+        k += d - b
+    return 0.0
+
+
+@njit(cache=True, parallel=True)
+def _least_squares(
+    indptr, indices, dx, r, h, v, bounds, w, order, todo, normals, out, gcoef, status
+):
+    d = dx.shape[1]
+    m = d + d * (d + 1) // 2 if order == 2 else d
+    for i in prange(indptr.shape[0] - 1):
+        if not todo[i]:
+            for p in range(indptr[i], indptr[i + 1]):
+                for c in range(d + 1):
+                    out[p, c] = 0.0
+            continue
+        hi = h[i]
+        M = np.zeros((m, m))
+        P = np.empty(m)
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j == i:
+                continue
+            om = _fit_weight(v[j], r[p] / (0.5 * (hi + h[j])), bounds, w)
+            _basis(dx, p, hi, d, order, P)
+            for a in range(m):
+                for b in range(m):
+                    M[a, b] += om * P[a] * P[b]
+        # right-hand sides: the gradient components and the Laplacian (sum of xi_a^2/2 terms)
+        E = np.zeros((m, d + 1))
+        for a in range(d):
+            E[a, a] = 1.0
+        if order == 2:
+            k = d
+            for a in range(d):
+                for b in range(a, d):
+                    if a == b:
+                        E[k, d] = 1.0
+                    k += 1
+        if not _cholesky_solve(M, E):
+            status[i] = 1
+            for p in range(indptr[i], indptr[i + 1]):
+                for c in range(d + 1):
+                    out[p, c] = 0.0
+            continue
+        nn = 0.0
+        for a in range(d):
+            nn += normals[i, a] * normals[i, a]
+        constrained = order == 2 and nn > 0.0
+        if constrained:
+            # Fit under n . grad u = g (Lagrange): a = Z b - beta' Z c with c = (n, 0),
+            # Z c = sum_a n_a Z e_a, so the Laplacian column becomes z_e - beta z_c and
+            # the known g moves to the right-hand side with coefficient -beta / h.
+            zc_dot_c = 0.0
+            zc_dot_e = 0.0
+            for a in range(m):
+                zc = 0.0
+                for b in range(d):
+                    zc += normals[i, b] * E[a, b]
+                if a < d:
+                    zc_dot_c += normals[i, a] * zc
+                else:
+                    zc_dot_e += _is_square_term(a, d) * zc
+            beta = zc_dot_e / zc_dot_c
+            for a in range(m):
+                zc = 0.0
+                for b in range(d):
+                    zc += normals[i, b] * E[a, b]
+                E[a, d] -= beta * zc
+            gcoef[i] = -beta / hi
+        acc = np.zeros(d + 1)
+        self_p = -1
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j == i:
+                self_p = p
+                continue
+            om = _fit_weight(v[j], r[p] / (0.5 * (hi + h[j])), bounds, w)
+            _basis(dx, p, hi, d, order, P)
+            for c in range(d + 1):
+                s = 0.0
+                for a in range(m):
+                    s += P[a] * E[a, c]
+                s *= om / (hi if c < d else hi * hi)
+                out[p, c] = s
+                acc[c] += s
+        for c in range(d + 1):
+            out[self_p, c] = -acc[c]
+
+
+@njit(cache=True)
+def _cholesky_solve(M, E):
+    """Solve M X = E in place (X overwrites E) for a small SPD M; False if M is singular."""
+    m = M.shape[0]
+    tr = 0.0
+    for a in range(m):
+        tr += M[a, a]
+    if not tr > 0.0:
+        return False
+    tol = 1e-11 * tr / m
+    for a in range(m):
+        s = M[a, a]
+        for k in range(a):
+            s -= M[a, k] * M[a, k]
+        if s <= tol:
+            return False
+        M[a, a] = np.sqrt(s)
+        for b in range(a + 1, m):
+            t = M[b, a]
+            for k in range(a):
+                t -= M[b, k] * M[a, k]
+            M[b, a] = t / M[a, a]
+    for c in range(E.shape[1]):
+        for a in range(m):
+            t = E[a, c]
+            for k in range(a):
+                t -= M[a, k] * E[k, c]
+            E[a, c] = t / M[a, a]
+        for a in range(m - 1, -1, -1):
+            t = E[a, c]
+            for k in range(a + 1, m):
+                t -= M[k, a] * E[k, c]
+            E[a, c] = t / M[a, a]
+    return True
+
+
+def _raise_degenerate(status: np.ndarray, nl: NeighbourList, what: str) -> None:
+    bad = np.flatnonzero(status)
+    if bad.size:
+        i = int(bad[0])
+        raise NeighbourError(
+            f"points: particle {i} has {int(nl.counts()[i])} neighbours in its support, "
+            f"too few or too aligned for {what} ({bad.size} such particles); "
+            "increase h or check the particle set"
+        )
+
+
+def apply_weights(nl: NeighbourList, weights: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Contract pair weights with a field: out_i = sum_j w_ij u_j.
+
+    `weights` (nnz,) or (nnz, k); `u` (n,) or (n, k') -> (n,), (n, k) or (n, k, k').
+    """
+    w = weights.reshape(nl.nnz, -1)
+    uu = np.asarray(u, dtype=np.float64).reshape(nl.n, -1)
+    out = np.zeros((nl.n, w.shape[1], uu.shape[1]))
+    _contract(nl.indptr, nl.indices, np.ascontiguousarray(w), np.ascontiguousarray(uu), out)
+    shape = (nl.n, *weights.shape[1:], *np.shape(u)[1:])
+    return out.reshape(shape)
+
+
+@njit(cache=True, parallel=True)
+def _contract(indptr, indices, w, u, out):
+    for i in prange(indptr.shape[0] - 1):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            for a in range(w.shape[1]):
+                for b in range(u.shape[1]):
+                    out[i, a, b] += w[p, a] * u[j, b]
+
+
+def gradient(nl: NeighbourList, weights: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Gradient of a scalar field (n,) -> (n, d) with gradient weights (nnz, d)."""
+    return apply_weights(nl, weights, u)
+
+
+def divergence(nl: NeighbourList, weights: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Divergence of a vector field (n, d) -> (n,) with gradient weights (nnz, d)."""
+    return np.einsum("iaa->i", apply_weights(nl, weights, u))

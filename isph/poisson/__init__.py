@@ -1,0 +1,22 @@
+"""The SPH pressure Poisson solver: the central component of isph.
+
+``solve_poisson`` is the entry point; ``assemble_laplacian`` and ``solve`` are
+the lower-level stages it strings together.
+"""
+
+from .laplacian import LAPLACIANS, assemble_laplacian
+from .preconditioners import PRECONDITIONERS
+from .problem import PoissonResult, solve_poisson
+from .solvers import SOLVERS, ConvergenceWarning, SolveResult, solve
+
+__all__ = [
+    "LAPLACIANS",
+    "PRECONDITIONERS",
+    "SOLVERS",
+    "ConvergenceWarning",
+    "PoissonResult",
+    "SolveResult",
+    "assemble_laplacian",
+    "solve",
+    "solve_poisson",
+]

@@ -1,0 +1,272 @@
+"""Boundary rows of the Poisson system and the gauge of floating problems.
+
+Rows of the full system ``A u = b``:
+
+* interior particle i: the Laplacian row, ``b_i = f_i``;
+* Dirichlet particle i: ``u_i = g_i``.  Its column is eliminated from the
+  other rows (``b_k -= a_ki g_i``), which keeps the system symmetric whenever
+  the Laplacian block is, so CG and incomplete Cholesky remain usable;
+* Neumann particle i (outward unit normal n_i): the scheme's own row, either
+  ``sum_j n_i . G_ij u_j = g_i`` with the Bonet-Lok corrected SPH gradient G
+  (radial Laplacians) or the PDE collocated with a fit constrained by
+  n . grad u = g (``consistent``; see
+  :func:`isph.operators.neumann_laplacian_weights`).
+
+A connected set of particles without a Dirichlet particle ("floating": all
+Neumann, periodic, or no condition) has a singular system: u is fixed only up
+to a constant, and a solution exists only if b is orthogonal to the left null
+vector y (y^T A = 0).  The discrete data rarely are, so the incompatible part
+is removed as a uniform source shift on the Laplacian rows,
+
+    b' = b - lambda c,   lambda = (y . b) / (y . c),   c = 1 on Laplacian rows,
+
+the (consistent, singular) system is solved, and the gauge is fixed by a zero
+volume-weighted mean of u.  No noise is ever added to the diagonal.  The
+reported compatibility defect is |y . b| / sum_i |y_i b_i| (0: compatible).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit, prange
+from scipy.sparse.csgraph import connected_components
+
+from ..errors import InputError
+from ..neighbours import NeighbourList
+from ..validation import as_field, as_mask, as_vectors
+from .laplacian import LaplacianOperators, NeumannRows
+
+__all__ = [
+    "BoundaryConditions",
+    "Gauge",
+    "assemble_system",
+    "component_sums",
+    "floating_gauge",
+    "parse_boundary",
+    "pinned",
+    "project_compatible",
+    "zero_mean",
+]
+
+ROW_LAPLACIAN, ROW_DIRICHLET, ROW_NEUMANN = 0, 1, 2
+NORMAL_TOLERANCE = 1e-6
+
+
+@dataclass
+class BoundaryConditions:
+    """Validated boundary data: a row kind per particle plus values and normals."""
+
+    kind: np.ndarray  # (n,) int8: ROW_LAPLACIAN / ROW_DIRICHLET / ROW_NEUMANN
+    values: np.ndarray  # (n,) boundary value where kind != ROW_LAPLACIAN
+    normals: np.ndarray  # (n, d), zero except on Neumann rows
+
+    @property
+    def dirichlet(self) -> np.ndarray:
+        return self.kind == ROW_DIRICHLET
+
+    @property
+    def neumann(self) -> np.ndarray:
+        return self.kind == ROW_NEUMANN
+
+
+def parse_boundary(n: int, d: int, dirichlet=None, neumann=None) -> BoundaryConditions:
+    """Validate ``dirichlet = (mask, values)`` and ``neumann = (mask, normals, values)``.
+
+    Masks may be boolean (n,) or index arrays; values are (n,) arrays (read at
+    the masked particles) or arrays with one entry per masked particle, or
+    scalars.  Normals are outward and must be unit length.
+    """
+    kind = np.zeros(n, dtype=np.int8)
+    values = np.zeros(n)
+    normals = np.zeros((n, d))
+    if dirichlet is not None:
+        mask, vals = _unpack(dirichlet, 2, "dirichlet")
+        m = as_mask(mask, n, "dirichlet mask")
+        kind[m] = ROW_DIRICHLET
+        values[m] = _masked_values(vals, m, "dirichlet values")
+    if neumann is not None:
+        mask, nrm, vals = _unpack(neumann, 3, "neumann")
+        m = as_mask(mask, n, "neumann mask")
+        both = m & (kind == ROW_DIRICHLET)
+        if both.any():
+            raise InputError(
+                f"dirichlet and neumann masks overlap at particle {int(np.argmax(both))}"
+            )
+        kind[m] = ROW_NEUMANN
+        values[m] = _masked_values(vals, m, "neumann values")
+        nn = np.asarray(nrm, dtype=np.float64)
+        nn = (
+            as_vectors(nn, n, d, "neumann normals") if nn.shape == (n, d) else _per_masked(nn, m, d)
+        )
+        length = np.linalg.norm(nn[m], axis=1)
+        bad = np.abs(length - 1.0) > NORMAL_TOLERANCE
+        if bad.any():
+            i = int(np.flatnonzero(m)[np.argmax(bad)])
+            raise InputError(
+                f"neumann normals must be unit length; |n| = {length[np.argmax(bad)]:.6g} "
+                f"at particle {i}"
+            )
+        normals[m] = nn[m]
+    return BoundaryConditions(kind, values, normals)
+
+
+def _unpack(bc, k: int, name: str):
+    if not isinstance(bc, tuple | list) or len(bc) != k:
+        parts = "(mask, values)" if k == 2 else "(mask, normals, values)"
+        raise InputError(f"{name} must be a tuple {parts}")
+    return bc
+
+
+def _masked_values(vals, mask: np.ndarray, name: str) -> np.ndarray:
+    a = np.asarray(vals, dtype=np.float64)
+    n, k = mask.shape[0], int(mask.sum())
+    if a.ndim == 0 or a.shape == (n,):
+        a = as_field(a, n, name)[mask]
+    elif a.shape == (k,):
+        a = as_field(a, k, name)
+    else:
+        raise InputError(f"{name} must be a scalar, shape ({n},) or shape ({k},); got {a.shape}")
+    return a
+
+
+def _per_masked(nn: np.ndarray, mask: np.ndarray, d: int) -> np.ndarray:
+    k = int(mask.sum())
+    out = np.zeros((mask.shape[0], d))
+    out[mask] = as_vectors(nn, k, d, "neumann normals")
+    return out
+
+
+def assemble_system(
+    nl: NeighbourList, ops: LaplacianOperators, bc: BoundaryConditions, f: np.ndarray
+) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Full system (A, b) from a scheme's operators and the boundary conditions."""
+    neu = ops.neumann
+    if neu is None:
+        if bc.neumann.any():
+            raise InputError("the operators hold no Neumann rows, but there are Neumann particles")
+        neu = NeumannRows(np.zeros(0), 0.0, np.zeros(nl.n))
+    data = np.empty(nl.nnz)
+    b = np.empty(nl.n)
+    _rows(
+        nl.indptr, nl.indices, ops.data, neu.data, neu.f_coef, neu.g_coef,
+        bc.kind, bc.values, f, data, b,
+    )  # fmt: skip
+    A = sp.csr_matrix((data, nl.indices.copy(), nl.indptr.copy()), shape=(nl.n, nl.n))
+    A.has_sorted_indices = True
+    A.eliminate_zeros()  # eliminated Dirichlet columns and off-diagonals of Dirichlet rows
+    return A, b
+
+
+@njit(cache=True, parallel=True)
+def _rows(indptr, indices, lap, neu, f_coef, g_coef, kind, values, f, data, b):
+    for i in prange(indptr.shape[0] - 1):
+        k = kind[i]
+        if k == ROW_LAPLACIAN:
+            b[i] = f[i]
+        elif k == ROW_NEUMANN:
+            b[i] = f_coef * f[i] + g_coef[i] * values[i]
+        else:
+            b[i] = values[i]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if k == ROW_DIRICHLET:
+                data[p] = 1.0 if j == i else 0.0
+                continue
+            a_ij = neu[p] if k == ROW_NEUMANN else lap[p]
+            if kind[j] == ROW_DIRICHLET and j != i:
+                b[i] -= a_ij * values[j]  # symmetric elimination of the known value
+                a_ij = 0.0
+            data[p] = a_ij
+
+
+@dataclass
+class Gauge:
+    """Floating components of a singular system and how their gauge is fixed."""
+
+    labels: np.ndarray  # (n,) component label, -1 for anchored particles
+    count: int
+    pins: np.ndarray  # one particle per floating component
+
+    @property
+    def floating(self) -> np.ndarray:
+        return self.labels >= 0
+
+
+def floating_gauge(nl: NeighbourList, bc: BoundaryConditions) -> Gauge | None:
+    """Connected components of the neighbour graph holding no Dirichlet particle.
+
+    Returns None when every particle is connected to a Dirichlet particle.
+    """
+    pattern = sp.csr_matrix(
+        (np.ones(nl.nnz, dtype=np.int8), nl.indices, nl.indptr), shape=(nl.n, nl.n)
+    )
+    ncomp, labels = connected_components(pattern, directed=False)
+    anchored = np.zeros(ncomp, dtype=bool)
+    anchored[labels[bc.dirichlet]] = True
+    if anchored.all():
+        return None
+    relabel = np.full(ncomp, -1)
+    relabel[~anchored] = np.arange(int((~anchored).sum()))
+    lab = relabel[labels]
+    # pin the first Laplacian-row particle of each component (any particle if none)
+    count = int((~anchored).sum())
+    pins = np.empty(count, dtype=np.int64)
+    for c in range(count):
+        members = np.flatnonzero(lab == c)
+        interior = members[bc.kind[members] == 0]
+        pins[c] = interior[0] if interior.size else members[0]
+    return Gauge(lab, count, pins)
+
+
+def component_sums(gauge: Gauge, values: np.ndarray) -> np.ndarray:
+    """Sum of `values` over each floating component, shape (count,)."""
+    fl = gauge.floating
+    return np.bincount(gauge.labels[fl], weights=values[fl], minlength=gauge.count)
+
+
+def project_compatible(
+    gauge: Gauge, y: np.ndarray, b: np.ndarray, bc: BoundaryConditions
+) -> tuple[np.ndarray, float]:
+    """Remove the incompatible part of b on every floating component.
+
+    Returns (b', defect) with b' = b - lambda c (see the module docstring) and
+    the largest relative defect |y . b| / sum |y_i b_i| over the components.
+    """
+    c = (bc.kind == ROW_LAPLACIAN).astype(np.float64)
+    yb = component_sums(gauge, y * b)
+    yc = component_sums(gauge, y * c)
+    scale = component_sums(gauge, np.abs(y * b))
+    if np.any(yc == 0.0):
+        raise InputError(
+            "an all-Neumann component has no interior particle to absorb the "
+            "compatibility defect; add a Dirichlet particle"
+        )
+    lam = yb / yc
+    out = b.copy()
+    fl = gauge.floating
+    out[fl] -= lam[gauge.labels[fl]] * c[fl]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel = np.where(scale > 0, np.abs(yb) / scale, 0.0)
+    return out, float(rel.max())
+
+
+def zero_mean(gauge: Gauge, u: np.ndarray, volume: np.ndarray) -> np.ndarray:
+    """Shift u on each floating component to a zero volume-weighted mean."""
+    mean = component_sums(gauge, u * volume) / component_sums(gauge, volume)
+    out = u.copy()
+    fl = gauge.floating
+    out[fl] -= mean[gauge.labels[fl]]
+    return out
+
+
+def pinned(A: sp.csr_matrix, pins: np.ndarray) -> sp.csr_matrix:
+    """Copy of A with each pin row replaced by the identity row (non-singular)."""
+    keep = np.ones(A.shape[0])
+    keep[pins] = 0.0
+    identity = sp.csr_matrix((np.ones(pins.size), (pins, pins)), shape=A.shape)
+    out = (sp.diags(keep) @ A + identity).tocsr()
+    out.sort_indices()
+    return out

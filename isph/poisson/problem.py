@@ -1,0 +1,258 @@
+"""`solve_poisson`: particles + f + boundary conditions -> PoissonResult.
+
+Pipeline: validate -> neighbour search -> Laplacian and boundary rows straight
+into CSR -> gauge of floating components -> preconditioned Krylov solve ->
+zero-mean gauge.  Every stage is timed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import InputError, NeighbourError
+from ..kernels import DEFAULT_KERNEL, get_kernel
+from ..neighbours import NeighbourList, find_neighbours
+from ..operators import corrected_gradient_weights, gradient
+from ..validation import as_field, as_points
+from .boundary import (
+    assemble_system,
+    floating_gauge,
+    parse_boundary,
+    pinned,
+    project_compatible,
+    zero_mean,
+)
+from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS
+from .preconditioners import PRECONDITIONERS
+from .solvers import SOLVERS, is_symmetric, solve
+
+__all__ = ["PoissonResult", "solve_poisson"]
+
+
+@dataclass
+class PoissonResult:
+    """Solution of an SPH Poisson problem and what it cost.
+
+    Attributes
+    ----------
+    u : ndarray (n,)
+        The solution (zero volume-weighted mean on floating components).
+    converged : bool
+        True only if ``residual_norm <= rtol`` (or the absolute residual meets atol).
+    iterations : int
+        Krylov iterations of the main solve.
+    residual_norm : float
+        ``norm(rhs - matrix @ u) / norm(rhs)``, recomputed after the solve.
+    residuals : ndarray
+        Relative residual history of the main solve.
+    timings : dict
+        Seconds spent in ``neighbours``, ``assembly``, ``preconditioner``,
+        ``solve`` and the ``total``.
+    matrix : scipy.sparse.csr_matrix (n, n)
+        The full system solved, Dirichlet rows (identity) included.
+    rhs : ndarray (n,)
+        Its right-hand side (Dirichlet columns eliminated, the incompatible
+        part of a floating problem removed).
+    compatibility_defect : float or None
+        For singular (floating) problems, |y.b| / sum|y_i b_i| of the data
+        before projection; None when every particle is anchored by Dirichlet.
+    """
+
+    u: np.ndarray
+    converged: bool
+    iterations: int
+    residual_norm: float
+    residuals: np.ndarray
+    timings: dict[str, float]
+    matrix: sp.csr_matrix
+    rhs: np.ndarray
+    method: str
+    preconditioner: str
+    kernel: str
+    laplacian: str
+    compatibility_defect: float | None = None
+    message: str = ""
+    neighbours: NeighbourList | None = field(default=None, repr=False)
+    volume: np.ndarray | None = field(default=None, repr=False)
+
+    def gradient(self) -> np.ndarray:
+        """Corrected SPH gradient of u, shape (n, d) (e.g. E = -grad phi)."""
+        if self.neighbours is None or self.volume is None:
+            raise InputError("this result holds no neighbour list to take a gradient on")
+        w = corrected_gradient_weights(self.neighbours, self.volume, self.kernel)
+        return gradient(self.neighbours, w, self.u)
+
+
+def solve_poisson(
+    points: np.ndarray,
+    f: np.ndarray | float,
+    *,
+    volume: np.ndarray | float,
+    h: np.ndarray | float,
+    dirichlet: tuple | None = None,
+    neumann: tuple | None = None,
+    kernel: str = DEFAULT_KERNEL,
+    laplacian: str = DEFAULT_LAPLACIAN,
+    method: str = "qmr",
+    preconditioner: str = "jacobi",
+    rtol: float = 1e-8,
+    atol: float = 0.0,
+    maxiter: int | None = None,
+    x0: np.ndarray | None = None,
+    density: np.ndarray | float | None = None,
+    periodic: Sequence[bool] | None = None,
+    box: tuple[Sequence[float], Sequence[float]] | None = None,
+    callback: Callable[[np.ndarray], None] | None = None,
+) -> PoissonResult:
+    """Solve Lap u = f on particles with the SPH Laplacian.
+
+    Parameters
+    ----------
+    points : array_like (n, d)
+        Particle positions, d = 1, 2, 3.
+    f : array_like (n,) or float
+        Right-hand side of Lap u = f (unused at Dirichlet particles).
+    volume : array_like (n,) or float
+        V = m / rho.
+    h : array_like (n,) or float
+        Smoothing length(s); the kernel support is kappa * h.
+    dirichlet : (mask, values), optional
+        u = values on the masked particles.
+    neumann : (mask, normals, values), optional
+        grad u . n = values with outward unit normals (n, d).
+    kernel, laplacian, method, preconditioner : str
+        Names in ``KERNELS``, ``LAPLACIANS``, ``SOLVERS``, ``PRECONDITIONERS``.
+    rtol, atol, maxiter, x0, callback
+        As in scipy.sparse.linalg: stop when ||b - A u|| <= max(rtol ||b||, atol).
+    density : array_like (n,), optional
+        Needed by the ``variable_density`` Laplacian.
+    periodic, box
+        Periodic axes and the domain box (see :func:`isph.neighbours.find_neighbours`).
+
+    Returns
+    -------
+    PoissonResult
+
+    Notes
+    -----
+    The Dirichlet columns are eliminated into the right-hand side, so the
+    system stays symmetric where the Laplacian is (see
+    :mod:`isph.poisson.boundary`); problems with a part not anchored by a
+    Dirichlet particle are gauged, never regularised with noise.
+    """
+    t_start = time.perf_counter()
+    # Resolve names first so a typo fails before any work.
+    scheme = LAPLACIANS.get(laplacian)
+    k = get_kernel(kernel)
+    SOLVERS.get(method)
+    PRECONDITIONERS.get(preconditioner)
+    x = as_points(points)
+    n, d = x.shape
+    ff = as_field(f, n, "f")
+    v = as_field(volume, n, "volume", positive=True)
+    hh = as_field(h, n, "h", positive=True)
+    rho = as_field(density, n, "density", positive=True) if density is not None else None
+    if scheme.needs_density and rho is None:
+        raise InputError(f"laplacian {laplacian!r} needs density")
+    bc = parse_boundary(n, d, dirichlet, neumann)
+    timings = {}
+
+    t0 = time.perf_counter()
+    nl = find_neighbours(x, hh, support=k.support, periodic=periodic, box=box)
+    timings["neighbours"] = time.perf_counter() - t0
+    lonely = (nl.counts() == 0) & ~bc.dirichlet
+    if lonely.any():
+        i = int(np.argmax(lonely))
+        raise NeighbourError(
+            f"points: particle {i} has no neighbour within its kernel support "
+            f"(radius {k.support * hh[i]:g} = {k.support:g} h); increase h"
+        )
+
+    t0 = time.perf_counter()
+    has_neumann = bool(bc.neumann.any())
+    ops = scheme.build(
+        nl, v, rho, k, bc.neumann if has_neumann else None, bc.normals if has_neumann else None
+    )
+    A, b = assemble_system(nl, ops, bc, ff)
+    gauge = floating_gauge(nl, bc)
+    timings["assembly"] = time.perf_counter() - t0
+
+    u0 = np.zeros(n) if x0 is None else as_field(x0, n, "x0").copy()
+    u0[bc.dirichlet] = bc.values[bc.dirichlet]
+    settings = dict(method=method, rtol=rtol, atol=atol, maxiter=maxiter)
+    defect = None
+    timings["preconditioner"] = 0.0
+    timings["solve"] = 0.0
+    precond: object = preconditioner
+    if gauge is not None:
+        t0 = time.perf_counter()
+        inner = timings["solve"] + timings["preconditioner"]
+        if ops.left_null is not None and not bc.neumann[gauge.floating].any():
+            y = ops.left_null
+        else:
+            y = _left_null_vector(A, gauge, preconditioner, settings, timings)
+        b, defect = project_compatible(gauge, y, b, bc)
+        t1 = time.perf_counter()
+        # the singular system is solved as it is; only its preconditioner is pinned
+        precond = PRECONDITIONERS.get(preconditioner)(pinned(A, gauge.pins))
+        timings["preconditioner"] += time.perf_counter() - t1
+        inner = timings["solve"] + timings["preconditioner"] - inner
+        timings["assembly"] += time.perf_counter() - t0 - inner
+    res = solve(A, b, preconditioner=precond, x0=u0, callback=callback, **settings)
+    timings["preconditioner"] += res.timings["preconditioner"]
+    timings["solve"] += res.timings["solve"]
+    u = res.x if gauge is None else zero_mean(gauge, res.x, v)
+
+    bnorm = float(np.linalg.norm(b))
+    rnorm = float(np.linalg.norm(b - A @ u))
+    residual = rnorm / bnorm if bnorm > 0 else rnorm
+    converged = bool(rnorm <= max(rtol * bnorm, atol))
+    timings["total"] = time.perf_counter() - t_start
+    return PoissonResult(
+        u=u,
+        converged=converged,
+        iterations=res.iterations,
+        residual_norm=residual,
+        residuals=res.residuals,
+        timings=timings,
+        matrix=A,
+        rhs=b,
+        method=method,
+        preconditioner=preconditioner,
+        kernel=k.name,
+        laplacian=scheme.name,
+        compatibility_defect=defect,
+        message=res.message,
+        neighbours=nl,
+        volume=v,
+    )
+
+
+def _left_null_vector(A, gauge, preconditioner, settings, timings) -> np.ndarray:
+    """y with y^T A = 0 on the floating components (0 elsewhere).
+
+    A symmetric block has y = 1.  Otherwise solve the pinned transposed system
+    B y = e_pin (B = A^T with the pin rows replaced by identity rows), whose
+    solution satisfies every equation of A^T y = 0 (the pin equation follows
+    from the zero row sums of A).
+    """
+    idx = np.flatnonzero(gauge.floating)
+    sub = A[idx][:, idx]
+    y = np.zeros(A.shape[0])
+    if is_symmetric(sub):
+        y[idx] = 1.0
+        return y
+    local = np.searchsorted(idx, gauge.pins)
+    B = pinned(sub.T.tocsr(), local)
+    e = np.zeros(idx.size)
+    e[local] = 1.0
+    res = solve(B, e, preconditioner=preconditioner, **settings)
+    timings["preconditioner"] += res.timings["preconditioner"]
+    timings["solve"] += res.timings["solve"]
+    y[idx] = res.x
+    return y
