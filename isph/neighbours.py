@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .config import threads_for
 from .errors import InputError
 from .validation import as_field, as_points
 
@@ -120,6 +121,7 @@ def find_neighbours(
     per = np.zeros(d, dtype=np.bool_) if periodic is None else np.asarray(periodic, dtype=np.bool_)
     if per.shape != (d,):
         raise InputError(f"periodic must have one flag per axis ({d}); got {periodic!r}")
+    threads_for(n)
     rc = support * float(hh.max())
     lo = x.min(axis=0)
     length = np.zeros(d)
@@ -235,13 +237,20 @@ def _scan(xs, hs, order, support, per, length, ncell, cell_start, indptr, indice
     noff = 3**d
     for cu in prange(cell_start.shape[0] - 1):
         c = np.int64(cu)  # prange indices are unsigned; keep cell arithmetic signed
+        if cell_start[c] == cell_start[c + 1]:
+            continue
+        near = np.empty(noff, dtype=np.int64)  # the surrounding cells, decoded once per cell
+        k = 0
+        for o in range(noff):
+            c2 = _neighbour_cell(c, o, ncell, per)
+            if c2 >= 0:
+                near[k] = c2
+                k += 1
         for si in range(cell_start[c], cell_start[c + 1]):
             i = order[si]
             m = indptr[i] if fill else 0
-            for o in range(noff):
-                c2 = _neighbour_cell(c, o, ncell, per)
-                if c2 < 0:
-                    continue
+            for q in range(k):
+                c2 = near[q]
                 for sj in range(cell_start[c2], cell_start[c2 + 1]):
                     rc = 0.5 * support * (hs[si] + hs[sj])
                     r2 = 0.0

@@ -39,6 +39,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .config import threads_for
 from .errors import NeighbourError
 from .kernels import Kernel, get_kernel, kernel_value
 from .neighbours import NeighbourList
@@ -60,6 +61,7 @@ def kernel_gradient_factor(nl: NeighbourList, kernel: str | Kernel = "quartic") 
 
     ``grad_i W_ij = F_ij * nl.dx[p]``.
     """
+    threads_for(nl.n)
     bounds, _, dw = get_kernel(kernel).table(nl.dim)
     out = np.empty(nl.nnz)
     _gradient_factor(nl.indptr, nl.indices, nl.r, nl.h, nl.dim, bounds, dw, out)
@@ -89,6 +91,7 @@ def corrected_gradient_weights(
         If B_i is singular (too few or collinear neighbours); names the particle.
     """
     v = as_field(volume, nl.n, "volume", positive=True)
+    threads_for(nl.n)
     F = kernel_gradient_factor(nl, kernel)
     out = np.empty((nl.nnz, nl.dim))
     status = np.zeros(nl.n, dtype=np.int8)
@@ -203,6 +206,7 @@ def neumann_laplacian_weights(
 
 def _fit(nl, volume, kernel, order, rows, normals):
     v = as_field(volume, nl.n, "volume", positive=True)
+    threads_for(nl.n)
     bounds, w, _ = get_kernel(kernel).table(nl.dim)
     out = np.empty((nl.nnz, nl.dim + 1))
     gcoef = np.zeros(nl.n)
@@ -385,6 +389,7 @@ def apply_weights(nl: NeighbourList, weights: np.ndarray, u: np.ndarray) -> np.n
 
     `weights` (nnz,) or (nnz, k); `u` (n,) or (n, k') -> (n,), (n, k) or (n, k, k').
     """
+    threads_for(nl.n)
     w = weights.reshape(nl.nnz, -1)
     uu = np.asarray(u, dtype=np.float64).reshape(nl.n, -1)
     out = np.zeros((nl.n, w.shape[1], uu.shape[1]))

@@ -11,13 +11,17 @@ import numpy as np
 from .errors import InputError
 
 
-def as_points(points: object, name: str = "points", dims: tuple[int, ...] = (1, 2, 3)) -> np.ndarray:
+def as_points(
+    points: object, name: str = "points", dims: tuple[int, ...] = (1, 2, 3)
+) -> np.ndarray:
     """Return `points` as a C-contiguous float64 array of shape (n, d), d in `dims`."""
     a = np.asarray(points, dtype=np.float64)
     if a.ndim == 1:
         a = a[:, None]
     if a.ndim != 2 or a.shape[1] not in dims or a.shape[0] == 0:
-        raise InputError(f"{name} must have shape (n, d) with n >= 1 and d in {dims}; got {np.shape(points)}")
+        raise InputError(
+            f"{name} must have shape (n, d) with n >= 1 and d in {dims}; got {np.shape(points)}"
+        )
     require_finite(a, name)
     return np.ascontiguousarray(a)
 
@@ -27,7 +31,9 @@ def require_finite(a: np.ndarray, name: str) -> None:
     bad = ~np.isfinite(a)
     if bad.any():
         idx = np.argwhere(bad)[0]
-        raise InputError(f"{name} contains a non-finite value (NaN or inf) at index {tuple(int(i) for i in idx)}")
+        raise InputError(
+            f"{name} contains a non-finite value (NaN or inf) at index {tuple(int(i) for i in idx)}"
+        )
 
 
 def as_field(values: object, n: int, name: str, *, positive: bool = False) -> np.ndarray:
@@ -57,7 +63,10 @@ def as_mask(mask: object, n: int, name: str) -> np.ndarray:
         m = np.zeros(n, dtype=bool)
         m[a] = True
         return m
-    raise InputError(f"{name} must be a boolean mask of shape ({n},) or an integer index array; got {a.dtype} {a.shape}")
+    raise InputError(
+        f"{name} must be a boolean mask of shape ({n},) or an integer index array; "
+        f"got {a.dtype} {a.shape}"
+    )
 
 
 def as_vectors(values: object, n: int, d: int, name: str) -> np.ndarray:

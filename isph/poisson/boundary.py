@@ -16,13 +16,21 @@ A connected set of particles without a Dirichlet particle ("floating": all
 Neumann, periodic, or no condition) has a singular system: u is fixed only up
 to a constant, and a solution exists only if b is orthogonal to the left null
 vector y (y^T A = 0).  The discrete data rarely are, so the incompatible part
-is removed as a uniform source shift on the Laplacian rows,
+is removed as a uniform shift of the source f,
 
-    b' = b - lambda c,   lambda = (y . b) / (y . c),   c = 1 on Laplacian rows,
+    b' = b - lambda c,   c = 1 on the rows that carry f,
 
-the (consistent, singular) system is solved, and the gauge is fixed by a zero
-volume-weighted mean of u.  No noise is ever added to the diagonal.  The
-reported compatibility defect is |y . b| / sum_i |y_i b_i| (0: compatible).
+with lambda the one value that makes b' compatible.  One particle per floating
+component is pinned (u_pin = 0, eliminated symmetrically), which makes the
+system non-singular for every solver and preconditioner; a pinned solution of
+a compatible b' satisfies the pin's own equation too.  lambda comes in closed
+form, lambda = (y . b)/(y . c), where the scheme knows y; otherwise from a
+second solve with the same pinned matrix and preconditioner: with
+u_b = A_pin^{-1} b and u_c = A_pin^{-1} c, lambda = r_b / r_c, the ratio of
+their residuals in the pin's original equation, and u = u_b - lambda u_c.
+Finally the gauge is fixed by a zero volume-weighted mean.  No noise is ever
+added to the diagonal.  The reported compatibility defect is
+||lambda c|| / ||b||, the share of the data that had to be removed.
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ import scipy.sparse as sp
 from numba import njit, prange
 from scipy.sparse.csgraph import connected_components
 
+from ..config import threads_for
 from ..errors import InputError
 from ..neighbours import NeighbourList
 from ..validation import as_field, as_mask, as_vectors
@@ -43,11 +52,16 @@ __all__ = [
     "BoundaryConditions",
     "Gauge",
     "assemble_system",
+    "compatibility_defect",
     "component_sums",
     "floating_gauge",
     "parse_boundary",
+    "pin_residual",
     "pinned",
-    "project_compatible",
+    "pinned_start",
+    "shifted",
+    "source_direction",
+    "source_shift",
     "zero_mean",
 ]
 
@@ -148,6 +162,7 @@ def assemble_system(
         if bc.neumann.any():
             raise InputError("the operators hold no Neumann rows, but there are Neumann particles")
         neu = NeumannRows(np.zeros(0), 0.0, np.zeros(nl.n))
+    threads_for(nl.n)
     data = np.empty(nl.nnz)
     b = np.empty(nl.n)
     _rows(
@@ -227,30 +242,44 @@ def component_sums(gauge: Gauge, values: np.ndarray) -> np.ndarray:
     return np.bincount(gauge.labels[fl], weights=values[fl], minlength=gauge.count)
 
 
-def project_compatible(
-    gauge: Gauge, y: np.ndarray, b: np.ndarray, bc: BoundaryConditions
-) -> tuple[np.ndarray, float]:
-    """Remove the incompatible part of b on every floating component.
-
-    Returns (b', defect) with b' = b - lambda c (see the module docstring) and
-    the largest relative defect |y . b| / sum |y_i b_i| over the components.
-    """
+def source_direction(bc: BoundaryConditions, f_coef: float) -> np.ndarray:
+    """c: 1 on the rows that carry f (Laplacian rows, and Neumann rows with f_coef)."""
     c = (bc.kind == ROW_LAPLACIAN).astype(np.float64)
-    yb = component_sums(gauge, y * b)
+    c[bc.kind == ROW_NEUMANN] = f_coef
+    return c
+
+
+def source_shift(gauge: Gauge, y: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """lambda = (y . b) / (y . c) per floating component (y the left null vector)."""
     yc = component_sums(gauge, y * c)
-    scale = component_sums(gauge, np.abs(y * b))
     if np.any(yc == 0.0):
         raise InputError(
-            "an all-Neumann component has no interior particle to absorb the "
-            "compatibility defect; add a Dirichlet particle"
+            "a floating component has no row carrying f to absorb the compatibility "
+            "defect; add a Dirichlet particle"
         )
-    lam = yb / yc
+    return component_sums(gauge, y * b) / yc
+
+
+def pin_residual(gauge: Gauge, A: sp.csr_matrix, u: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """b_k - (A u)_k at the pin of each floating component, with the unpinned A."""
+    rows = A[gauge.pins]
+    return b[gauge.pins] - rows @ u
+
+
+def shifted(gauge: Gauge, b: np.ndarray, lam: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """b - lambda c on the floating components."""
     out = b.copy()
     fl = gauge.floating
     out[fl] -= lam[gauge.labels[fl]] * c[fl]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rel = np.where(scale > 0, np.abs(yb) / scale, 0.0)
-    return out, float(rel.max())
+    return out
+
+
+def compatibility_defect(gauge: Gauge, b: np.ndarray, lam: np.ndarray, c: np.ndarray) -> float:
+    """||lambda c|| / ||b|| over the floating particles: the share of b removed."""
+    fl = gauge.floating
+    removed = np.linalg.norm(lam[gauge.labels[fl]] * c[fl])
+    total = np.linalg.norm(b[fl])
+    return float(removed / total) if total > 0 else 0.0
 
 
 def zero_mean(gauge: Gauge, u: np.ndarray, volume: np.ndarray) -> np.ndarray:
@@ -262,11 +291,24 @@ def zero_mean(gauge: Gauge, u: np.ndarray, volume: np.ndarray) -> np.ndarray:
     return out
 
 
-def pinned(A: sp.csr_matrix, pins: np.ndarray) -> sp.csr_matrix:
-    """Copy of A with each pin row replaced by the identity row (non-singular)."""
+def pinned(A: sp.csr_matrix, pins: np.ndarray, *, symmetric: bool = False) -> sp.csr_matrix:
+    """Copy of A with each pin row replaced by the identity row.
+
+    With ``symmetric=True`` the pin columns are cleared too (u_pin = 0 is then
+    eliminated like a Dirichlet value), which keeps a symmetric A symmetric.
+    """
     keep = np.ones(A.shape[0])
     keep[pins] = 0.0
-    identity = sp.csr_matrix((np.ones(pins.size), (pins, pins)), shape=A.shape)
-    out = (sp.diags(keep) @ A + identity).tocsr()
+    K = sp.diags(keep)
+    B = K @ A @ K if symmetric else K @ A
+    out = (B + sp.csr_matrix((np.ones(pins.size), (pins, pins)), shape=A.shape)).tocsr()
     out.sort_indices()
+    return out
+
+
+def pinned_start(gauge: Gauge, x0: np.ndarray) -> np.ndarray:
+    """Shift x0 on each floating component so that it is zero at the pin."""
+    out = x0.copy()
+    fl = gauge.floating
+    out[fl] -= x0[gauge.pins][gauge.labels[fl]]
     return out

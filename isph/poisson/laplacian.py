@@ -58,6 +58,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit, prange
 
+from ..config import threads_for
 from ..errors import InputError
 from ..kernels import DEFAULT_KERNEL, Kernel, get_kernel, kernel_value
 from ..neighbours import NeighbourList, find_neighbours
@@ -164,6 +165,7 @@ def _radial(indptr, indices, r, h, v, rho, mode, dim, bounds, dw, data, beta):
 
 def _radial_scheme(mode: int) -> Build:
     def build(nl, v, rho, kernel, neumann_mask, normals):
+        threads_for(nl.n)
         bounds, _, dw = kernel.table(nl.dim)
         data = np.empty(nl.nnz)
         beta = np.empty(nl.n)

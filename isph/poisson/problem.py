@@ -14,22 +14,27 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import InputError, NeighbourError
+from ..errors import InputError, NeighbourError, SingularSystemError
 from ..kernels import DEFAULT_KERNEL, get_kernel
 from ..neighbours import NeighbourList, find_neighbours
 from ..operators import corrected_gradient_weights, gradient
 from ..validation import as_field, as_points
 from .boundary import (
     assemble_system,
+    compatibility_defect,
     floating_gauge,
     parse_boundary,
+    pin_residual,
     pinned,
-    project_compatible,
+    pinned_start,
+    shifted,
+    source_direction,
+    source_shift,
     zero_mean,
 )
 from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS
 from .preconditioners import PRECONDITIONERS
-from .solvers import SOLVERS, is_symmetric, solve
+from .solvers import SOLVERS, solve
 
 __all__ = ["PoissonResult", "solve_poisson"]
 
@@ -57,7 +62,9 @@ class PoissonResult:
         The full system solved, Dirichlet rows (identity) included.
     rhs : ndarray (n,)
         Its right-hand side (Dirichlet columns eliminated, the incompatible
-        part of a floating problem removed).
+        part of a floating problem removed).  On floating problems the system
+        is the pinned one: one identity row per floating component, holding
+        the solution's value there (see :mod:`isph.poisson.boundary`).
     compatibility_defect : float or None
         For singular (floating) problems, |y.b| / sum|y_i b_i| of the data
         before projection; None when every particle is anchored by Dirichlet.
@@ -186,27 +193,18 @@ def solve_poisson(
     u0[bc.dirichlet] = bc.values[bc.dirichlet]
     settings = dict(method=method, rtol=rtol, atol=atol, maxiter=maxiter)
     defect = None
-    timings["preconditioner"] = 0.0
-    timings["solve"] = 0.0
-    precond: object = preconditioner
-    if gauge is not None:
-        t0 = time.perf_counter()
-        inner = timings["solve"] + timings["preconditioner"]
-        if ops.left_null is not None and not bc.neumann[gauge.floating].any():
-            y = ops.left_null
-        else:
-            y = _left_null_vector(A, gauge, preconditioner, settings, timings)
-        b, defect = project_compatible(gauge, y, b, bc)
-        t1 = time.perf_counter()
-        # the singular system is solved as it is; only its preconditioner is pinned
-        precond = PRECONDITIONERS.get(preconditioner)(pinned(A, gauge.pins))
-        timings["preconditioner"] += time.perf_counter() - t1
-        inner = timings["solve"] + timings["preconditioner"] - inner
-        timings["assembly"] += time.perf_counter() - t0 - inner
-    res = solve(A, b, preconditioner=precond, x0=u0, callback=callback, **settings)
-    timings["preconditioner"] += res.timings["preconditioner"]
-    timings["solve"] += res.timings["solve"]
-    u = res.x if gauge is None else zero_mean(gauge, res.x, v)
+    if gauge is None:
+        res = solve(A, b, preconditioner=preconditioner, x0=u0, callback=callback, **settings)
+        u, iterations = res.x, res.iterations
+        timings["preconditioner"] = res.timings["preconditioner"]
+        timings["solve"] = res.timings["solve"]
+    else:
+        y = ops.left_null if not bc.neumann[gauge.floating].any() else None
+        f_coef = ops.neumann.f_coef if ops.neumann is not None else 0.0
+        u, A, b, res, iterations, defect = _solve_floating(
+            A, b, gauge, source_direction(bc, f_coef), y, v, u0, preconditioner, settings,
+            callback, timings,
+        )  # fmt: skip
 
     bnorm = float(np.linalg.norm(b))
     rnorm = float(np.linalg.norm(b - A @ u))
@@ -216,7 +214,7 @@ def solve_poisson(
     return PoissonResult(
         u=u,
         converged=converged,
-        iterations=res.iterations,
+        iterations=iterations,
         residual_norm=residual,
         residuals=res.residuals,
         timings=timings,
@@ -233,26 +231,54 @@ def solve_poisson(
     )
 
 
-def _left_null_vector(A, gauge, preconditioner, settings, timings) -> np.ndarray:
-    """y with y^T A = 0 on the floating components (0 elsewhere).
+def _solve_floating(A, b, gauge, c, y, v, u0, preconditioner, settings, callback, timings):
+    """Pinned solve(s) of a floating problem; see :mod:`isph.poisson.boundary`.
 
-    A symmetric block has y = 1.  Otherwise solve the pinned transposed system
-    B y = e_pin (B = A^T with the pin rows replaced by identity rows), whose
-    solution satisfies every equation of A^T y = 0 (the pin equation follows
-    from the zero row sums of A).
+    Returns (u, reported matrix, reported rhs, main SolveResult, iterations, defect).
     """
-    idx = np.flatnonzero(gauge.floating)
-    sub = A[idx][:, idx]
-    y = np.zeros(A.shape[0])
-    if is_symmetric(sub):
-        y[idx] = 1.0
-        return y
-    local = np.searchsorted(idx, gauge.pins)
-    B = pinned(sub.T.tocsr(), local)
-    e = np.zeros(idx.size)
-    e[local] = 1.0
-    res = solve(B, e, preconditioner=preconditioner, **settings)
-    timings["preconditioner"] += res.timings["preconditioner"]
-    timings["solve"] += res.timings["solve"]
-    y[idx] = res.x
-    return y
+    t0 = time.perf_counter()
+    A_pin = pinned(A, gauge.pins, symmetric=True)
+    t1 = time.perf_counter()
+    precond = PRECONDITIONERS.get(preconditioner)(A_pin)
+    timings["preconditioner"] = time.perf_counter() - t1
+    timings["assembly"] += t1 - t0
+
+    def pinned_solve(rhs, x0, cb):
+        rhs = rhs.copy()
+        rhs[gauge.pins] = 0.0
+        return solve(A_pin, rhs, preconditioner=precond, x0=x0, callback=cb, **settings)
+
+    lam = source_shift(gauge, y, b, c) if y is not None else None
+    main = pinned_solve(
+        b if lam is None else shifted(gauge, b, lam, c), pinned_start(gauge, u0), callback
+    )
+    timings["solve"] = main.timings["solve"]
+    u, iterations = main.x, main.iterations
+    if lam is None:
+        aux = pinned_solve(c, None, None)
+        timings["solve"] += aux.timings["solve"]
+        iterations += aux.iterations
+        r_c = pin_residual(gauge, A, aux.x, c)
+        if np.any(r_c == 0.0):
+            raise SingularSystemError(
+                "a floating component has no row carrying f to absorb the "
+                "compatibility defect; add a Dirichlet particle"
+            )
+        lam = pin_residual(gauge, A, u, b) / r_c
+        u = u - np.where(gauge.floating, lam[gauge.labels] * aux.x, 0.0)
+        # u_b - lambda u_c carries both solves' residuals; polish if that misses rtol
+        rhs = shifted(gauge, b, lam, c)
+        rhs[gauge.pins] = 0.0
+        if np.linalg.norm(rhs - A_pin @ u) > settings["rtol"] * np.linalg.norm(rhs):
+            polish = pinned_solve(rhs, u, None)
+            timings["solve"] += polish.timings["solve"]
+            iterations += polish.iterations
+            u = polish.x
+    defect = compatibility_defect(gauge, b, lam, c)
+    b = shifted(gauge, b, lam, c)
+    # Report the pinned system with the pin rows as identity rows (no column
+    # elimination): its other rows have zero sums, so the zero-mean shift
+    # leaves their residuals unchanged, and the pin rows hold the final values.
+    u = zero_mean(gauge, u, v)
+    b[gauge.pins] = u[gauge.pins]
+    return u, pinned(A, gauge.pins), b, main, iterations, defect

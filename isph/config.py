@@ -1,0 +1,25 @@
+"""Process-wide settings: how many threads numba kernels may use.
+
+On a small machine shared with other work, waking a second thread for every
+parallel loop costs milliseconds (measured here: 2-3 ms per empty parallel
+region on 2 loaded cores, against 1 us on one thread), far more than a
+time step of a few thousand particles needs.  So parallel numba loops run on
+one thread below ``PARALLEL_THRESHOLD`` items and on all threads above it.
+"""
+
+from __future__ import annotations
+
+import numba
+
+__all__ = ["PARALLEL_THRESHOLD", "threads_for"]
+
+PARALLEL_THRESHOLD = 200_000
+_MAX_THREADS = numba.config.NUMBA_NUM_THREADS
+
+
+def threads_for(n: int) -> int:
+    """Set the numba thread count for a loop over `n` items; returns it."""
+    k = 1 if n < PARALLEL_THRESHOLD else _MAX_THREADS
+    if numba.get_num_threads() != k:
+        numba.set_num_threads(k)
+    return k
