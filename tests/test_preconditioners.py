@@ -1,0 +1,178 @@
+"""Preconditioners: exact transposes, exactness where the theory says so, clear refusals.
+
+Every registered preconditioner is checked for ``<M^{-1} x, y> == <x, M^{-T} y>``
+on symmetric and non-symmetric matrices (parametrised over the registry); IC(0)
+is compared with a dense numpy reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from pyamg.gallery import poisson
+
+from isph.errors import InputError, SingularSystemError
+from isph.poisson.preconditioners import PRECONDITIONERS, Preconditioner, build_ic, build_ilu
+from isph.poisson.solvers import solve
+
+
+def _mixed_rows(k: int) -> sp.csr_array:
+    """Laplacian rows (negative diagonal) inside a k x k grid, identity rows on its edge."""
+    inner = np.zeros((k, k), dtype=bool)
+    inner[1:-1, 1:-1] = True
+    D, E = (sp.diags_array(m.ravel().astype(float)) for m in (inner, ~inner))
+    return sp.csr_array(-(D @ poisson((k, k), format="csr") @ D) + E)
+
+
+def _convection(k: int, c: float) -> sp.csr_array:
+    d1 = sp.diags_array([-np.ones(k - 1), np.ones(k - 1)], offsets=[-1, 1])
+    conv = sp.kron(sp.eye_array(k), d1)
+    return sp.csr_array(poisson((k, k), format="csr") + 0.5 * c * conv)
+
+
+MATRICES = {
+    "spd": poisson((24, 24), format="csr"),
+    "negative_definite": -poisson((24, 24), format="csr"),
+    "mixed_sign_rows": _mixed_rows(24),
+    "nonsymmetric": _convection(24, 1.2),
+    "nonsymmetric_negative": -_convection(24, 1.2),
+}
+SYMMETRIC = {"spd", "negative_definite", "mixed_sign_rows"}
+
+
+@pytest.mark.parametrize("matrix", MATRICES)
+@pytest.mark.parametrize("name", PRECONDITIONERS.names())
+def test_transpose_identity(name: str, matrix: str) -> None:
+    A = MATRICES[matrix]
+    if name == "ic" and matrix not in SYMMETRIC:
+        with pytest.raises(InputError, match=r"symmetric.*ilu"):
+            PRECONDITIONERS.get(name)(A)
+        return
+    M = PRECONDITIONERS.get(name)(A)
+    assert isinstance(M, Preconditioner) and M.name == name and M.shape == A.shape
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        x, y = rng.standard_normal((2, A.shape[0]))
+        Mx, Mty = M.matvec(x), M.rmatvec(y)
+        scale = np.linalg.norm(Mx) * np.linalg.norm(y) + np.linalg.norm(x) * np.linalg.norm(Mty)
+        assert abs(Mx @ y - x @ Mty) <= 1e-13 * scale
+        if M.symmetric:
+            assert abs(Mx @ y - x @ M.matvec(y)) <= 1e-13 * scale
+        out = np.empty_like(x)
+        assert M.matvec_into(x, out) is out
+        np.testing.assert_array_equal(out, Mx)
+
+
+@pytest.mark.parametrize("matrix", MATRICES)
+@pytest.mark.parametrize("name", PRECONDITIONERS.names())
+def test_preconditioning_helps(name: str, matrix: str) -> None:
+    """QMR iterations with M are no more than without (amg, ilu: far fewer)."""
+    A = MATRICES[matrix]
+    if name == "ic" and matrix not in SYMMETRIC:
+        return
+    b = np.random.default_rng(2).standard_normal(A.shape[0])
+    plain = solve(A, b, method="qmr", preconditioner="none")
+    res = solve(A, b, method="qmr", preconditioner=name)
+    assert res.converged and res.iterations <= plain.iterations + 1
+    if name in ("ilu", "amg"):
+        assert res.iterations <= plain.iterations / 3
+
+
+def test_jacobi_zero_diagonal_names_the_row() -> None:
+    A = poisson((5, 5), format="lil")
+    A[7, 7] = 0.0
+    for name in ("jacobi", "ic", "amg"):
+        with pytest.raises(InputError, match=r"A\[7, 7\] == 0.*row 7"):
+            PRECONDITIONERS.get(name)(sp.csr_array(A))
+
+
+def test_jacobi_is_the_inverse_diagonal() -> None:
+    A = MATRICES["mixed_sign_rows"]
+    x = np.random.default_rng(0).standard_normal(A.shape[0])
+    np.testing.assert_allclose(PRECONDITIONERS.get("jacobi")(A).matvec(x), x / A.diagonal())
+
+
+def test_ilu_without_dropping_is_exact() -> None:
+    A = MATRICES["nonsymmetric"]
+    M = build_ilu(A, drop_tol=0.0, fill_factor=100)
+    x = np.random.default_rng(1).standard_normal(A.shape[0])
+    np.testing.assert_allclose(M.matvec(A @ x), x, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(M.rmatvec(A.T @ x), x, rtol=1e-10, atol=1e-10)
+
+
+def test_ilu_of_a_singular_matrix_is_a_clear_error() -> None:
+    A = sp.csr_array(np.array([[1.0, 2.0, 0.0], [2.0, 4.0, 0.0], [0.0, 0.0, 1.0]]))
+    with pytest.raises(SingularSystemError, match="ilu"):
+        build_ilu(A, drop_tol=0.0)
+
+
+def _ic0_dense(B: np.ndarray) -> np.ndarray:
+    """Reference IC(0), right-looking on the dense lower triangle with the pattern of B."""
+    L = np.tril(B).astype(float)
+    pattern = L != 0
+    n = len(L)
+    for k in range(n):
+        L[k, k] = np.sqrt(L[k, k])
+        L[k + 1 :, k] /= L[k, k]
+        col = L[k + 1 :, k]
+        L[k + 1 :, k + 1 :] -= np.tril(np.outer(col, col)) * pattern[k + 1 :, k + 1 :]
+    return L
+
+
+@pytest.mark.parametrize("matrix", sorted(SYMMETRIC))
+def test_ic_matches_dense_reference(matrix: str) -> None:
+    A = MATRICES[matrix][:100, :100]  # a leading block keeps the dense reference cheap
+    s = np.sign(A.diagonal())
+    L = _ic0_dense(s[:, None] * A.toarray())
+    M = build_ic(A)
+    x = np.random.default_rng(5).standard_normal(100)
+    expected = np.linalg.solve(L @ L.T, s * x)
+    np.testing.assert_allclose(M.matvec(x), expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(M.L.toarray(), L, rtol=1e-12, atol=1e-14)
+
+
+def test_ic_of_a_tridiagonal_matrix_is_exact_cholesky() -> None:
+    A = sp.csr_array(poisson((50,), format="csr"))  # no fill-in: IC(0) = Cholesky
+    x = np.random.default_rng(3).standard_normal(50)
+    np.testing.assert_allclose(build_ic(A).matvec(A @ x), x, rtol=1e-10)
+
+
+def test_ic_breakdown_retries_with_a_diagonal_shift() -> None:
+    # symmetric, positive diagonal, indefinite: pivot 1 - 4 < 0 without a shift
+    A = sp.csr_array(np.array([[1.0, 2.0], [2.0, 1.0]]))
+    with pytest.warns(RuntimeWarning, match="broke down"):
+        M = build_ic(A)
+    # L L^T = B + alpha diag(B) with (1 + alpha)^2 > 4 for the first working doubling of 1e-3
+    alpha = 1e-3 * 2 ** np.ceil(np.log2(1.0 / 1e-3))
+    LLt = (M.L @ M.L.T).toarray()
+    np.testing.assert_allclose(LLt, [[1 + alpha, 2.0], [2.0, 1 + alpha]], rtol=1e-12)
+
+
+def test_amg_is_a_strong_preconditioner_for_cg() -> None:
+    A = -poisson((64, 64), format="csr")
+    b = np.random.default_rng(4).standard_normal(A.shape[0])
+    amg = solve(A, b, method="cg", preconditioner="amg")
+    jac = solve(A, b, method="cg", preconditioner="jacobi")
+    assert amg.converged and jac.converged
+    assert amg.iterations <= 20 < 100 <= jac.iterations
+
+
+def test_amg_nonsymmetric_transpose_is_the_transposed_cycle() -> None:
+    """rmatvec of the non-symmetric cycle equals the dense transpose of matvec."""
+    A = _convection(8, 1.5)
+    M = PRECONDITIONERS.get("amg")(A, max_coarse=10)
+    assert len(M.levels) > 1 and not M.symmetric
+    dense = np.column_stack([M.matvec(e) for e in np.eye(64)])
+    dense_t = np.column_stack([M.rmatvec(e) for e in np.eye(64)])
+    np.testing.assert_allclose(dense_t, dense.T, rtol=1e-12, atol=1e-14)
+    assert np.abs(dense - dense.T).max() > 1e-3  # a genuinely non-symmetric operator
+
+
+def test_preconditioners_work_with_scipy_solvers() -> None:
+    A = MATRICES["nonsymmetric"]
+    b = np.ones(A.shape[0])
+    M = PRECONDITIONERS.get("ilu")(A)
+    x, info = spla.qmr(A, b, M1=M, M2=spla.aslinearoperator(sp.eye_array(A.shape[0])), rtol=1e-10)
+    assert info == 0 and np.linalg.norm(b - A @ x) <= 1e-10 * np.linalg.norm(b)
