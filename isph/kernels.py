@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit
 from numpy.polynomial import polynomial as npoly
 
+from .errors import InputError
 from .registry import Registry
 
 __all__ = ["DEFAULT_KERNEL", "KERNELS", "Kernel", "get_kernel", "kernel_value"]
@@ -89,7 +90,7 @@ class Kernel:
 
     def _check_dim(self, dim: int) -> None:
         if dim not in self.sigma:
-            raise ValueError(f"dim must be 1, 2 or 3; got {dim!r}")
+            raise InputError(f"dim must be 1, 2 or 3; got {dim!r}")
 
     def W(self, r: np.ndarray, h: float | np.ndarray, dim: int) -> np.ndarray:
         """Kernel value W(r, h) in `dim` dimensions (vectorised)."""

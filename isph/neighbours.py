@@ -128,8 +128,7 @@ def find_neighbours(
     if per.any():
         if box is None:
             raise InputError("box=(lo, hi) is required when an axis is periodic")
-        blo = np.asarray(box[0], dtype=np.float64).reshape(d)
-        bhi = np.asarray(box[1], dtype=np.float64).reshape(d)
+        blo, bhi = _check_box(box, d, per)
         for a in np.flatnonzero(per):
             length[a] = bhi[a] - blo[a]
             if length[a] < 3.0 * rc:
@@ -144,12 +143,17 @@ def find_neighbours(
             lo[a] = blo[a]
     extent = x.max(axis=0) - lo
     csize = np.full(d, rc)
-    csize[per] = length[per] / np.floor(length[per] / rc)
     ncell = _cell_counts(extent, length, csize, per)
-    while float(np.prod(ncell.astype(np.float64))) > 4.0 * n + 1e6:
-        # sparse cloud with a small h: larger cells on open axes keep memory O(n)
-        csize[~per] *= 2.0
+    while float(np.prod(ncell)) > 4.0 * n + 1e6:
+        # sparse cloud with a small h: larger cells keep memory O(n)
+        csize *= 2.0
         ncell = _cell_counts(extent, length, csize, per)
+    for a in np.flatnonzero(per):
+        # periodic cells tile the box exactly and are never smaller than rc
+        while ncell[a] > 3 and length[a] / ncell[a] < rc:
+            ncell[a] -= 1
+        csize[a] = length[a] / ncell[a]
+    ncell = ncell.astype(np.int64)
     cell_start, order = _bin(x, lo, csize, ncell)
     xs = np.ascontiguousarray(x[order])  # cell-sorted copies: neighbours are close in memory
     hs = hh[order]
@@ -168,7 +172,27 @@ def find_neighbours(
 
 
 def _cell_counts(extent, length, csize, per):
-    return np.where(per, np.rint(length / csize), np.floor(extent / csize) + 1).astype(np.int64)
+    """Cells per axis, as floats (huge extent/h ratios must not overflow int64).
+
+    A periodic axis has at least 3 cells, so the -1/0/+1 offsets visit distinct
+    cells; with exactly 3 every cell neighbours every other, so none is missed.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        periodic = np.maximum(np.floor(length / csize), 3.0)
+        return np.where(per, periodic, np.floor(extent / csize) + 1.0)
+
+
+def _check_box(box, d: int, per: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        blo = np.asarray(box[0], dtype=np.float64)
+        bhi = np.asarray(box[1], dtype=np.float64)
+    except (TypeError, ValueError, IndexError) as exc:
+        raise InputError(f"box must be (lo, hi) with {d} numbers each; got {box!r}") from exc
+    if blo.shape != (d,) or bhi.shape != (d,):
+        raise InputError(f"box must be (lo, hi) with {d} numbers each; got {box!r}")
+    if not (np.isfinite(blo[per]).all() and np.isfinite(bhi[per]).all()):
+        raise InputError(f"box must be finite on the periodic axes; got {box!r}")
+    return blo, bhi
 
 
 @njit(cache=True)
