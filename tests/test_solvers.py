@@ -21,7 +21,7 @@ import scipy.sparse.linalg as spla
 from pyamg.gallery import poisson
 
 from isph.errors import InputError, UnknownNameError
-from isph.poisson import solvers as solvers_mod
+from isph.poisson import krylov
 from isph.poisson.preconditioners import PRECONDITIONERS
 from isph.poisson.solvers import (
     MAX_RESTARTS,
@@ -254,7 +254,7 @@ def test_residual_drift_restarts_then_gives_up() -> None:
         return mon.step(0.0)
 
     A = CASES[0].A
-    _, info, history = solvers_mod._run(lying_steps, A, CASES[0].b, None, RTOL, 0.0, 100,
+    _, info, history = krylov.run(lying_steps, A, CASES[0].b, None, RTOL, 0.0, 100,
                                         None, None)
     assert len(runs) == MAX_RESTARTS + 1 and info == len(runs) > 0
     assert len(history) == len(runs) + 1 and history[-1] == pytest.approx(1.0)
