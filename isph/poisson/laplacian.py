@@ -117,10 +117,13 @@ class LaplacianScheme:
 
     ``build(nl, volume, density, kernel, neumann_mask, normals) -> LaplacianOperators``;
     `neumann_mask` (n,) bool and `normals` (n, d) are None without Neumann rows.
+    ``gradient(nl, volume, kernel) -> (nnz, d)`` weights of the gradient of the
+    same consistency, for derived fields (E = -grad phi, the pressure gradient).
     """
 
     name: str
     build: Build
+    gradient: Callable[[NeighbourList, np.ndarray, Kernel], np.ndarray]
     needs_density: bool = False
 
 
@@ -193,15 +196,28 @@ def _consistent(nl, v, rho, kernel, neumann_mask, normals) -> LaplacianOperators
     return LaplacianOperators(np.ascontiguousarray(lap), None, neumann)
 
 
-LAPLACIANS.add("brookshaw", LaplacianScheme("brookshaw", _radial_scheme(BROOKSHAW)))
+def _quadratic_gradient(nl: NeighbourList, v, kernel: Kernel) -> np.ndarray:
+    return np.ascontiguousarray(least_squares_weights(nl, v, kernel)[:, : nl.dim])
+
+
 LAPLACIANS.add(
-    "brookshaw_normalised", LaplacianScheme("brookshaw_normalised", _radial_scheme(NORMALISED))
+    "brookshaw",
+    LaplacianScheme("brookshaw", _radial_scheme(BROOKSHAW), corrected_gradient_weights),
+)
+LAPLACIANS.add(
+    "brookshaw_normalised",
+    LaplacianScheme("brookshaw_normalised", _radial_scheme(NORMALISED), corrected_gradient_weights),
 )
 LAPLACIANS.add(
     "variable_density",
-    LaplacianScheme("variable_density", _radial_scheme(VARIABLE_DENSITY), needs_density=True),
+    LaplacianScheme(
+        "variable_density",
+        _radial_scheme(VARIABLE_DENSITY),
+        corrected_gradient_weights,
+        needs_density=True,
+    ),
 )
-LAPLACIANS.add("consistent", LaplacianScheme("consistent", _consistent))
+LAPLACIANS.add("consistent", LaplacianScheme("consistent", _consistent, _quadratic_gradient))
 
 
 def csr_from(nl: NeighbourList, data: np.ndarray) -> sp.csr_matrix:

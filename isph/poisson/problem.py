@@ -17,7 +17,7 @@ import scipy.sparse as sp
 from ..errors import InputError, NeighbourError, SingularSystemError
 from ..kernels import DEFAULT_KERNEL, get_kernel
 from ..neighbours import NeighbourList, find_neighbours
-from ..operators import corrected_gradient_weights, gradient
+from ..operators import gradient
 from ..validation import as_field, as_points
 from .boundary import (
     assemble_system,
@@ -88,10 +88,12 @@ class PoissonResult:
     volume: np.ndarray | None = field(default=None, repr=False)
 
     def gradient(self) -> np.ndarray:
-        """Corrected SPH gradient of u, shape (n, d) (e.g. E = -grad phi)."""
+        """Gradient of u, shape (n, d) (e.g. E = -grad phi), with the Laplacian's own
+        consistency: the Bonet-Lok corrected SPH gradient for the radial schemes,
+        the quadratic least-squares gradient for ``consistent``."""
         if self.neighbours is None or self.volume is None:
             raise InputError("this result holds no neighbour list to take a gradient on")
-        w = corrected_gradient_weights(self.neighbours, self.volume, self.kernel)
+        w = LAPLACIANS.get(self.laplacian).gradient(self.neighbours, self.volume, self.kernel)
         return gradient(self.neighbours, w, self.u)
 
 
