@@ -110,3 +110,77 @@ def annulus(center: Sequence[float], r_in: float, r_out: float, dx: float) -> np
     rr = np.linalg.norm(pts - c, axis=1)
     keep = (rr < r_out - 0.5 * dx) & (rr > r_in + 0.5 * dx if r_in > 0 else True)
     return pts[keep]
+
+
+SIDES = ("x-", "x+", "y-", "y+", "z-", "z+")
+
+
+def side_axis(side: str) -> tuple[int, int]:
+    """('y+') -> (axis 1, direction +1)."""
+    return "xyz".index(side[0]), (1 if side[1] == "+" else -1)
+
+
+def box_walls(
+    lo: Sequence[float], hi: Sequence[float], dx: float, sides: Sequence[str], layers: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Wall-surface particles on the chosen faces of the box [lo, hi], and dummy layers.
+
+    Surface particles sit on the faces at the lattice's cell-centre positions
+    along the face, plus the edges and corners where two wall faces meet; each
+    carries the outward normal of the box (the sum of the normals of the wall
+    faces it lies on, normalised) and the index of its owning side (the first
+    of :data:`SIDES` it lies on).  Dummy particles continue the cell-centred
+    lattice `layers` spacings beyond the wall faces (not beyond open faces).
+
+    Returns
+    -------
+    surface, normals, owner, dummy, dummy_owner
+    """
+    lo_a, hi_a = _box(lo, hi)
+    d = lo_a.size
+    walls = [s for s in SIDES[: 2 * d] if s in set(sides)]
+    unknown = set(sides) - set(SIDES[: 2 * d])
+    if unknown:
+        raise InputError(f"walls: unknown sides {sorted(unknown)}; valid: {SIDES[: 2 * d]}")
+    counts = np.rint((hi_a - lo_a) / dx).astype(int)
+    pts = []
+    for side in walls:
+        a, sgn = side_axis(side)
+        axes = []
+        for t in range(d):
+            if t == a:
+                axes.append(np.array([hi_a[a] if sgn > 0 else lo_a[a]]))
+                continue
+            c = lo_a[t] + (np.arange(counts[t]) + 0.5) * dx
+            ends = [lo_a[t]] if f"{'xyz'[t]}-" in walls else []
+            ends_hi = [hi_a[t]] if f"{'xyz'[t]}+" in walls else []
+            axes.append(np.concatenate([ends, c, ends_hi]))
+        grid = np.meshgrid(*axes, indexing="ij")
+        pts.append(np.stack([g.ravel() for g in grid], axis=1))
+    if not pts:
+        empty = np.zeros((0, d))
+        return empty, empty, np.zeros(0, int), empty, np.zeros(0, int)
+    surface = np.unique(np.concatenate(pts), axis=0)
+    normals = np.zeros_like(surface)
+    owner = np.full(surface.shape[0], -1)
+    tol = 1e-9 * dx
+    for k, side in enumerate(SIDES[: 2 * d]):
+        if side not in walls:
+            continue
+        a, sgn = side_axis(side)
+        on = np.abs(surface[:, a] - (hi_a[a] if sgn > 0 else lo_a[a])) < tol
+        normals[on, a] += sgn
+        owner[on & (owner < 0)] = k
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    # dummy layers: the shell beyond wall faces only
+    shell = box_shell(lo_a, hi_a, dx, layers)
+    keep = np.ones(shell.shape[0], dtype=bool)
+    d_owner = np.full(shell.shape[0], -1)
+    for k, side in enumerate(SIDES[: 2 * d]):
+        a, sgn = side_axis(side)
+        beyond = shell[:, a] > hi_a[a] if sgn > 0 else shell[:, a] < lo_a[a]
+        if side in walls:
+            d_owner[beyond & (d_owner < 0)] = k
+        else:
+            keep &= ~beyond
+    return surface, normals, owner, shell[keep], d_owner[keep]

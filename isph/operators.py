@@ -81,9 +81,15 @@ def _gradient_factor(indptr, indices, r, h, dim, bounds, dw, out):
 
 
 def corrected_gradient_weights(
-    nl: NeighbourList, volume: float | np.ndarray, kernel: str | Kernel = "quartic"
+    nl: NeighbourList,
+    volume: float | np.ndarray,
+    kernel: str | Kernel = "quartic",
+    *,
+    rows: np.ndarray | None = None,
 ) -> np.ndarray:
     """Bonet-Lok corrected gradient weights, shape (nnz, d); see the module docstring.
+
+    `rows` (bool (n,)) restricts the work to those particles (other rows zero).
 
     Raises
     ------
@@ -95,15 +101,21 @@ def corrected_gradient_weights(
     F = kernel_gradient_factor(nl, kernel)
     out = np.empty((nl.nnz, nl.dim))
     status = np.zeros(nl.n, dtype=np.int8)
-    _corrected_gradient(nl.indptr, nl.indices, nl.dx, F, v, out, status)
+    todo = np.ones(nl.n, dtype=np.bool_) if rows is None else np.asarray(rows, dtype=np.bool_)
+    _corrected_gradient(nl.indptr, nl.indices, nl.dx, F, v, todo, out, status)
     _raise_degenerate(status, nl, "the corrected SPH gradient")
     return out
 
 
 @njit(cache=True, parallel=True)
-def _corrected_gradient(indptr, indices, dx, F, v, out, status):
+def _corrected_gradient(indptr, indices, dx, F, v, todo, out, status):
     d = dx.shape[1]
     for i in prange(indptr.shape[0] - 1):
+        if not todo[i]:
+            for p in range(indptr[i], indptr[i + 1]):
+                for a in range(d):
+                    out[p, a] = 0.0
+            continue
         B = np.zeros((d, d))
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
@@ -200,24 +212,26 @@ def neumann_laplacian_weights(
     coefficient : ndarray (n,)
         c_i, the factor of g_i on the right-hand side.
     """
-    out, gcoef = _fit(nl, volume, kernel, 2, rows, normals)
+    out, gcoef, _ = _fit(nl, volume, kernel, 2, rows, normals)
     return np.ascontiguousarray(out[:, nl.dim]), gcoef
 
 
-def _fit(nl, volume, kernel, order, rows, normals):
+def _fit(nl, volume, kernel, order, rows, normals, strict=True):
+    """Run the fit; with ``strict`` a degenerate row raises, else it is flagged in status."""
     v = as_field(volume, nl.n, "volume", positive=True)
     threads_for(nl.n)
-    bounds, w, _ = get_kernel(kernel).table(nl.dim)
+    kappa = get_kernel(kernel).support
     out = np.empty((nl.nnz, nl.dim + 1))
     gcoef = np.zeros(nl.n)
     status = np.zeros(nl.n, dtype=np.int8)
     todo = np.ones(nl.n, dtype=np.bool_) if rows is None else np.asarray(rows, dtype=np.bool_)
     nrm = np.zeros((nl.n, nl.dim)) if normals is None else np.ascontiguousarray(normals)
     _least_squares(
-        nl.indptr, nl.indices, nl.dx, nl.r, nl.h, v, bounds, w, order, todo, nrm, out, gcoef, status
+        nl.indptr, nl.indices, nl.dx, nl.r, nl.h, v, kappa, order, todo, nrm, out, gcoef, status
     )
-    _raise_degenerate(status, nl, "the least-squares (consistent) operator")
-    return out, gcoef
+    if strict:
+        _raise_degenerate(status, nl, "the least-squares (consistent) operator")
+    return out, gcoef, status
 
 
 @njit(cache=True, inline="always")
@@ -234,10 +248,18 @@ def _basis(dx, p, hi, d, order, P):
 
 
 @njit(cache=True, inline="always")
-def _fit_weight(vj, q, bounds, w):
-    # The Liu quartic dips slightly below zero near R = 2; a negative weight
-    # could make the normal matrix indefinite, so the fit uses max(W, 0).
-    return vj * max(kernel_value(q, bounds, w), 0.0)
+def _fit_weight(vj, q, kappa):
+    """V_j (1 - q/kappa)^4 (1 + 4 q/kappa): the Wendland C2 profile over the support.
+
+    The fit needs a weight that is positive over the whole kernel support; the
+    Liu quartic itself is negative for R > 1.696 and would shrink the stencil
+    to 1.7 h (too few neighbours on random clouds and in 3D corners).
+    """
+    s = q / kappa
+    if s >= 1.0:
+        return 0.0
+    t = 1.0 - s
+    return vj * t * t * t * t * (1.0 + 4.0 * s)
 
 
 @njit(cache=True, inline="always")
@@ -252,9 +274,7 @@ def _is_square_term(a, d):
 
 
 @njit(cache=True, parallel=True)
-def _least_squares(
-    indptr, indices, dx, r, h, v, bounds, w, order, todo, normals, out, gcoef, status
-):
+def _least_squares(indptr, indices, dx, r, h, v, kappa, order, todo, normals, out, gcoef, status):
     d = dx.shape[1]
     m = d + d * (d + 1) // 2 if order == 2 else d
     for i in prange(indptr.shape[0] - 1):
@@ -270,7 +290,7 @@ def _least_squares(
             j = indices[p]
             if j == i:
                 continue
-            om = _fit_weight(v[j], r[p] / (0.5 * (hi + h[j])), bounds, w)
+            om = _fit_weight(v[j], r[p] / (0.5 * (hi + h[j])), kappa)
             _basis(dx, p, hi, d, order, P)
             for a in range(m):
                 for b in range(m):
@@ -324,7 +344,7 @@ def _least_squares(
             if j == i:
                 self_p = p
                 continue
-            om = _fit_weight(v[j], r[p] / (0.5 * (hi + h[j])), bounds, w)
+            om = _fit_weight(v[j], r[p] / (0.5 * (hi + h[j])), kappa)
             _basis(dx, p, hi, d, order, P)
             for c in range(d + 1):
                 s = 0.0

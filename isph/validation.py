@@ -76,3 +76,18 @@ def as_vectors(values: object, n: int, d: int, name: str) -> np.ndarray:
         raise InputError(f"{name} must have shape ({n}, {d}); got {a.shape}")
     require_finite(a, name)
     return np.ascontiguousarray(a)
+
+
+def as_indices(mask: object, n: int, name: str) -> np.ndarray:
+    """Particle indices from a boolean mask (ascending) or an index array (its order kept).
+
+    Values given one per masked particle follow this order.
+    """
+    a = np.asarray(mask)
+    if a.dtype == bool:
+        return np.flatnonzero(as_mask(a, n, name))
+    as_mask(a, n, name)  # validates type and range
+    out = np.asarray(a, dtype=np.int64) % n
+    if np.unique(out).size != out.size:
+        raise InputError(f"{name} lists a particle more than once")
+    return out

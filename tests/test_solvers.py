@@ -56,8 +56,9 @@ def _convection_diffusion(k: int, c: float) -> sp.csr_array:
 
 def _random_diagonally_dominant(n: int, seed: int) -> sp.csr_array:
     rng = np.random.default_rng(seed)
-    R = sp.random_array((n, n), density=0.02, rng=rng,
-                        data_sampler=lambda size: rng.uniform(-1, 1, size))
+    R = sp.random_array(
+        (n, n), density=0.02, rng=rng, data_sampler=lambda size: rng.uniform(-1, 1, size)
+    )
     R = sp.csr_array(R - sp.diags_array(R.diagonal()))
     return sp.csr_array(R + sp.diags_array(abs(R).sum(axis=1) + 0.5))
 
@@ -105,8 +106,11 @@ CASES = [
     Case("convection_diffusion", _convection_diffusion(20, 0.8)),
     Case("random_diagonally_dominant", _random_diagonally_dominant(300, 7)),
     # GMRES(30) stagnates on the isolated eigenvalue 1e-6 without a strong preconditioner
-    Case("nearly_singular", sp.csr_array(_neumann_poisson(14) + 1e-6 * sp.eye_array(196)),
-         nonconvergence=frozenset({"gmres/none", "gmres/jacobi"})),
+    Case(
+        "nearly_singular",
+        sp.csr_array(_neumann_poisson(14) + 1e-6 * sp.eye_array(196)),
+        nonconvergence=frozenset({"gmres/none", "gmres/jacobi"}),
+    ),
 ]
 
 
@@ -189,8 +193,13 @@ def test_history_is_the_residual_of_each_iterate(method: str) -> None:
     """callback(xk) once per iteration; its true residual is the recorded history entry."""
     case = CASES[3] if method != "cg" else CASES[1]
     seen = []
-    res = solve(case.A, case.b, method=method, preconditioner="jacobi",
-                callback=lambda xk: seen.append(np.linalg.norm(case.b - case.A @ xk)))
+    res = solve(
+        case.A,
+        case.b,
+        method=method,
+        preconditioner="jacobi",
+        callback=lambda xk: seen.append(np.linalg.norm(case.b - case.A @ xk)),
+    )
     assert len(seen) == res.iterations > 0
     true = np.array(seen) / np.linalg.norm(case.b)
     # recurrence and true residual part by round-off, growing with the largest residual seen
@@ -254,8 +263,7 @@ def test_residual_drift_restarts_then_gives_up() -> None:
         return mon.step(0.0)
 
     A = CASES[0].A
-    _, info, history = krylov.run(lying_steps, A, CASES[0].b, None, RTOL, 0.0, 100,
-                                        None, None)
+    _, info, history = krylov.run(lying_steps, A, CASES[0].b, None, RTOL, 0.0, 100, None, None)
     assert len(runs) == MAX_RESTARTS + 1 and info == len(runs) > 0
     assert len(history) == len(runs) + 1 and history[-1] == pytest.approx(1.0)
 

@@ -6,6 +6,8 @@ Rows of the full system ``A u = b``:
 * Dirichlet particle i: ``u_i = g_i``.  Its column is eliminated from the
   other rows (``b_k -= a_ki g_i``), which keeps the system symmetric whenever
   the Laplacian block is, so CG and incomplete Cholesky remain usable;
+* Robin particle i: ``u_i + delta_i n_i . grad u_i = g_i`` with the scheme's
+  gradient, e.g. p = 0 a distance delta beyond a free-surface particle;
 * Neumann particle i (outward unit normal n_i): the scheme's own row, either
   ``sum_j n_i . G_ij u_j = g_i`` with the Bonet-Lok corrected SPH gradient G
   (radial Laplacians) or the PDE collocated with a fit constrained by
@@ -45,7 +47,7 @@ from scipy.sparse.csgraph import connected_components
 from ..config import threads_for
 from ..errors import InputError
 from ..neighbours import NeighbourList
-from ..validation import as_field, as_mask, as_vectors
+from ..validation import as_field, as_indices, as_vectors
 from .laplacian import LaplacianOperators, NeumannRows
 
 __all__ = [
@@ -65,7 +67,7 @@ __all__ = [
     "zero_mean",
 ]
 
-ROW_LAPLACIAN, ROW_DIRICHLET, ROW_NEUMANN = 0, 1, 2
+ROW_LAPLACIAN, ROW_DIRICHLET, ROW_NEUMANN, ROW_ROBIN = 0, 1, 2, 3
 NORMAL_TOLERANCE = 1e-6
 
 
@@ -73,9 +75,10 @@ NORMAL_TOLERANCE = 1e-6
 class BoundaryConditions:
     """Validated boundary data: a row kind per particle plus values and normals."""
 
-    kind: np.ndarray  # (n,) int8: ROW_LAPLACIAN / ROW_DIRICHLET / ROW_NEUMANN
+    kind: np.ndarray  # (n,) int8: ROW_LAPLACIAN / ROW_DIRICHLET / ROW_NEUMANN / ROW_ROBIN
     values: np.ndarray  # (n,) boundary value where kind != ROW_LAPLACIAN
-    normals: np.ndarray  # (n, d), zero except on Neumann rows
+    normals: np.ndarray  # (n, d), zero except on Neumann and Robin rows
+    distance: np.ndarray  # (n,), the Robin length delta, zero elsewhere
 
     @property
     def dirichlet(self) -> np.ndarray:
@@ -85,89 +88,108 @@ class BoundaryConditions:
     def neumann(self) -> np.ndarray:
         return self.kind == ROW_NEUMANN
 
+    @property
+    def robin(self) -> np.ndarray:
+        return self.kind == ROW_ROBIN
 
-def parse_boundary(n: int, d: int, dirichlet=None, neumann=None) -> BoundaryConditions:
-    """Validate ``dirichlet = (mask, values)`` and ``neumann = (mask, normals, values)``.
+    @property
+    def anchored(self) -> np.ndarray:
+        """Rows that fix the level of u (Dirichlet and Robin)."""
+        return (self.kind == ROW_DIRICHLET) | (self.kind == ROW_ROBIN)
 
-    Masks may be boolean (n,) or index arrays; values are (n,) arrays (read at
-    the masked particles) or arrays with one entry per masked particle, or
-    scalars.  Normals are outward and must be unit length.
+
+def parse_boundary(n: int, d: int, dirichlet=None, neumann=None, robin=None) -> BoundaryConditions:
+    """Validate the boundary conditions.
+
+    ``dirichlet = (mask, values)``: u = values.
+    ``neumann = (mask, normals, values)``: n . grad u = values.
+    ``robin = (mask, normals, distances, values)``: u + delta n . grad u = values,
+    e.g. p = 0 imposed a distance delta beyond a free-surface particle.
+
+    Masks may be boolean (n,) or index arrays; values (and distances) are (n,)
+    arrays (read at the masked particles), arrays with one entry per masked
+    particle, or scalars.  Normals are outward and must be unit length.
     """
     kind = np.zeros(n, dtype=np.int8)
     values = np.zeros(n)
     normals = np.zeros((n, d))
-    if dirichlet is not None:
-        mask, vals = _unpack(dirichlet, 2, "dirichlet")
-        m = as_mask(mask, n, "dirichlet mask")
-        kind[m] = ROW_DIRICHLET
-        values[m] = _masked_values(vals, m, "dirichlet values")
-    if neumann is not None:
-        mask, nrm, vals = _unpack(neumann, 3, "neumann")
-        m = as_mask(mask, n, "neumann mask")
-        both = m & (kind == ROW_DIRICHLET)
-        if both.any():
+    distance = np.zeros(n)
+    specs = (
+        ("dirichlet", dirichlet, ROW_DIRICHLET, ("mask", "values")),
+        ("neumann", neumann, ROW_NEUMANN, ("mask", "normals", "values")),
+        ("robin", robin, ROW_ROBIN, ("mask", "normals", "distances", "values")),
+    )
+    for name, spec, row, parts in specs:
+        if spec is None:
+            continue
+        if not isinstance(spec, tuple | list) or len(spec) != len(parts):
+            raise InputError(f"{name} must be a tuple ({', '.join(parts)})")
+        idx = as_indices(spec[0], n, f"{name} mask")
+        taken = kind[idx] != ROW_LAPLACIAN
+        if taken.any():
             raise InputError(
-                f"dirichlet and neumann masks overlap at particle {int(np.argmax(both))}"
+                f"{name} mask overlaps another boundary condition at particle "
+                f"{int(idx[np.argmax(taken)])}"
             )
-        kind[m] = ROW_NEUMANN
-        values[m] = _masked_values(vals, m, "neumann values")
-        nn = np.asarray(nrm, dtype=np.float64)
-        nn = (
-            as_vectors(nn, n, d, "neumann normals") if nn.shape == (n, d) else _per_masked(nn, m, d)
+        kind[idx] = row
+        values[idx] = _masked_values(spec[-1], idx, n, f"{name} values")
+        if len(parts) > 2:
+            normals[idx] = _unit_normals(spec[1], idx, n, d, f"{name} normals")
+        if len(parts) > 3:
+            distance[idx] = _masked_values(spec[2], idx, n, f"{name} distances")
+    return BoundaryConditions(kind, values, normals, distance)
+
+
+def _unit_normals(nrm, idx: np.ndarray, n: int, d: int, name: str) -> np.ndarray:
+    """Normals of the particles idx (given for all n particles, or one per index)."""
+    nn = np.asarray(nrm, dtype=np.float64)
+    nn = (
+        as_vectors(nn, n, d, name)[idx] if nn.shape == (n, d) else as_vectors(nn, idx.size, d, name)
+    )
+    length = np.linalg.norm(nn, axis=1)
+    bad = np.abs(length - 1.0) > NORMAL_TOLERANCE
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(
+            f"{name} must be unit length; |n| = {length[k]:.6g} at particle {int(idx[k])}"
         )
-        length = np.linalg.norm(nn[m], axis=1)
-        bad = np.abs(length - 1.0) > NORMAL_TOLERANCE
-        if bad.any():
-            i = int(np.flatnonzero(m)[np.argmax(bad)])
-            raise InputError(
-                f"neumann normals must be unit length; |n| = {length[np.argmax(bad)]:.6g} "
-                f"at particle {i}"
-            )
-        normals[m] = nn[m]
-    return BoundaryConditions(kind, values, normals)
+    return nn
 
 
-def _unpack(bc, k: int, name: str):
-    if not isinstance(bc, tuple | list) or len(bc) != k:
-        parts = "(mask, values)" if k == 2 else "(mask, normals, values)"
-        raise InputError(f"{name} must be a tuple {parts}")
-    return bc
-
-
-def _masked_values(vals, mask: np.ndarray, name: str) -> np.ndarray:
+def _masked_values(vals, idx: np.ndarray, n: int, name: str) -> np.ndarray:
+    """Values of the particles idx: a scalar, one per particle (n,) or one per index."""
     a = np.asarray(vals, dtype=np.float64)
-    n, k = mask.shape[0], int(mask.sum())
-    if a.ndim == 0 or a.shape == (n,):
-        a = as_field(a, n, name)[mask]
-    elif a.shape == (k,):
-        a = as_field(a, k, name)
-    else:
-        raise InputError(f"{name} must be a scalar, shape ({n},) or shape ({k},); got {a.shape}")
-    return a
-
-
-def _per_masked(nn: np.ndarray, mask: np.ndarray, d: int) -> np.ndarray:
-    k = int(mask.sum())
-    out = np.zeros((mask.shape[0], d))
-    out[mask] = as_vectors(nn, k, d, "neumann normals")
-    return out
+    k = idx.size
+    if a.ndim == 0 or (a.shape == (n,) and k != n):
+        return as_field(a, n, name)[idx]
+    if a.shape == (k,):
+        return as_field(a, k, name)
+    raise InputError(f"{name} must be a scalar, shape ({n},) or shape ({k},); got {a.shape}")
 
 
 def assemble_system(
     nl: NeighbourList, ops: LaplacianOperators, bc: BoundaryConditions, f: np.ndarray
 ) -> tuple[sp.csr_matrix, np.ndarray]:
-    """Full system (A, b) from a scheme's operators and the boundary conditions."""
+    """Full system (A, b) from a scheme's operators and the boundary conditions.
+
+    Robin rows read ``ops.gradient``: u_i + delta_i sum_j n_i . G_ij u_j = value.
+    """
     neu = ops.neumann
     if neu is None:
         if bc.neumann.any():
             raise InputError("the operators hold no Neumann rows, but there are Neumann particles")
         neu = NeumannRows(np.zeros(0), 0.0, np.zeros(nl.n))
+    grad = ops.gradient
+    if grad is None:
+        if bc.robin.any():
+            raise InputError("the operators hold no gradient, but there are Robin particles")
+        grad = np.zeros((0, nl.dim))
     threads_for(nl.n)
     data = np.empty(nl.nnz)
     b = np.empty(nl.n)
     _rows(
-        nl.indptr, nl.indices, ops.data, neu.data, neu.f_coef, neu.g_coef,
-        bc.kind, bc.values, f, data, b,
+        nl.indptr, nl.indices, ops.data, neu.data, neu.f_coef, neu.g_coef, grad,
+        bc.kind, bc.values, bc.normals, bc.distance, f, data, b,
     )  # fmt: skip
     A = sp.csr_matrix((data, nl.indices.copy(), nl.indptr.copy()), shape=(nl.n, nl.n))
     A.has_sorted_indices = True
@@ -176,7 +198,10 @@ def assemble_system(
 
 
 @njit(cache=True, parallel=True)
-def _rows(indptr, indices, lap, neu, f_coef, g_coef, kind, values, f, data, b):
+def _rows(
+    indptr, indices, lap, neu, f_coef, g_coef, grad, kind, values, normals, distance, f, data, b
+):
+    d = normals.shape[1]
     for i in prange(indptr.shape[0] - 1):
         k = kind[i]
         if k == ROW_LAPLACIAN:
@@ -190,7 +215,15 @@ def _rows(indptr, indices, lap, neu, f_coef, g_coef, kind, values, f, data, b):
             if k == ROW_DIRICHLET:
                 data[p] = 1.0 if j == i else 0.0
                 continue
-            a_ij = neu[p] if k == ROW_NEUMANN else lap[p]
+            if k == ROW_NEUMANN:
+                a_ij = neu[p]
+            elif k == ROW_ROBIN:
+                s = 0.0
+                for a in range(d):
+                    s += normals[i, a] * grad[p, a]
+                a_ij = distance[i] * s + (1.0 if j == i else 0.0)
+            else:
+                a_ij = lap[p]
             if kind[j] == ROW_DIRICHLET and j != i:
                 b[i] -= a_ij * values[j]  # symmetric elimination of the known value
                 a_ij = 0.0
@@ -211,16 +244,16 @@ class Gauge:
 
 
 def floating_gauge(nl: NeighbourList, bc: BoundaryConditions) -> Gauge | None:
-    """Connected components of the neighbour graph holding no Dirichlet particle.
+    """Connected components of the neighbour graph holding no Dirichlet or Robin row.
 
-    Returns None when every particle is connected to a Dirichlet particle.
+    Returns None when every particle is connected to such an anchoring row.
     """
     pattern = sp.csr_matrix(
         (np.ones(nl.nnz, dtype=np.int8), nl.indices, nl.indptr), shape=(nl.n, nl.n)
     )
     ncomp, labels = connected_components(pattern, directed=False)
     anchored = np.zeros(ncomp, dtype=bool)
-    anchored[labels[bc.dirichlet]] = True
+    anchored[labels[bc.anchored]] = True
     if anchored.all():
         return None
     relabel = np.full(ncomp, -1)

@@ -98,15 +98,27 @@ class LaplacianOperators:
         no closed form.
     neumann : NeumannRows or None
         The rows of Neumann particles, when some were asked for.
+    gradient : ndarray (nnz, d) or None
+        Gradient weights of the scheme's consistency, when asked for (Robin
+        rows, the simulator's pressure gradient) or free (the consistent fit).
     """
 
     data: np.ndarray
     left_null: np.ndarray | None
     neumann: NeumannRows | None = None
+    gradient: np.ndarray | None = None
 
 
 Build = Callable[
-    [NeighbourList, np.ndarray, np.ndarray | None, Kernel, np.ndarray | None, np.ndarray | None],
+    [
+        NeighbourList,
+        np.ndarray,
+        np.ndarray | None,
+        Kernel,
+        np.ndarray | None,
+        np.ndarray | None,
+        bool,
+    ],
     LaplacianOperators,
 ]
 
@@ -115,8 +127,10 @@ Build = Callable[
 class LaplacianScheme:
     """A Laplacian discretisation.
 
-    ``build(nl, volume, density, kernel, neumann_mask, normals) -> LaplacianOperators``;
-    `neumann_mask` (n,) bool and `normals` (n, d) are None without Neumann rows.
+    ``build(nl, volume, density, kernel, bc, with_gradient) -> LaplacianOperators``:
+    `bc` (:class:`~isph.poisson.boundary.BoundaryConditions`, or None for plain
+    Laplacian rows everywhere) says which rows are Neumann (built here) and
+    Dirichlet (skipped: they need no neighbours).
     ``gradient(nl, volume, kernel) -> (nnz, d)`` weights of the gradient of the
     same consistency, for derived fields (E = -grad phi, the pressure gradient).
     """
@@ -167,7 +181,7 @@ def _radial(indptr, indices, r, h, v, rho, mode, dim, bounds, dw, data, beta):
 
 
 def _radial_scheme(mode: int) -> Build:
-    def build(nl, v, rho, kernel, neumann_mask, normals):
+    def build(nl, v, rho, kernel, bc=None, with_gradient=False):
         threads_for(nl.n)
         bounds, _, dw = kernel.table(nl.dim)
         data = np.empty(nl.nnz)
@@ -176,24 +190,32 @@ def _radial_scheme(mode: int) -> Build:
         _radial(nl.indptr, nl.indices, nl.r, nl.h, v, rr, mode, nl.dim, bounds, dw, data, beta)
         # diag(y) A is symmetric with zero row sums, so y^T A = 0
         y = v * rr if mode == VARIABLE_DENSITY else v * beta
-        neumann = None
-        if neumann_mask is not None:
+        neumann = grad = None
+        has_neumann = bc is not None and bool(bc.neumann.any())
+        if has_neumann or with_gradient:
+            grad = corrected_gradient_weights(nl, v, kernel, rows=_needed(bc))
+        if has_neumann:
             # n_i . grad u_i = g_i with the Bonet-Lok corrected SPH gradient
-            grad = corrected_gradient_weights(nl, v, kernel)
-            rows = np.repeat(normals, np.diff(nl.indptr), axis=0)
+            rows = np.repeat(bc.normals, np.diff(nl.indptr), axis=0)
             neumann = NeumannRows(np.einsum("pa,pa->p", grad, rows), 0.0, np.ones(nl.n))
-        return LaplacianOperators(data, y, neumann)
+        return LaplacianOperators(data, y, neumann, grad)
 
     return build
 
 
-def _consistent(nl, v, rho, kernel, neumann_mask, normals) -> LaplacianOperators:
-    lap = least_squares_weights(nl, v, kernel)[:, nl.dim]
+def _needed(bc) -> np.ndarray | None:
+    """Rows whose operators are used: all but Dirichlet rows (which need no neighbours)."""
+    return None if bc is None else ~bc.dirichlet
+
+
+def _consistent(nl, v, rho, kernel, bc=None, with_gradient=False):
+    w = least_squares_weights(nl, v, kernel, rows=_needed(bc))
     neumann = None
-    if neumann_mask is not None:
-        w, g_coef = neumann_laplacian_weights(nl, v, kernel, normals, neumann_mask)
-        neumann = NeumannRows(w, 1.0, g_coef)
-    return LaplacianOperators(np.ascontiguousarray(lap), None, neumann)
+    if bc is not None and bc.neumann.any():
+        wn, g_coef = neumann_laplacian_weights(nl, v, kernel, bc.normals, bc.neumann)
+        neumann = NeumannRows(wn, 1.0, g_coef)
+    grad = np.ascontiguousarray(w[:, : nl.dim])  # free: the same fit
+    return LaplacianOperators(np.ascontiguousarray(w[:, nl.dim]), None, neumann, grad)
 
 
 def _quadratic_gradient(nl: NeighbourList, v, kernel: Kernel) -> np.ndarray:
@@ -254,20 +276,7 @@ def assemble_laplacian(
         laplacian : str
             A name in :data:`LAPLACIANS` (see the module docstring for formulas).
         density : float or array_like (n,), optional
-            Required by ``brookshaw_normalised``
-        brookshaw divided by its discrete second moment,
-
-            a_ij = -2 V_j F_ij / beta_i,   beta_i = -(1/d) sum_j V_j F_ij r_ij^2,
-
-        so that it is exact for quadratic fields on a symmetric lattice with full
-        support.  At a fixed h/dx the plain brookshaw sum carries a relative error
-        of a few per cent that does not vanish under refinement (the lattice second
-        moment of the kernel and the eta regularisation: beta = 0.967 for the
-        quartic at h = 1.3 dx in 2D), so its observed order on a full-support
-        lattice is ~0; the normalised form converges at second order there and,
-        like brookshaw, fails where the support is truncated or disordered.
-        Left null vector V beta.
-    ``variable_density``.
+            Required by ``variable_density``.
         periodic, box
             Passed to :func:`isph.neighbours.find_neighbours` with positions.
 
@@ -290,4 +299,4 @@ def assemble_laplacian(
         if density is None:
             raise InputError(f"laplacian {scheme.name!r} needs density")
         rho = as_field(density, nl.n, "density", positive=True)
-    return csr_from(nl, scheme.build(nl, v, rho, k, None, None).data)
+    return csr_from(nl, scheme.build(nl, v, rho, k).data)

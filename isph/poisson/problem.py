@@ -20,6 +20,7 @@ from ..neighbours import NeighbourList, find_neighbours
 from ..operators import gradient
 from ..validation import as_field, as_points
 from .boundary import (
+    BoundaryConditions,
     assemble_system,
     compatibility_defect,
     floating_gauge,
@@ -32,11 +33,11 @@ from .boundary import (
     source_shift,
     zero_mean,
 )
-from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS
+from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS, LaplacianOperators
 from .preconditioners import PRECONDITIONERS
 from .solvers import SOLVERS, solve
 
-__all__ = ["PoissonResult", "solve_poisson"]
+__all__ = ["PoissonResult", "solve_on_neighbours", "solve_poisson"]
 
 
 @dataclass
@@ -50,7 +51,8 @@ class PoissonResult:
     converged : bool
         True only if ``residual_norm <= rtol`` (or the absolute residual meets atol).
     iterations : int
-        Krylov iterations of the main solve.
+        Krylov iterations spent: the main solve, plus on floating problems
+        without a closed-form source shift the second solve and any polish.
     residual_norm : float
         ``norm(rhs - matrix @ u) / norm(rhs)``, recomputed after the solve.
     residuals : ndarray
@@ -66,8 +68,9 @@ class PoissonResult:
         is the pinned one: one identity row per floating component, holding
         the solution's value there (see :mod:`isph.poisson.boundary`).
     compatibility_defect : float or None
-        For singular (floating) problems, |y.b| / sum|y_i b_i| of the data
-        before projection; None when every particle is anchored by Dirichlet.
+        For singular (floating) problems, ||lambda c|| / ||b||: the share of the
+        data removed as a uniform source shift to make it compatible; None when
+        every particle is anchored by a Dirichlet or Robin row.
     """
 
     u: np.ndarray
@@ -113,6 +116,7 @@ def solve_poisson(
     atol: float = 0.0,
     maxiter: int | None = None,
     x0: np.ndarray | None = None,
+    robin: tuple | None = None,
     density: np.ndarray | float | None = None,
     periodic: Sequence[bool] | None = None,
     box: tuple[Sequence[float], Sequence[float]] | None = None,
@@ -138,6 +142,9 @@ def solve_poisson(
         Names in ``KERNELS``, ``LAPLACIANS``, ``SOLVERS``, ``PRECONDITIONERS``.
     rtol, atol, maxiter, x0, callback
         As in scipy.sparse.linalg: stop when ||b - A u|| <= max(rtol ||b||, atol).
+    robin : (mask, normals, distances, values), optional
+        u + delta n . grad u = values (e.g. p = 0 a distance delta outside a
+        free-surface particle).
     density : array_like (n,), optional
         Needed by the ``variable_density`` Laplacian.
     periodic, box
@@ -168,12 +175,12 @@ def solve_poisson(
     rho = as_field(density, n, "density", positive=True) if density is not None else None
     if scheme.needs_density and rho is None:
         raise InputError(f"laplacian {laplacian!r} needs density")
-    bc = parse_boundary(n, d, dirichlet, neumann)
-    timings = {}
+    bc = parse_boundary(n, d, dirichlet, neumann, robin)
+    u0 = None if x0 is None else as_field(x0, n, "x0")
 
     t0 = time.perf_counter()
     nl = find_neighbours(x, hh, support=k.support, periodic=periodic, box=box)
-    timings["neighbours"] = time.perf_counter() - t0
+    t_nl = time.perf_counter() - t0
     lonely = (nl.counts() == 0) & ~bc.dirichlet
     if lonely.any():
         i = int(np.argmax(lonely))
@@ -181,17 +188,51 @@ def solve_poisson(
             f"points: particle {i} has no neighbour within its kernel support "
             f"(radius {k.support * hh[i]:g} = {k.support:g} h); increase h"
         )
+    res = solve_on_neighbours(
+        nl, ff, volume=v, bc=bc, laplacian=laplacian, kernel=kernel, density=rho,
+        method=method, preconditioner=preconditioner, rtol=rtol, atol=atol,
+        maxiter=maxiter, x0=u0, callback=callback,
+    )  # fmt: skip
+    res.timings = {"neighbours": t_nl, **res.timings}
+    res.timings["total"] = time.perf_counter() - t_start
+    return res
 
-    t0 = time.perf_counter()
-    has_neumann = bool(bc.neumann.any())
-    ops = scheme.build(
-        nl, v, rho, k, bc.neumann if has_neumann else None, bc.normals if has_neumann else None
-    )
-    A, b = assemble_system(nl, ops, bc, ff)
+
+def solve_on_neighbours(
+    nl: NeighbourList,
+    f: np.ndarray,
+    *,
+    volume: np.ndarray,
+    bc: BoundaryConditions,
+    laplacian: str = DEFAULT_LAPLACIAN,
+    kernel: str = DEFAULT_KERNEL,
+    density: np.ndarray | None = None,
+    method: str = "qmr",
+    preconditioner: str = "jacobi",
+    rtol: float = 1e-8,
+    atol: float = 0.0,
+    maxiter: int | None = None,
+    x0: np.ndarray | None = None,
+    callback: Callable[[np.ndarray], None] | None = None,
+    ops: LaplacianOperators | None = None,
+) -> PoissonResult:
+    """The stages of :func:`solve_poisson` after the neighbour search.
+
+    For callers that hold validated arrays and a neighbour list already (the
+    simulator, once per time step).  `ops` may be passed when the caller has
+    built the scheme's operators itself (with the same `bc`).
+    """
+    t_start = time.perf_counter()
+    scheme = LAPLACIANS.get(laplacian)
+    k = get_kernel(kernel)
+    timings: dict[str, float] = {}
+    if ops is None:
+        ops = scheme.build(nl, volume, density, k, bc, bool(bc.robin.any()))
+    A, b = assemble_system(nl, ops, bc, f)
     gauge = floating_gauge(nl, bc)
-    timings["assembly"] = time.perf_counter() - t0
+    timings["assembly"] = time.perf_counter() - t_start
 
-    u0 = np.zeros(n) if x0 is None else as_field(x0, n, "x0").copy()
+    u0 = np.zeros(nl.n) if x0 is None else np.array(x0, dtype=np.float64)
     u0[bc.dirichlet] = bc.values[bc.dirichlet]
     settings = dict(method=method, rtol=rtol, atol=atol, maxiter=maxiter)
     defect = None
@@ -204,8 +245,8 @@ def solve_poisson(
         y = ops.left_null if not bc.neumann[gauge.floating].any() else None
         f_coef = ops.neumann.f_coef if ops.neumann is not None else 0.0
         u, A, b, res, iterations, defect = _solve_floating(
-            A, b, gauge, source_direction(bc, f_coef), y, v, u0, preconditioner, settings,
-            callback, timings,
+            A, b, gauge, source_direction(bc, f_coef), y, volume, u0, preconditioner,
+            settings, callback, timings,
         )  # fmt: skip
 
     bnorm = float(np.linalg.norm(b))
@@ -223,13 +264,13 @@ def solve_poisson(
         matrix=A,
         rhs=b,
         method=method,
-        preconditioner=preconditioner,
+        preconditioner=preconditioner if isinstance(preconditioner, str) else "custom",
         kernel=k.name,
         laplacian=scheme.name,
         compatibility_defect=defect,
         message=res.message,
         neighbours=nl,
-        volume=v,
+        volume=volume,
     )
 
 

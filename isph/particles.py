@@ -1,0 +1,128 @@
+"""ParticleSet: the simulation state as a structure of arrays.
+
+Particle kinds:
+
+``FLUID``
+    Moves with the flow; carries velocity, pressure, mass.
+``WALL``
+    Boundary particles on a wall surface: they carry the wall velocity
+    (no-slip values for the viscous term), take part in the pressure Poisson
+    equation with a Neumann row (outward normal of the fluid domain), and
+    move only if their wall does.
+``DUMMY``
+    Lattice layers beyond the walls, used only where a kernel sum needs a
+    full support (the concentration of particle shifting and the free-surface
+    indicator); never in the operators of the flow.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["DUMMY", "FLUID", "KIND_NAMES", "WALL", "ParticleSet"]
+
+FLUID, WALL, DUMMY = 0, 1, 2
+KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy"}
+
+
+@dataclass
+class ParticleSet:
+    """All particles of a run, one array per field (row i is particle i).
+
+    Attributes
+    ----------
+    x, v : ndarray (n, d)
+        Position and velocity.
+    p, rho, m : ndarray (n,)
+        Pressure, density, mass (V = m / rho).
+    kind : ndarray (n,) int8
+        FLUID, WALL or DUMMY.
+    normal : ndarray (n, d)
+        Outward normal of the fluid domain at WALL particles (zero elsewhere).
+    wall : ndarray (n,) int8
+        Index of the wall (side) a WALL/DUMMY particle belongs to, -1 for fluid.
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    p: np.ndarray
+    rho: np.ndarray
+    m: np.ndarray
+    kind: np.ndarray
+    normal: np.ndarray
+    wall: np.ndarray
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return self.x.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.x.shape[1]
+
+    @property
+    def volume(self) -> np.ndarray:
+        return self.m / self.rho
+
+    @property
+    def fluid(self) -> np.ndarray:
+        return self.kind == FLUID
+
+    def counts(self) -> dict[str, int]:
+        """Particles of each kind."""
+        return {name: int((self.kind == k).sum()) for k, name in KIND_NAMES.items()}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every per-particle array by name (for checkpoints and output)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
+        out.update({f"extra.{k}": v for k, v in self.extra.items()})
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> ParticleSet:
+        """Inverse of :meth:`arrays`."""
+        names = [f.name for f in fields(cls) if f.name != "extra"]
+        missing = [k for k in names if k not in arrays]
+        if missing:
+            raise InputError(f"particle arrays are missing {missing}")
+        extra = {k[6:]: np.asarray(v) for k, v in arrays.items() if k.startswith("extra.")}
+        return cls(**{k: np.array(arrays[k]) for k in names}, extra=extra)
+
+    def check_finite(self) -> str | None:
+        """Name of the first state array holding NaN/inf, or None."""
+        for name in ("x", "v", "p"):
+            if not np.isfinite(getattr(self, name)).all():
+                return name
+        return None
+
+    @staticmethod
+    def assemble(
+        dim: int,
+        blocks: list[tuple[np.ndarray, int, np.ndarray | None, int]],
+        rho0: float,
+        volume: float,
+    ) -> ParticleSet:
+        """Concatenate generated blocks ``(points, kind, normals, wall_index)``."""
+        xs, kinds, normals, walls = [], [], [], []
+        for pts, kind, nrm, wall in blocks:
+            xs.append(pts)
+            kinds.append(np.full(pts.shape[0], kind, dtype=np.int8))
+            normals.append(np.zeros_like(pts) if nrm is None else nrm)
+            walls.append(np.full(pts.shape[0], wall, dtype=np.int8))
+        x = np.concatenate(xs).reshape(-1, dim)
+        n = x.shape[0]
+        return ParticleSet(
+            x=np.ascontiguousarray(x),
+            v=np.zeros((n, dim)),
+            p=np.zeros(n),
+            rho=np.full(n, rho0),
+            m=np.full(n, rho0 * volume),
+            kind=np.concatenate(kinds),
+            normal=np.concatenate(normals).reshape(-1, dim),
+            wall=np.concatenate(walls),
+        )

@@ -1,0 +1,240 @@
+"""Scene: what a case declares, validated before a run starts.
+
+A scene names its domain, particles and **effects** (the physics terms of
+:mod:`isph.physics`); effects it does not name are never built.  Scenes are
+built in Python by the case scripts or from a plain mapping
+(:meth:`Scene.from_dict`), where unknown keys fail with the list of valid ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .geometry import SIDES
+from .kernels import KERNELS
+from .poisson import LAPLACIANS, PRECONDITIONERS, SOLVERS
+
+__all__ = ["FluidBlock", "OutputSettings", "Scene", "SolverSettings", "TimeSettings"]
+
+
+@dataclass
+class FluidBlock:
+    """A box [lo, hi] filled with fluid particles on the cell-centred lattice."""
+
+    lo: tuple[float, ...]
+    hi: tuple[float, ...]
+
+
+@dataclass
+class TimeSettings:
+    """End time and time-step limits.
+
+    dt = min(cfl h / max|u|, viscous h^2 / nu, force sqrt(h / |a|), dt_max).
+    """
+
+    t_end: float = 1.0
+    cfl: float = 0.25
+    viscous: float = 0.125
+    force: float = 0.25
+    dt_max: float = math.inf
+    dt_min: float = 1e-12
+
+
+@dataclass
+class SolverSettings:
+    """The pressure Poisson solve."""
+
+    laplacian: str = "consistent"
+    method: str = "qmr"
+    preconditioner: str = "jacobi"
+    rtol: float = 1e-8
+    maxiter: int | None = None
+
+
+@dataclass
+class OutputSettings:
+    """Where and how often a run writes (frames every `every` simulated seconds; 0: none)."""
+
+    directory: str = "output"
+    every: float = 0.0
+    checkpoint_every: float = 0.0
+
+
+@dataclass
+class Scene:
+    """A case's declaration.
+
+    Attributes
+    ----------
+    name : str
+    dim : int
+        2 or 3.
+    dx : float
+        Particle spacing.
+    domain : (lo, hi)
+        The box holding the particles (walls sit on its faces, periodic axes
+        wrap around it).
+    fluid : list of FluidBlock
+    walls : tuple of str
+        Box faces that are solid walls ("x-", "x+", "y-", "y+", "z-", "z+").
+    effects : dict
+        Effect name -> parameters, e.g. ``{"viscosity": {"nu": 0.01}}``.
+    kernel, h_factor : smoothing kernel and h / dx
+    rho0 : reference density
+    initial_velocity : callable, optional
+        ``f(x) -> v`` for the fluid particles.
+    """
+
+    name: str
+    dim: int
+    dx: float
+    domain: tuple[tuple[float, ...], tuple[float, ...]]
+    fluid: list[FluidBlock]
+    walls: tuple[str, ...] = ()
+    effects: dict[str, dict[str, Any]] = field(default_factory=dict)
+    kernel: str = "quartic"
+    h_factor: float = 1.3
+    rho0: float = 1.0
+    time: TimeSettings = field(default_factory=TimeSettings)
+    solver: SolverSettings = field(default_factory=SolverSettings)
+    output: OutputSettings = field(default_factory=OutputSettings)
+    initial_velocity: Callable[[np.ndarray], np.ndarray] | None = None
+    wall_layers: int = 3
+
+    @property
+    def h(self) -> float:
+        return self.h_factor * self.dx
+
+    @property
+    def lo(self) -> np.ndarray:
+        return np.asarray(self.domain[0], dtype=np.float64)
+
+    @property
+    def hi(self) -> np.ndarray:
+        return np.asarray(self.domain[1], dtype=np.float64)
+
+    def validate(self) -> Scene:
+        """Check every field; raise :class:`InputError` naming the first bad one."""
+        from .physics import PHYSICS
+
+        if self.dim not in (2, 3):
+            raise InputError(f"scene.dim must be 2 or 3; got {self.dim!r}")
+        lo, hi = self.lo, self.hi
+        if lo.shape != (self.dim,) or hi.shape != (self.dim,) or not (hi > lo).all():
+            raise InputError(f"scene.domain must be (lo, hi) with {self.dim} numbers, hi > lo")
+        _positive("scene.dx", self.dx)
+        if self.dx >= float((hi - lo).min()):
+            raise InputError(
+                f"scene.dx = {self.dx:g} is not smaller than the domain ({(hi - lo).min():g})"
+            )
+        _positive("scene.h_factor", self.h_factor)
+        _positive("scene.rho0", self.rho0)
+        KERNELS.get(self.kernel)
+        bad = set(self.walls) - set(SIDES[: 2 * self.dim])
+        if bad:
+            raise InputError(
+                f"scene.walls: unknown sides {sorted(bad)}; "
+                f"valid: {', '.join(SIDES[: 2 * self.dim])}"
+            )
+        if not self.fluid:
+            raise InputError("scene.fluid must hold at least one FluidBlock")
+        for k, block in enumerate(self.fluid):
+            b_lo, b_hi = np.asarray(block.lo, float), np.asarray(block.hi, float)
+            if b_lo.shape != (self.dim,) or not (b_hi > b_lo).all():
+                raise InputError(f"scene.fluid[{k}] must have lo < hi with {self.dim} numbers")
+            if (b_lo < lo - 1e-12).any() or (b_hi > hi + 1e-12).any():
+                raise InputError(f"scene.fluid[{k}] lies outside scene.domain")
+        for name, params in self.effects.items():
+            PHYSICS.get(name).check(params, self)
+        t = self.time
+        _positive("scene.time.t_end", t.t_end)
+        for key in ("cfl", "viscous", "force"):
+            value = getattr(t, key)
+            if not (0 < value <= 1):
+                raise InputError(f"scene.time.{key} must be in (0, 1]; got {value!r}")
+        _positive("scene.time.dt_max", t.dt_max)
+        _positive("scene.time.dt_min", t.dt_min)
+        s = self.solver
+        LAPLACIANS.get(s.laplacian)
+        SOLVERS.get(s.method)
+        PRECONDITIONERS.get(s.preconditioner)
+        if not (0 < s.rtol < 1):
+            raise InputError(f"scene.solver.rtol must be in (0, 1); got {s.rtol!r}")
+        if s.maxiter is not None and s.maxiter < 1:
+            raise InputError(f"scene.solver.maxiter must be >= 1; got {s.maxiter!r}")
+        if self.output.every < 0 or self.output.checkpoint_every < 0:
+            raise InputError("scene.output.every and checkpoint_every must be >= 0")
+        return self
+
+    # --- plain-data round trip ----------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description (the initial-velocity callable is named, not stored)."""
+        d = dataclasses.asdict(self)
+        d["initial_velocity"] = getattr(self.initial_velocity, "__name__", None)
+        return _jsonable(d)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Scene:
+        """Build and validate a scene from a mapping; unknown keys are errors."""
+        d = dict(_strict(data, cls, "scene"))
+        d.pop("initial_velocity", None)
+        for key, sub in (
+            ("time", TimeSettings),
+            ("solver", SolverSettings),
+            ("output", OutputSettings),
+        ):
+            if key in d:
+                d[key] = sub(**_strict(d[key], sub, f"scene.{key}"))
+        if "fluid" in d:
+            d["fluid"] = [
+                FluidBlock(**_strict(b, FluidBlock, f"scene.fluid[{k}]"))
+                for k, b in enumerate(d["fluid"])
+            ]
+        if "domain" in d:
+            d["domain"] = (tuple(d["domain"][0]), tuple(d["domain"][1]))
+        d["walls"] = tuple(d.get("walls", ()))
+        missing = [f.name for f in dataclasses.fields(cls) if f.name not in d and _required(f)]
+        if missing:
+            raise InputError(f"scene is missing {missing}")
+        return cls(**d).validate()
+
+
+def _required(f: dataclasses.Field) -> bool:
+    return f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+
+
+def _strict(data: Mapping[str, Any], cls: type, where: str) -> Mapping[str, Any]:
+    if not isinstance(data, Mapping):
+        raise InputError(f"{where} must be a mapping; got {type(data).__name__}")
+    valid = [f.name for f in dataclasses.fields(cls)]
+    unknown = [k for k in data if k not in valid]
+    if unknown:
+        raise InputError(f"{where}: unknown key {unknown[0]!r}; valid keys are: {', '.join(valid)}")
+    return data
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and value > 0 and not math.isnan(value)):
+        raise InputError(f"{name} must be > 0; got {value!r}")
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and math.isinf(obj):
+        return "inf"
+    if callable(obj):
+        return getattr(obj, "__name__", repr(obj))
+    return obj
