@@ -80,6 +80,28 @@ class NeighbourList:
         """Symmetrised smoothing length h_ij = (h_i + h_j)/2 of every stored pair."""
         return 0.5 * (np.repeat(self.h, np.diff(self.indptr)) + self.h[self.indices])
 
+    def subset(self, mask: np.ndarray) -> tuple[NeighbourList, np.ndarray]:
+        """The neighbour list among the particles of `mask`, renumbered 0..k-1.
+
+        Pairs with both ends in the subset are kept, in order (so rows stay
+        sorted).  Returns the new list and the original indices of its particles.
+        """
+        keep = np.asarray(mask, dtype=np.bool_)
+        idx = np.flatnonzero(keep)
+        new_id = np.full(self.n, -1, dtype=np.int64)
+        new_id[idx] = np.arange(idx.size)
+        threads_for(self.n)
+        indptr = np.zeros(idx.size + 1, dtype=np.int64)
+        _subset_count(self.indptr, self.indices, idx, new_id, indptr)
+        np.cumsum(indptr, out=indptr)
+        indices = np.empty(indptr[-1], dtype=np.int32)
+        dx = np.empty((indptr[-1], self.dim))
+        r = np.empty(indptr[-1])
+        _subset_fill(
+            self.indptr, self.indices, self.dx, self.r, idx, new_id, indptr, indices, dx, r
+        )
+        return NeighbourList(indptr, indices, dx, r, self.h[idx], self.support), idx
+
     def rows(self) -> np.ndarray:
         """Row index of every stored pair, shape (nnz,)."""
         return np.repeat(np.arange(self.n, dtype=np.int32), np.diff(self.indptr))
@@ -321,3 +343,30 @@ def _measure(x, per, length, indptr, indices, dx, r):
                 dx[p, a] = t
                 r2 += t * t
             r[p] = np.sqrt(r2)
+
+
+@njit(cache=True, parallel=True)
+def _subset_count(indptr, indices, idx, new_id, out):
+    for k in prange(idx.size):
+        i = idx[k]
+        m = 0
+        for p in range(indptr[i], indptr[i + 1]):
+            if new_id[indices[p]] >= 0:
+                m += 1
+        out[k + 1] = m
+
+
+@njit(cache=True, parallel=True)
+def _subset_fill(indptr, indices, dx, r, idx, new_id, out_ptr, out_idx, out_dx, out_r):
+    d = dx.shape[1]
+    for k in prange(idx.size):
+        i = idx[k]
+        q = out_ptr[k]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = new_id[indices[p]]
+            if j >= 0:
+                out_idx[q] = j
+                out_r[q] = r[p]
+                for a in range(d):
+                    out_dx[q, a] = dx[p, a]
+                q += 1

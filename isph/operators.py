@@ -51,6 +51,7 @@ __all__ = [
     "divergence",
     "gradient",
     "kernel_gradient_factor",
+    "kernel_sums",
     "least_squares_weights",
     "neumann_laplacian_weights",
 ]
@@ -86,10 +87,13 @@ def corrected_gradient_weights(
     kernel: str | Kernel = "quartic",
     *,
     rows: np.ndarray | None = None,
+    degenerate: np.ndarray | None = None,
 ) -> np.ndarray:
     """Bonet-Lok corrected gradient weights, shape (nnz, d); see the module docstring.
 
     `rows` (bool (n,)) restricts the work to those particles (other rows zero).
+    `degenerate` (bool (n,)), if given, is or-ed with the rows whose B_i is
+    singular (their weights are zero) instead of raising.
 
     Raises
     ------
@@ -103,7 +107,7 @@ def corrected_gradient_weights(
     status = np.zeros(nl.n, dtype=np.int8)
     todo = np.ones(nl.n, dtype=np.bool_) if rows is None else np.asarray(rows, dtype=np.bool_)
     _corrected_gradient(nl.indptr, nl.indices, nl.dx, F, v, todo, out, status)
-    _raise_degenerate(status, nl, "the corrected SPH gradient")
+    _report_degenerate(status, nl, "the corrected SPH gradient", degenerate)
     return out
 
 
@@ -157,6 +161,7 @@ def least_squares_weights(
     *,
     order: int = 2,
     rows: np.ndarray | None = None,
+    degenerate: np.ndarray | None = None,
 ) -> np.ndarray:
     """Gradient and Laplacian weights of the least-squares Taylor fit.
 
@@ -168,6 +173,9 @@ def least_squares_weights(
         the more robust choice on one-sided neighbourhoods.
     rows : bool array (n,), optional
         Particles to compute; the weights of other rows are zero.
+    degenerate : bool array (n,), optional
+        If given, or-ed with the rows whose fit is singular (zero weights)
+        instead of raising.
 
     Returns
     -------
@@ -182,7 +190,7 @@ def least_squares_weights(
     """
     if order not in (1, 2):
         raise ValueError(f"order must be 1 or 2; got {order!r}")
-    return _fit(nl, volume, kernel, order, rows, None)[0]
+    return _fit(nl, volume, kernel, order, rows, None, degenerate)[0]
 
 
 def neumann_laplacian_weights(
@@ -191,6 +199,7 @@ def neumann_laplacian_weights(
     kernel: str | Kernel,
     normals: np.ndarray,
     rows: np.ndarray,
+    degenerate: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Laplacian rows at Neumann particles from a fit constrained by n . grad u = g.
 
@@ -212,12 +221,12 @@ def neumann_laplacian_weights(
     coefficient : ndarray (n,)
         c_i, the factor of g_i on the right-hand side.
     """
-    out, gcoef, _ = _fit(nl, volume, kernel, 2, rows, normals)
+    out, gcoef, _ = _fit(nl, volume, kernel, 2, rows, normals, degenerate)
     return np.ascontiguousarray(out[:, nl.dim]), gcoef
 
 
-def _fit(nl, volume, kernel, order, rows, normals, strict=True):
-    """Run the fit; with ``strict`` a degenerate row raises, else it is flagged in status."""
+def _fit(nl, volume, kernel, order, rows, normals, degenerate=None):
+    """Run the fit; a degenerate row raises, or is flagged in `degenerate` if given."""
     v = as_field(volume, nl.n, "volume", positive=True)
     threads_for(nl.n)
     kappa = get_kernel(kernel).support
@@ -229,8 +238,7 @@ def _fit(nl, volume, kernel, order, rows, normals, strict=True):
     _least_squares(
         nl.indptr, nl.indices, nl.dx, nl.r, nl.h, v, kappa, order, todo, nrm, out, gcoef, status
     )
-    if strict:
-        _raise_degenerate(status, nl, "the least-squares (consistent) operator")
+    _report_degenerate(status, nl, "the least-squares (consistent) operator", degenerate)
     return out, gcoef, status
 
 
@@ -393,7 +401,13 @@ def _cholesky_solve(M, E):
     return True
 
 
-def _raise_degenerate(status: np.ndarray, nl: NeighbourList, what: str) -> None:
+def _report_degenerate(
+    status: np.ndarray, nl: NeighbourList, what: str, degenerate: np.ndarray | None
+) -> None:
+    """Flag degenerate rows in `degenerate`, or raise naming the first one."""
+    if degenerate is not None:
+        degenerate |= status.astype(bool)
+        return
     bad = np.flatnonzero(status)
     if bad.size:
         i = int(bad[0])
@@ -436,3 +450,50 @@ def gradient(nl: NeighbourList, weights: np.ndarray, u: np.ndarray) -> np.ndarra
 def divergence(nl: NeighbourList, weights: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Divergence of a vector field (n, d) -> (n,) with gradient weights (nnz, d)."""
     return np.einsum("iaa->i", apply_weights(nl, weights, u))
+
+
+def kernel_sums(
+    nl: NeighbourList,
+    volume: float | np.ndarray,
+    kernel: str | Kernel = "quartic",
+    contributes: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Concentration gradient and position divergence from plain kernel sums.
+
+        grad C_i = sum_j V_j grad_i W_ij,      div r_i = -sum_j V_j (x_i - x_j) . grad_i W_ij,
+
+    over the neighbours j with ``contributes[j]`` (all by default).  grad C
+    drives Fickian particle shifting (Lind et al. 2012); div r (~ d inside the
+    fluid, ~ d/2 at a free surface) detects free surfaces (Lee et al. 2008).
+
+    Returns
+    -------
+    grad_c : ndarray (n, d)
+    div_r : ndarray (n,)
+    """
+    v = as_field(volume, nl.n, "volume", positive=True)
+    threads_for(nl.n)
+    F = kernel_gradient_factor(nl, kernel)
+    use = (
+        np.ones(nl.n, dtype=np.bool_) if contributes is None else np.asarray(contributes, np.bool_)
+    )
+    grad_c = np.zeros((nl.n, nl.dim))
+    div_r = np.zeros(nl.n)
+    _kernel_sums(nl.indptr, nl.indices, nl.dx, F, v, use, grad_c, div_r)
+    return grad_c, div_r
+
+
+@njit(cache=True, parallel=True)
+def _kernel_sums(indptr, indices, dx, F, v, use, grad_c, div_r):
+    d = dx.shape[1]
+    for i in prange(indptr.shape[0] - 1):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j == i or not use[j]:
+                continue
+            s = 0.0
+            for a in range(d):
+                g = F[p] * dx[p, a]  # grad_i W_ij
+                grad_c[i, a] += v[j] * g
+                s += dx[p, a] * g
+            div_r[i] -= v[j] * s

@@ -56,6 +56,10 @@ class SolverSettings:
     preconditioner: str = "jacobi"
     rtol: float = 1e-8
     maxiter: int | None = None
+    projection: str = "incremental"
+
+
+PROJECTIONS = ("incremental", "standard")
 
 
 @dataclass
@@ -167,6 +171,11 @@ class Scene:
         PRECONDITIONERS.get(s.preconditioner)
         if not (0 < s.rtol < 1):
             raise InputError(f"scene.solver.rtol must be in (0, 1); got {s.rtol!r}")
+        if s.projection not in PROJECTIONS:
+            raise InputError(
+                f"scene.solver.projection must be one of {', '.join(PROJECTIONS)}; "
+                f"got {s.projection!r}"
+            )
         if s.maxiter is not None and s.maxiter < 1:
             raise InputError(f"scene.solver.maxiter must be >= 1; got {s.maxiter!r}")
         if self.output.every < 0 or self.output.checkpoint_every < 0:

@@ -101,12 +101,16 @@ class LaplacianOperators:
     gradient : ndarray (nnz, d) or None
         Gradient weights of the scheme's consistency, when asked for (Robin
         rows, the simulator's pressure gradient) or free (the consistent fit).
+    degenerate : ndarray (n,) bool or None
+        With ``strict=False``: rows whose neighbourhood could not support the
+        operators (their weights are zero; the caller must give them another row).
     """
 
     data: np.ndarray
     left_null: np.ndarray | None
     neumann: NeumannRows | None = None
     gradient: np.ndarray | None = None
+    degenerate: np.ndarray | None = None
 
 
 Build = Callable[
@@ -127,10 +131,11 @@ Build = Callable[
 class LaplacianScheme:
     """A Laplacian discretisation.
 
-    ``build(nl, volume, density, kernel, bc, with_gradient) -> LaplacianOperators``:
-    `bc` (:class:`~isph.poisson.boundary.BoundaryConditions`, or None for plain
-    Laplacian rows everywhere) says which rows are Neumann (built here) and
-    Dirichlet (skipped: they need no neighbours).
+    ``build(nl, volume, density, kernel, bc=None, with_gradient=False, strict=True)
+    -> LaplacianOperators``: `bc` (:class:`~isph.poisson.boundary.BoundaryConditions`,
+    or None for plain Laplacian rows everywhere) says which rows are Neumann
+    (built here) and Dirichlet (skipped: they need no neighbours); with
+    ``strict=False`` degenerate rows are reported, not raised.
     ``gradient(nl, volume, kernel) -> (nnz, d)`` weights of the gradient of the
     same consistency, for derived fields (E = -grad phi, the pressure gradient).
     """
@@ -181,7 +186,7 @@ def _radial(indptr, indices, r, h, v, rho, mode, dim, bounds, dw, data, beta):
 
 
 def _radial_scheme(mode: int) -> Build:
-    def build(nl, v, rho, kernel, bc=None, with_gradient=False):
+    def build(nl, v, rho, kernel, bc=None, with_gradient=False, strict=True):
         threads_for(nl.n)
         bounds, _, dw = kernel.table(nl.dim)
         data = np.empty(nl.nnz)
@@ -191,14 +196,15 @@ def _radial_scheme(mode: int) -> Build:
         # diag(y) A is symmetric with zero row sums, so y^T A = 0
         y = v * rr if mode == VARIABLE_DENSITY else v * beta
         neumann = grad = None
+        bad = None if strict else np.zeros(nl.n, dtype=bool)
         has_neumann = bc is not None and bool(bc.neumann.any())
         if has_neumann or with_gradient:
-            grad = corrected_gradient_weights(nl, v, kernel, rows=_needed(bc))
+            grad = corrected_gradient_weights(nl, v, kernel, rows=_needed(bc), degenerate=bad)
         if has_neumann:
             # n_i . grad u_i = g_i with the Bonet-Lok corrected SPH gradient
             rows = np.repeat(bc.normals, np.diff(nl.indptr), axis=0)
             neumann = NeumannRows(np.einsum("pa,pa->p", grad, rows), 0.0, np.ones(nl.n))
-        return LaplacianOperators(data, y, neumann, grad)
+        return LaplacianOperators(data, y, neumann, grad, bad)
 
     return build
 
@@ -208,14 +214,17 @@ def _needed(bc) -> np.ndarray | None:
     return None if bc is None else ~bc.dirichlet
 
 
-def _consistent(nl, v, rho, kernel, bc=None, with_gradient=False):
-    w = least_squares_weights(nl, v, kernel, rows=_needed(bc))
+def _consistent(nl, v, rho, kernel, bc=None, with_gradient=False, strict=True):
+    bad = None if strict else np.zeros(nl.n, dtype=bool)
+    w = least_squares_weights(nl, v, kernel, rows=_needed(bc), degenerate=bad)
     neumann = None
     if bc is not None and bc.neumann.any():
-        wn, g_coef = neumann_laplacian_weights(nl, v, kernel, bc.normals, bc.neumann)
+        wn, g_coef = neumann_laplacian_weights(
+            nl, v, kernel, bc.normals, bc.neumann & ~(bad if bad is not None else False), bad
+        )
         neumann = NeumannRows(wn, 1.0, g_coef)
     grad = np.ascontiguousarray(w[:, : nl.dim])  # free: the same fit
-    return LaplacianOperators(np.ascontiguousarray(w[:, nl.dim]), None, neumann, grad)
+    return LaplacianOperators(np.ascontiguousarray(w[:, nl.dim]), None, neumann, grad, bad)
 
 
 def _quadratic_gradient(nl: NeighbourList, v, kernel: Kernel) -> np.ndarray:
@@ -262,28 +271,28 @@ def assemble_laplacian(
 ) -> sp.csr_matrix:
     """Assemble the SPH Laplacian as an (n, n) CSR matrix with sorted columns.
 
-        Parameters
-        ----------
-        neighbours : NeighbourList or array_like (n, d)
-            A neighbour list, or particle positions (then `h` is required and the
-            neighbours are searched with the kernel's support).
-        volume : float or array_like (n,)
-            Particle volumes V = m / rho.
-        h : float or array_like (n,), optional
-            Smoothing length(s); only with positions.
-        kernel : str
-            A name in :data:`isph.kernels.KERNELS`.
-        laplacian : str
-            A name in :data:`LAPLACIANS` (see the module docstring for formulas).
-        density : float or array_like (n,), optional
-            Required by ``variable_density``.
-        periodic, box
-            Passed to :func:`isph.neighbours.find_neighbours` with positions.
+    Parameters
+    ----------
+    neighbours : NeighbourList or array_like (n, d)
+        A neighbour list, or particle positions (then `h` is required and the
+        neighbours are searched with the kernel's support).
+    volume : float or array_like (n,)
+        Particle volumes V = m / rho.
+    h : float or array_like (n,), optional
+        Smoothing length(s); only with positions.
+    kernel : str
+        A name in :data:`isph.kernels.KERNELS`.
+    laplacian : str
+        A name in :data:`LAPLACIANS` (see the module docstring for formulas).
+    density : float or array_like (n,), optional
+        Required by ``variable_density``.
+    periodic, box
+        Passed to :func:`isph.neighbours.find_neighbours` with positions.
 
-        Returns
-        -------
-        scipy.sparse.csr_matrix
-            A with (Lap u)_i = sum_j A_ij u_j.
+    Returns
+    -------
+    scipy.sparse.csr_matrix
+        A with (Lap u)_i = sum_j A_ij u_j.
     """
     scheme = LAPLACIANS.get(laplacian)
     k = get_kernel(kernel)

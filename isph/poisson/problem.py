@@ -89,6 +89,7 @@ class PoissonResult:
     message: str = ""
     neighbours: NeighbourList | None = field(default=None, repr=False)
     volume: np.ndarray | None = field(default=None, repr=False)
+    auxiliary: np.ndarray | None = field(default=None, repr=False)  # gauge solve, for warm starts
 
     def gradient(self) -> np.ndarray:
         """Gradient of u, shape (n, d) (e.g. E = -grad phi), with the Laplacian's own
@@ -215,12 +216,15 @@ def solve_on_neighbours(
     x0: np.ndarray | None = None,
     callback: Callable[[np.ndarray], None] | None = None,
     ops: LaplacianOperators | None = None,
+    aux_x0: np.ndarray | None = None,
 ) -> PoissonResult:
     """The stages of :func:`solve_poisson` after the neighbour search.
 
     For callers that hold validated arrays and a neighbour list already (the
     simulator, once per time step).  `ops` may be passed when the caller has
-    built the scheme's operators itself (with the same `bc`).
+    built the scheme's operators itself (with the same `bc`).  On floating
+    problems solved with a second (gauge) solve, its solution is returned as
+    ``result.auxiliary`` and `aux_x0` warm-starts it (the next time step).
     """
     t_start = time.perf_counter()
     scheme = LAPLACIANS.get(laplacian)
@@ -235,7 +239,7 @@ def solve_on_neighbours(
     u0 = np.zeros(nl.n) if x0 is None else np.array(x0, dtype=np.float64)
     u0[bc.dirichlet] = bc.values[bc.dirichlet]
     settings = dict(method=method, rtol=rtol, atol=atol, maxiter=maxiter)
-    defect = None
+    defect = aux = None
     if gauge is None:
         res = solve(A, b, preconditioner=preconditioner, x0=u0, callback=callback, **settings)
         u, iterations = res.x, res.iterations
@@ -244,9 +248,9 @@ def solve_on_neighbours(
     else:
         y = ops.left_null if not bc.neumann[gauge.floating].any() else None
         f_coef = ops.neumann.f_coef if ops.neumann is not None else 0.0
-        u, A, b, res, iterations, defect = _solve_floating(
+        u, A, b, res, iterations, defect, aux = _solve_floating(
             A, b, gauge, source_direction(bc, f_coef), y, volume, u0, preconditioner,
-            settings, callback, timings,
+            settings, callback, timings, aux_x0,
         )  # fmt: skip
 
     bnorm = float(np.linalg.norm(b))
@@ -271,13 +275,15 @@ def solve_on_neighbours(
         message=res.message,
         neighbours=nl,
         volume=volume,
+        auxiliary=aux,
     )
 
 
-def _solve_floating(A, b, gauge, c, y, v, u0, preconditioner, settings, callback, timings):
+def _solve_floating(A, b, gauge, c, y, v, u0, preconditioner, settings, callback, timings, aux_x0):
     """Pinned solve(s) of a floating problem; see :mod:`isph.poisson.boundary`.
 
-    Returns (u, reported matrix, reported rhs, main SolveResult, iterations, defect).
+    Returns (u, reported matrix, reported rhs, main SolveResult, iterations, defect,
+    the second solve's solution or None).
     """
     t0 = time.perf_counter()
     A_pin = pinned(A, gauge.pins, symmetric=True)
@@ -292,13 +298,15 @@ def _solve_floating(A, b, gauge, c, y, v, u0, preconditioner, settings, callback
         return solve(A_pin, rhs, preconditioner=precond, x0=x0, callback=cb, **settings)
 
     lam = source_shift(gauge, y, b, c) if y is not None else None
+    aux = None
     main = pinned_solve(
         b if lam is None else shifted(gauge, b, lam, c), pinned_start(gauge, u0), callback
     )
     timings["solve"] = main.timings["solve"]
     u, iterations = main.x, main.iterations
     if lam is None:
-        aux = pinned_solve(c, None, None)
+        x0 = aux_x0 if aux_x0 is not None and aux_x0.shape == (A.shape[0],) else None
+        aux = pinned_solve(c, x0, None)
         timings["solve"] += aux.timings["solve"]
         iterations += aux.iterations
         r_c = pin_residual(gauge, A, aux.x, c)
@@ -324,4 +332,4 @@ def _solve_floating(A, b, gauge, c, y, v, u0, preconditioner, settings, callback
     # leaves their residuals unchanged, and the pin rows hold the final values.
     u = zero_mean(gauge, u, v)
     b[gauge.pins] = u[gauge.pins]
-    return u, pinned(A, gauge.pins), b, main, iterations, defect
+    return u, pinned(A, gauge.pins), b, main, iterations, defect, None if aux is None else aux.x

@@ -1,0 +1,296 @@
+"""One projection step of incompressible SPH (Chorin 1968; Cummins & Rudman 1999).
+
+Per step, as in Lind et al. (2012), J. Comput. Phys. 231:1499:
+
+0. the fluid particles are advected to x* = x^n + dt u^n, where the pressure
+   of this step is computed (so it answers the advection of this step);
+1. neighbours of every particle (fluid, wall, dummy) at x*;
+2. wall velocities at t^{n+1} (moving walls) and free-surface particles, if
+   the scene names those effects;
+3. the active set: fluid particles and the wall particles with a fluid
+   neighbour; the scheme's operators on it (Laplacian, gradient, wall rows);
+4. predictor u* = u^n + dt a(u^n), a the sum of the named non-pressure terms;
+   at wall particles u*_w = u_w^n + dt a_w, the extension the wall condition
+   needs;
+5. pressure Poisson equation, in incremental form (Goda 1979; the default,
+   ``solver.projection = "incremental"``): u* also carries -(dt/rho) grad p^n
+   and the unknown is phi = p^{n+1} - p^n,
+       Lap phi = (rho / dt) div u*                              (fluid)
+       n . grad p^{n+1} = rho n . (a_w - a_wall)                (walls, Neumann)
+       p^{n+1} + delta n . grad p^{n+1} = 0                     (free surface)
+   (``"standard"``: Chorin's projection, phi = p^{n+1}).  Enclosed domains are
+   gauged (zero mean), never noised;
+6. correction u^{n+1} = u* - (dt / rho) grad phi on fluid particles;
+7. shifting (if named), carrying u and p along to first order;
+8. advection x^{n+1} = x^n + dt (u^n + u^{n+1}) / 2 (+ shift), periodic wrap.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import SolverBreakdownError
+from .kernels import get_kernel
+from .neighbours import NeighbourList, find_neighbours
+from .operators import apply_weights, divergence, gradient, kernel_sums
+from .particles import DUMMY, FLUID, WALL, ParticleSet
+from .physics import Physics
+from .poisson import LAPLACIANS, ConvergenceWarning
+from .poisson.boundary import ROW_DIRICHLET, ROW_NEUMANN, ROW_ROBIN, BoundaryConditions
+from .poisson.problem import solve_on_neighbours
+from .scene import Scene
+
+__all__ = ["StepContext", "StepRecord", "advance", "time_step"]
+
+
+@dataclass
+class StepRecord:
+    """What one step did and cost."""
+
+    t: float
+    dt: float
+    iterations: int
+    residual: float
+    converged: bool
+    max_div: float
+    kinetic_energy: float
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class StepContext:
+    """What the physics terms of one step see.
+
+    Full-set data (every particle): `particles`, `full_nl`, wall motion arrays,
+    free-surface rows.  Active-set data (fluid + wall particles touching
+    fluid): `idx` (their indices), `nl`, `lap`, `grad`, `u` (velocity at t^n).
+    """
+
+    scene: Scene
+    particles: ParticleSet
+    t: float
+    dt: float
+    full_nl: NeighbourList
+    wall_acceleration: np.ndarray
+    wall_displacement: np.ndarray
+    idx: np.ndarray | None = None
+    nl: NeighbourList | None = None
+    lap: np.ndarray | None = None
+    grad: np.ndarray | None = None
+    u: np.ndarray | None = None
+    surface_mask: np.ndarray | None = None
+    surface_normals: np.ndarray | None = None
+    _sums: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def n(self) -> int:
+        """Particles in the active set."""
+        return self.nl.n
+
+    @property
+    def dim(self) -> int:
+        return self.particles.dim
+
+    def kernel_sums(self) -> tuple[np.ndarray, np.ndarray]:
+        """(grad C, div r) of every particle over fluid and dummy particles (cached)."""
+        if self._sums is None:
+            ps = self.particles
+            contributes = (ps.kind == FLUID) | (ps.kind == DUMMY)
+            self._sums = kernel_sums(self.full_nl, ps.volume, self.scene.kernel, contributes)
+        return self._sums
+
+    def near_surface(self) -> np.ndarray:
+        """Particles with a free-surface particle inside their support."""
+        nl = self.full_nl
+        hit = apply_weights(nl, np.ones(nl.nnz), self.surface_mask.astype(float))
+        return hit > 0
+
+
+def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
+    """dt = min(cfl h / max|u|, the terms' limits (viscous, body force), dt_max)."""
+    moving = (ps.kind == FLUID) | (ps.kind == WALL)
+    speed = float(np.sqrt((ps.v[moving] ** 2).sum(axis=1).max())) if moving.any() else 0.0
+    dt = scene.time.dt_max
+    if speed > 0:
+        dt = min(dt, scene.time.cfl * scene.h / speed)
+    for term in physics.hooks["dt_limit"]:
+        dt = min(dt, term.dt_limit(scene))
+    if not np.isfinite(dt):
+        raise SolverBreakdownError(
+            "no time-step limit: the fluid is at rest and no term limits dt; set scene.time.dt_max"
+        )
+    return dt
+
+
+def advance(
+    ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, cache: dict
+) -> StepRecord:
+    """Advance the particles by one projection step (in place); see the module docstring.
+
+    `cache` carries warm starts between steps.
+    """
+    timings = {"neighbours": 0.0, "assembly": 0.0, "solve": 0.0}
+    t_start = time.perf_counter()
+    kernel = get_kernel(scene.kernel)
+    periodic = _periodic(physics, scene)
+    fluid = ps.fluid
+    x_n = ps.x[fluid].copy()
+    ps.x[fluid] += dt * ps.v[fluid]  # x*: this step's pressure answers this step's advection
+    if periodic is not None:
+        _wrap(ps.x, scene, periodic)
+    t0 = time.perf_counter()
+    full_nl = find_neighbours(
+        ps.x, scene.h, support=kernel.support, periodic=periodic,
+        box=(scene.lo, scene.hi) if periodic is not None else None,
+    )  # fmt: skip
+    timings["neighbours"] = time.perf_counter() - t0
+    ctx = StepContext(scene, ps, t, dt, full_nl, np.zeros_like(ps.v), np.zeros_like(ps.v))
+    walls = ps.kind == WALL
+    u_wall_old = ps.v[walls].copy()
+    for term in physics.hooks["wall_velocity"]:
+        term.wall_velocity(ctx)
+    for term in physics.hooks["surface"]:
+        ctx.surface_mask, ctx.surface_normals, surface_distance = term.surface(ctx)
+
+    # --- the active set and its operators ------------------------------------------
+    t0 = time.perf_counter()
+    fluid_neighbour = apply_weights(full_nl, np.ones(full_nl.nnz), ps.fluid.astype(float)) > 0
+    active = ps.fluid | (walls & fluid_neighbour)
+    nl, idx = full_nl.subset(active)
+    ctx.nl, ctx.idx = nl, idx
+    kind = ps.kind[idx]
+    fluid_a, wall_a = kind == FLUID, kind == WALL
+    rows = np.zeros(nl.n, dtype=np.int8)
+    rows[wall_a] = ROW_NEUMANN
+    distance = np.zeros(nl.n)
+    normals = ps.normal[idx].copy()
+    if ctx.surface_mask is not None:
+        surf = ctx.surface_mask[idx]
+        rows[surf] = ROW_ROBIN
+        normals[surf] = ctx.surface_normals[idx][surf]
+        distance[surf] = surface_distance[idx][surf]
+    bc = BoundaryConditions(rows, np.zeros(nl.n), normals, distance)
+    V = ps.volume[idx]
+    ops = LAPLACIANS.get(scene.solver.laplacian).build(
+        nl, V, None, kernel, bc, with_gradient=True, strict=False
+    )
+    degenerate = ops.degenerate if ops.degenerate is not None else np.zeros(nl.n, dtype=bool)
+    bc.kind[degenerate] = ROW_DIRICHLET  # isolated particles: p = 0 (fluid), p^n (walls)
+    ctx.lap, ctx.grad = ops.data, ops.gradient
+    timings["assembly"] = time.perf_counter() - t0
+
+    # --- predictor ------------------------------------------------------------------
+    rho = scene.rho0
+    u_n = ps.v[idx].copy()
+    u_n[wall_a] = _old_wall_velocity(ps, walls, u_wall_old)[idx][wall_a]
+    ctx.u = u_n
+    accel = np.zeros_like(u_n)
+    for term in physics.hooks["acceleration"]:
+        accel += term.acceleration(ctx)
+    # incremental pressure correction (Goda 1979): u* carries -grad p^n and the
+    # solve is for phi = p^{n+1} - p^n; the standard projection solves for p itself
+    incremental = scene.solver.projection == "incremental"
+    p_base = ps.p[idx].copy() if incremental else np.zeros(nl.n)
+    grad_base = gradient(nl, ctx.grad, p_base)
+    u_star = u_n + dt * accel - dt / rho * grad_base
+
+    # --- pressure --------------------------------------------------------------------
+    f = rho / dt * divergence(nl, ctx.grad, u_star)
+    a_wall = ctx.wall_acceleration[idx]
+    wall_rows = bc.kind == ROW_NEUMANN
+    # n . grad p^{n+1} = rho n . (a - a_wall) at walls, less what p^n already gives
+    bc.values[wall_rows] = np.einsum(
+        "ia,ia->i",
+        normals[wall_rows],
+        rho * (accel[wall_rows] - a_wall[wall_rows]) - grad_base[wall_rows],
+    )
+    robin = bc.kind == ROW_ROBIN
+    bc.values[robin] = -(
+        p_base[robin] + distance[robin] * np.einsum("ia,ia->i", normals[robin], grad_base[robin])
+    )
+    bc.values[degenerate] = np.where(fluid_a[degenerate], -p_base[degenerate], 0.0)
+    if not incremental:
+        bc.values[degenerate & wall_a] = ps.p[idx][degenerate & wall_a]
+    s = scene.solver
+    x0 = cache.get("phi") if incremental else ps.p[idx]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        res = solve_on_neighbours(
+            nl, f, volume=V, bc=bc, laplacian=s.laplacian, kernel=scene.kernel,
+            method=s.method, preconditioner=s.preconditioner, rtol=s.rtol, maxiter=s.maxiter,
+            x0=x0 if x0 is not None and x0.shape == (nl.n,) else None,
+            ops=ops, aux_x0=cache.get("gauge"),
+        )  # fmt: skip
+    if res.auxiliary is not None:
+        cache["gauge"] = res.auxiliary
+    cache["phi"] = res.u
+    timings["assembly"] += res.timings["assembly"]
+    timings["solve"] = res.timings["solve"] + res.timings["preconditioner"]
+    phi = res.u
+    p = p_base + phi
+
+    # --- correction, shifting, advection ------------------------------------------------
+    u_new = u_star - dt / rho * gradient(nl, ctx.grad, phi)
+    u_check = np.where(fluid_a[:, None], u_new, ps.v[idx])  # walls hold u_w^{n+1}
+    div_after = divergence(nl, ctx.grad, u_check)[fluid_a]
+    fluid_idx = idx[fluid_a]
+    ps.p[:] = 0.0
+    ps.p[idx] = p
+    ps.v[fluid_idx] = u_new[fluid_a]
+    step = dt * 0.5 * (u_n[fluid_a] + u_new[fluid_a])
+    shift = np.zeros_like(ps.x)
+    for term in physics.hooks["shift"]:
+        shift += term.shift(ctx)
+    if physics.hooks["shift"]:
+        dr = shift[idx]
+        grad_u = apply_weights(nl, ctx.grad, u_check)  # (n_a, d, d): d u_b / d x_a
+        ps.v[fluid_idx] += np.einsum("ia,iab->ib", dr, grad_u)[fluid_a]
+        ps.p[idx] += np.einsum("ia,ia->i", dr, gradient(nl, ctx.grad, p))
+    ps.x[fluid] = x_n
+    ps.x[fluid_idx] += step + shift[fluid_idx]
+    ps.x += ctx.wall_displacement
+    if periodic is not None:
+        _wrap(ps.x, scene, periodic)
+    bad = ps.check_finite()
+    if bad is not None:
+        raise SolverBreakdownError(f"non-finite {bad} after the step at t = {t:.6g}")
+    vf = ps.v[ps.fluid]
+    timings["rest"] = time.perf_counter() - t_start - sum(timings.values())
+    return StepRecord(
+        t=t + dt,
+        dt=dt,
+        iterations=res.iterations,
+        residual=res.residual_norm,
+        converged=res.converged,
+        max_div=float(np.abs(div_after).max()) if div_after.size else 0.0,
+        kinetic_energy=float(0.5 * (ps.m[ps.fluid] * (vf**2).sum(axis=1)).sum()),
+        timings=timings,
+    )
+
+
+def _old_wall_velocity(ps: ParticleSet, walls: np.ndarray, old: np.ndarray) -> np.ndarray:
+    v = ps.v.copy()
+    v[walls] = old
+    return v
+
+
+def _periodic(physics: Physics, scene: Scene) -> np.ndarray | None:
+    terms = physics.hooks["periodic_axes"]
+    if not terms:
+        return None
+    mask = np.zeros(scene.dim, dtype=bool)
+    for term in terms:
+        mask |= term.periodic_axes()
+    return mask
+
+
+def _wrap(x: np.ndarray, scene: Scene, periodic: np.ndarray) -> None:
+    lo, hi = scene.lo, scene.hi
+    for a in np.flatnonzero(periodic):
+        length = hi[a] - lo[a]
+        x[:, a] = lo[a] + np.mod(x[:, a] - lo[a], length)
+        x[x[:, a] >= hi[a], a] = lo[a]  # round-off of mod at the top face
