@@ -199,9 +199,11 @@ def _cell_counts(extent, length, csize, per):
     A periodic axis has at least 3 cells, so the -1/0/+1 offsets visit distinct
     cells; with exactly 3 every cell neighbours every other, so none is missed.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         periodic = np.maximum(np.floor(length / csize), 3.0)
-        return np.where(per, periodic, np.floor(extent / csize) + 1.0)
+        counts = np.where(per, periodic, np.floor(extent / csize) + 1.0)
+    # a cloud spread over 1e300 cells still gets finite counts (then the cap coarsens them)
+    return np.nan_to_num(counts, nan=1.0, posinf=2.0**40).clip(1.0, 2.0**40)
 
 
 def _check_box(box, d: int, per: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,17 +12,19 @@ Per step, as in Lind et al. (2012), J. Comput. Phys. 231:1499:
 4. predictor u* = u^n + dt a(u^n), a the sum of the named non-pressure terms;
    at wall particles u*_w = u_w^n + dt a_w, the extension the wall condition
    needs;
-5. pressure Poisson equation, in incremental form (Goda 1979; the default,
-   ``solver.projection = "incremental"``): u* also carries -(dt/rho) grad p^n
-   and the unknown is phi = p^{n+1} - p^n,
-       Lap phi = (rho / dt) div u*                              (fluid)
-       n . grad p^{n+1} = rho n . (a_w - a_wall)                (walls, Neumann)
-       p^{n+1} + delta n . grad p^{n+1} = 0                     (free surface)
-   (``"standard"``: Chorin's projection, phi = p^{n+1}).  Enclosed domains are
-   gauged (zero mean), never noised;
-6. correction u^{n+1} = u* - (dt / rho) grad phi on fluid particles;
+5. pressure Poisson equation, warm-started from p^n,
+       Lap p = (rho / dt) div u* [+ (L - D G) p^n]      (fluid)
+       n . grad p = rho n . (a_w - a_wall)              (walls, Neumann)
+       p + delta n . grad p = 0                         (free surface)
+   The bracket (``solver.projection = "incremental"``, the default) is a
+   defect correction on interior rows that makes the step converge to the
+   projection the velocity correction applies (see _defect_correction);
+   ``"standard"`` is Chorin's projection.  Enclosed domains are gauged (zero
+   mean), never noised;
+6. correction u^{n+1} = u* - (dt / rho) grad p on fluid particles;
 7. shifting (if named), carrying u and p along to first order;
-8. advection x^{n+1} = x^n + dt (u^n + u^{n+1}) / 2 (+ shift), periodic wrap.
+8. advection x^{n+1} = x^n + dt (u^n + u^{n+1}) / 2 (+ shift), periodic wrap;
+   fluid particles stay at least dx/4 from wall faces (:mod:`isph.walls`).
 """
 
 from __future__ import annotations
@@ -40,11 +42,21 @@ from .operators import apply_weights, divergence, gradient, kernel_sums
 from .particles import DUMMY, FLUID, WALL, ParticleSet
 from .physics import Physics
 from .poisson import LAPLACIANS, ConvergenceWarning
-from .poisson.boundary import ROW_DIRICHLET, ROW_NEUMANN, ROW_ROBIN, BoundaryConditions
+from .poisson.boundary import (
+    ROW_DIRICHLET,
+    ROW_LAPLACIAN,
+    ROW_NEUMANN,
+    ROW_ROBIN,
+    BoundaryConditions,
+)
 from .poisson.problem import solve_on_neighbours
 from .scene import Scene
+from .walls import keep_inside
 
 __all__ = ["StepContext", "StepRecord", "advance", "time_step"]
+
+#: closest approach of a fluid particle to a wall face, in dx (the initial gap is 1/2)
+MIN_WALL_GAP = 0.25
 
 
 @dataclass
@@ -95,6 +107,11 @@ class StepContext:
     def dim(self) -> int:
         return self.particles.dim
 
+    @property
+    def fluid_rows(self) -> np.ndarray:
+        """Fluid particles among the active set."""
+        return self.particles.kind[self.idx] == FLUID
+
     def kernel_sums(self) -> tuple[np.ndarray, np.ndarray]:
         """(grad C, div r) of every particle over fluid and dummy particles (cached)."""
         if self._sums is None:
@@ -138,10 +155,15 @@ def advance(
     kernel = get_kernel(scene.kernel)
     periodic = _periodic(physics, scene)
     fluid = ps.fluid
+    lagrangian = not physics.hooks["fixed_frame"]
     x_n = ps.x[fluid].copy()
-    ps.x[fluid] += dt * ps.v[fluid]  # x*: this step's pressure answers this step's advection
+    if lagrangian:
+        ps.x[fluid] += dt * ps.v[fluid]  # x*: this step's pressure answers this step's advection
     if periodic is not None:
         _wrap(ps.x, scene, periodic)
+    v_keep = ps.v.copy()
+    keep_inside(ps, scene.walls, MIN_WALL_GAP * scene.dx)
+    ps.v[:] = v_keep  # at x* only positions are held back
     t0 = time.perf_counter()
     full_nl = find_neighbours(
         ps.x, scene.h, support=kernel.support, periodic=periodic,
@@ -189,52 +211,42 @@ def advance(
     u_n[wall_a] = _old_wall_velocity(ps, walls, u_wall_old)[idx][wall_a]
     ctx.u = u_n
     accel = np.zeros_like(u_n)
+    wall_accel = np.zeros_like(u_n)  # what the wall pressure condition balances
     for term in physics.hooks["acceleration"]:
-        accel += term.acceleration(ctx)
-    # incremental pressure correction (Goda 1979): u* carries -grad p^n and the
-    # solve is for phi = p^{n+1} - p^n; the standard projection solves for p itself
-    incremental = scene.solver.projection == "incremental"
-    p_base = ps.p[idx].copy() if incremental else np.zeros(nl.n)
-    grad_base = gradient(nl, ctx.grad, p_base)
-    u_star = u_n + dt * accel - dt / rho * grad_base
+        a = term.acceleration(ctx)
+        accel += a
+        if term.AT_WALLS:
+            wall_accel += a
+    u_star = u_n + dt * accel
 
     # --- pressure --------------------------------------------------------------------
     f = rho / dt * divergence(nl, ctx.grad, u_star)
+    p_old = ps.p[idx]
+    if scene.solver.projection == "incremental":
+        f += _defect_correction(nl, ctx, p_old, bc)
     a_wall = ctx.wall_acceleration[idx]
     wall_rows = bc.kind == ROW_NEUMANN
-    # n . grad p^{n+1} = rho n . (a - a_wall) at walls, less what p^n already gives
-    bc.values[wall_rows] = np.einsum(
-        "ia,ia->i",
-        normals[wall_rows],
-        rho * (accel[wall_rows] - a_wall[wall_rows]) - grad_base[wall_rows],
+    bc.values[wall_rows] = rho * np.einsum(
+        "ia,ia->i", normals[wall_rows], wall_accel[wall_rows] - a_wall[wall_rows]
     )
-    robin = bc.kind == ROW_ROBIN
-    bc.values[robin] = -(
-        p_base[robin] + distance[robin] * np.einsum("ia,ia->i", normals[robin], grad_base[robin])
-    )
-    bc.values[degenerate] = np.where(fluid_a[degenerate], -p_base[degenerate], 0.0)
-    if not incremental:
-        bc.values[degenerate & wall_a] = ps.p[idx][degenerate & wall_a]
+    bc.values[bc.kind == ROW_ROBIN] = 0.0
+    bc.values[degenerate] = np.where(fluid_a[degenerate], 0.0, p_old[degenerate])
     s = scene.solver
-    x0 = cache.get("phi") if incremental else ps.p[idx]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         res = solve_on_neighbours(
             nl, f, volume=V, bc=bc, laplacian=s.laplacian, kernel=scene.kernel,
             method=s.method, preconditioner=s.preconditioner, rtol=s.rtol, maxiter=s.maxiter,
-            x0=x0 if x0 is not None and x0.shape == (nl.n,) else None,
-            ops=ops, aux_x0=cache.get("gauge"),
+            x0=p_old, ops=ops, aux_x0=cache.get("gauge"),
         )  # fmt: skip
     if res.auxiliary is not None:
         cache["gauge"] = res.auxiliary
-    cache["phi"] = res.u
     timings["assembly"] += res.timings["assembly"]
     timings["solve"] = res.timings["solve"] + res.timings["preconditioner"]
-    phi = res.u
-    p = p_base + phi
+    p = res.u
 
     # --- correction, shifting, advection ------------------------------------------------
-    u_new = u_star - dt / rho * gradient(nl, ctx.grad, phi)
+    u_new = u_star - dt / rho * gradient(nl, ctx.grad, p)
     u_check = np.where(fluid_a[:, None], u_new, ps.v[idx])  # walls hold u_w^{n+1}
     div_after = divergence(nl, ctx.grad, u_check)[fluid_a]
     fluid_idx = idx[fluid_a]
@@ -251,13 +263,21 @@ def advance(
         ps.v[fluid_idx] += np.einsum("ia,iab->ib", dr, grad_u)[fluid_a]
         ps.p[idx] += np.einsum("ia,ia->i", dr, gradient(nl, ctx.grad, p))
     ps.x[fluid] = x_n
-    ps.x[fluid_idx] += step + shift[fluid_idx]
+    if lagrangian:
+        ps.x[fluid_idx] += step + shift[fluid_idx]
     ps.x += ctx.wall_displacement
+    keep_inside(ps, scene.walls, MIN_WALL_GAP * scene.dx)
     if periodic is not None:
         _wrap(ps.x, scene, periodic)
     bad = ps.check_finite()
     if bad is not None:
         raise SolverBreakdownError(f"non-finite {bad} after the step at t = {t:.6g}")
+    jump = float(np.abs(step + shift[fluid_idx]).max()) if fluid_idx.size else 0.0
+    if jump > scene.h:
+        raise SolverBreakdownError(
+            f"a fluid particle moved {jump / scene.dx:.3g} dx in the step at t = {t:.6g} "
+            "(more than h): the run has blown up"
+        )
     vf = ps.v[ps.fluid]
     timings["rest"] = time.perf_counter() - t_start - sum(timings.values())
     return StepRecord(
@@ -270,6 +290,24 @@ def advance(
         kinetic_energy=float(0.5 * (ps.m[ps.fluid] * (vf**2).sum(axis=1)).sum()),
         timings=timings,
     )
+
+
+def _defect_correction(nl, ctx, p_old: np.ndarray, bc: BoundaryConditions) -> np.ndarray:
+    """(L - D G) p^n on interior Laplacian rows: the defect of the compact Laplacian
+    L against the divergence of the gradient D G that the correction applies.
+
+    Added to the right-hand side it makes the step converge to the projection
+    D G p = (rho/dt) D u* the velocity correction actually uses, so a smooth
+    divergence-free field is not projected again every step (no spurious
+    dissipation; Goda 1979's incremental idea as a defect correction).  Rows
+    next to a wall, free-surface or isolated particle are left out: their
+    one-sided stencils would feed the defect of the boundary rows back.
+    """
+    lap_p = apply_weights(nl, ctx.lap, p_old)
+    dg_p = divergence(nl, ctx.grad, gradient(nl, ctx.grad, p_old))
+    boundary = (bc.kind != ROW_LAPLACIAN).astype(float)
+    interior = (bc.kind == ROW_LAPLACIAN) & (apply_weights(nl, np.ones(nl.nnz), boundary) == 0)
+    return np.where(interior, lap_p - dg_p, 0.0)
 
 
 def _old_wall_velocity(ps: ParticleSet, walls: np.ndarray, old: np.ndarray) -> np.ndarray:

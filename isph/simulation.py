@@ -47,6 +47,12 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
     return ps
 
 
+def set_wall_velocities(ps: ParticleSet, physics: Physics, t: float) -> None:
+    """Give moving walls their velocity at time t (so the first dt sees the lid)."""
+    for term in physics.hooks["wall_velocity"]:
+        term.set_velocity(ps, t)
+
+
 class Simulation:
     """A run of a scene.
 
@@ -70,6 +76,7 @@ class Simulation:
         self.cache: dict = {}
         self.wall_time = 0.0
         self.observers: list[Callable[[Simulation, StepRecord], None]] = []
+        set_wall_velocities(self.particles, self.physics, self.t)
 
     def next_dt(self, until: float) -> float:
         """The adaptive time step, shortened to land exactly on `until`."""

@@ -8,7 +8,7 @@ keeps one list per hook, so the time step calls exactly the terms that exist
 effect a scene does not name is never constructed.
 """
 
-from . import free_surface, gravity, moving_walls, periodic, shifting, viscosity  # noqa: F401  (registration)
+from . import eulerian, free_surface, gravity, moving_walls, periodic, shifting, viscosity  # noqa: F401  (registration)
 from .base import PHYSICS, Param, Physics, Term
 
 __all__ = ["PHYSICS", "Param", "Physics", "Term"]

@@ -22,6 +22,7 @@ HOOKS = (
     "acceleration",  # (ctx) -> non-pressure accelerations (predictor, wall BC)
     "dt_limit",  # (scene) -> the largest stable time step of the term
     "shift",  # (ctx) -> particle shifts after the projection
+    "fixed_frame",  # (attribute) the particles do not move (Eulerian frame)
 )
 
 
@@ -45,6 +46,9 @@ class Term:
     NAME: ClassVar[str] = ""
     PARAMS: ClassVar[dict[str, Param]] = {}
     HOOKS: ClassVar[tuple[str, ...]] = ()
+    #: whether the term's acceleration enters the wall pressure condition
+    #: dp/dn = rho n . (a - a_wall) (body forces do; see Viscosity for why it does not)
+    AT_WALLS: ClassVar[bool] = True
 
     def __init__(self, scene: Scene, **params: Any) -> None:
         self.scene = scene

@@ -52,6 +52,11 @@ class MovingWalls(Term):
         for side, vel in self.params["velocity"].items():
             self.motions[SIDES.index(side)] = vel if callable(vel) else _constant(vel)
 
+    def set_velocity(self, ps, t: float) -> None:
+        """Set v of the moving walls' particles to U(t)."""
+        for side, f in self.motions.items():
+            ps.v[(ps.kind == WALL) & (ps.wall == side)] = np.asarray(f(t), dtype=float)
+
     def wall_velocity(self, ctx) -> None:
         """Set v of the moving walls' particles to U(t + dt); record their acceleration."""
         ps = ctx.particles

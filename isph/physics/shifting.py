@@ -14,7 +14,12 @@ class Shifting(Term):
     ``lind`` (default) - Fickian shifting of Lind et al. (2012), J. Comput.
     Phys. 231:1499:
 
-        dr_i = -D_i grad C_i,   D_i = A h |u_i| dt,   grad C_i = sum_j V_j grad W_ij,
+        dr_i = -D_i grad C_i,   D_i = A h U dt,   grad C_i = sum_j V_j grad W_ij,
+
+    with U = max_j |u_j| (``speed = "max"``, default) or U = |u_i| (``"local"``,
+    Lind's original).  The local speed vanishes where shifting is needed most:
+    next to no-slip walls (particles then drift into the wall) and at
+    stagnation points.
 
     ``xu`` - Xu, Stansby & Laurence (2009), J. Comput. Phys. 228:6703:
 
@@ -32,6 +37,7 @@ class Shifting(Term):
         "A": Param(2.0, lambda v, s: 0 < float(v) <= 10, "Lind coefficient A (1..6 typical)"),
         "C": Param(0.04, lambda v, s: 0 < float(v) <= 1, "Xu coefficient C"),
         "max_shift": Param(0.1, lambda v, s: 0 < float(v) <= 0.5, "largest shift, in dx"),
+        "speed": Param("max", lambda v, s: v in ("max", "local"), "'max' or 'local' speed in D"),
     }
     HOOKS = ("shift",)
 
@@ -42,6 +48,8 @@ class Shifting(Term):
         if self.params["kind"] == "lind":
             grad_c, _ = ctx.kernel_sums()
             speed = np.linalg.norm(ps.v, axis=1)
+            if self.params["speed"] == "max":
+                speed = np.full_like(speed, speed[ps.fluid].max() if ps.fluid.any() else 0.0)
             dr = -float(self.params["A"]) * h * (speed * dt)[:, None] * grad_c
         else:
             dr = self._xu(ctx)

@@ -19,7 +19,14 @@ class Viscosity(Term):
     with the consistent Laplacian the least-squares Laplacian of each velocity
     component.  Wall particles carry the wall velocity, so the sum imposes
     no-slip.  Time-step limit: dt <= C_v h^2 / nu.
+
+    The viscous term is left out of the wall pressure condition (dp/dn =
+    rho n . g): at a no-slip wall n . nu Lap u is small, except at the corners
+    where a moving wall meets a fixed one, where its one-sided estimate is
+    singular and kicked the corner particles out of the cavity.
     """
+
+    AT_WALLS = False
 
     NAME = "viscosity"
     PARAMS = {

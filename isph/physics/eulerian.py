@@ -1,0 +1,38 @@
+"""Eulerian frame: the particles stay where they are."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..operators import apply_weights
+from .base import Term, register
+
+
+class Eulerian(Term):
+    """Fixed particles with the convective acceleration -(u . grad) u.
+
+    Eulerian ISPH (Lind & Stansby 2016, J. Comput. Phys. 326:290): the
+    particles are a fixed meshless grid, the material derivative gets its
+    convective part from the scheme's gradient,
+
+        Du/Dt = du/dt + (u . grad) u,
+
+    and no particle ever moves (no advection, no shifting needed).  Suits
+    enclosed flows with singular corners (a lid-driven cavity), where the
+    Lagrangian particles near the corners are swept into or out of them.
+    The explicit update is stable for dt <= 2 nu / |u|^2 (advection-diffusion)
+    besides the CFL limit.
+    """
+
+    NAME = "eulerian"
+    PARAMS = {}
+    HOOKS = ("acceleration", "fixed_frame")
+
+    def acceleration(self, ctx) -> np.ndarray:
+        grad_u = apply_weights(ctx.nl, ctx.grad, ctx.u)  # (n, d, d): d u_b / d x_a
+        out = -np.einsum("ia,iab->ib", ctx.u, grad_u)
+        out[~ctx.fluid_rows] = 0.0  # walls: no convection in their pressure condition
+        return out
+
+
+register(Eulerian)
