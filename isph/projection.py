@@ -57,6 +57,11 @@ __all__ = ["StepContext", "StepRecord", "advance", "time_step"]
 
 #: closest approach of a fluid particle to a wall face, in dx (the initial gap is 1/2)
 MIN_WALL_GAP = 0.25
+#: a wall particle joins the pressure equation with bulk (non-surface) fluid closer
+#: than this, in dx: the fluid layer next to it, not the surface particles beside
+#: it (a wall particle level with a free surface coupled with the surface rows
+#: into a growing corner oscillation)
+WALL_REACH = 1.05
 
 
 @dataclass
@@ -135,7 +140,7 @@ def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
     if speed > 0:
         dt = min(dt, scene.time.cfl * scene.h / speed)
     for term in physics.hooks["dt_limit"]:
-        dt = min(dt, term.dt_limit(scene))
+        dt = min(dt, term.dt_limit(scene, ps))
     if not np.isfinite(dt):
         raise SolverBreakdownError(
             "no time-step limit: the fluid is at rest and no term limits dt; set scene.time.dt_max"
@@ -180,8 +185,12 @@ def advance(
 
     # --- the active set and its operators ------------------------------------------
     t0 = time.perf_counter()
-    fluid_neighbour = apply_weights(full_nl, np.ones(full_nl.nnz), ps.fluid.astype(float)) > 0
-    active = ps.fluid | (walls & fluid_neighbour)
+    # a wall particle takes part if bulk fluid (not free-surface fluid) lies within
+    # WALL_REACH dx: wall particles beside or above a free surface stand in air
+    bulk = ps.fluid if ctx.surface_mask is None else ps.fluid & ~ctx.surface_mask
+    active = ps.fluid | (walls & _near(full_nl, bulk, WALL_REACH * scene.dx))
+    if ctx.surface_mask is not None and walls.any():
+        _tangent_to_walls(full_nl, ctx.surface_normals, ctx.surface_mask, ps, active, scene.dx)
     nl, idx = full_nl.subset(active)
     ctx.nl, ctx.idx = nl, idx
     kind = ps.kind[idx]
@@ -308,6 +317,29 @@ def _defect_correction(nl, ctx, p_old: np.ndarray, bc: BoundaryConditions) -> np
     boundary = (bc.kind != ROW_LAPLACIAN).astype(float)
     interior = (bc.kind == ROW_LAPLACIAN) & (apply_weights(nl, np.ones(nl.nnz), boundary) == 0)
     return np.where(interior, lap_p - dg_p, 0.0)
+
+
+def _near(nl: NeighbourList, mask: np.ndarray, radius: float) -> np.ndarray:
+    """Particles with a particle of `mask` closer than `radius`."""
+    close = np.where(nl.r < radius, 1.0, 0.0)
+    return apply_weights(nl, close, mask.astype(float)) > 0
+
+
+def _tangent_to_walls(nl, normals, surface, ps, active, dx) -> None:
+    """A free surface meets a wall at right angles: drop the wall-normal part of
+    the surface normal next to a wall (the dummies beyond the wall tilt grad C)."""
+    close = np.where(nl.r < 1.5 * dx, 1.0, 0.0)
+    wall_normal = apply_weights(nl, close, ps.normal * (active & (ps.kind == WALL))[:, None])
+    near = surface & (np.linalg.norm(wall_normal, axis=1) > 0)
+    if not near.any():
+        return
+    nw = wall_normal[near] / np.linalg.norm(wall_normal[near], axis=1)[:, None]
+    n = normals[near] - np.einsum("ia,ia->i", normals[near], nw)[:, None] * nw
+    size = np.linalg.norm(n, axis=1)
+    ok = size > 1e-6
+    n[ok] /= size[ok, None]
+    n[~ok] = normals[near][~ok]
+    normals[near] = n
 
 
 def _old_wall_velocity(ps: ParticleSet, walls: np.ndarray, old: np.ndarray) -> np.ndarray:

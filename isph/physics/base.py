@@ -20,7 +20,7 @@ HOOKS = (
     "wall_velocity",  # (ctx) -> wall velocities and accelerations at t + dt
     "surface",  # (ctx) -> free-surface rows of the pressure equation
     "acceleration",  # (ctx) -> non-pressure accelerations (predictor, wall BC)
-    "dt_limit",  # (scene) -> the largest stable time step of the term
+    "dt_limit",  # (scene, particles) -> the largest stable time step of the term
     "shift",  # (ctx) -> particle shifts after the projection
     "fixed_frame",  # (attribute) the particles do not move (Eulerian frame)
 )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..operators import apply_weights
@@ -26,13 +28,20 @@ class Eulerian(Term):
 
     NAME = "eulerian"
     PARAMS = {}
-    HOOKS = ("acceleration", "fixed_frame")
+    HOOKS = ("acceleration", "fixed_frame", "dt_limit")
 
     def acceleration(self, ctx) -> np.ndarray:
         grad_u = apply_weights(ctx.nl, ctx.grad, ctx.u)  # (n, d, d): d u_b / d x_a
         out = -np.einsum("ia,iab->ib", ctx.u, grad_u)
         out[~ctx.fluid_rows] = 0.0  # walls: no convection in their pressure condition
         return out
+
+
+    def dt_limit(self, scene, ps) -> float:
+        """Forward Euler on central advection-diffusion: dt <= nu / |u|^2 (half of 2 nu/|u|^2)."""
+        nu = float(scene.effects.get("viscosity", {}).get("nu", 0.0))
+        speed2 = float((ps.v**2).sum(axis=1).max())
+        return nu / speed2 if nu > 0 and speed2 > 0 else math.inf
 
 
 register(Eulerian)

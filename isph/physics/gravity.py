@@ -33,7 +33,7 @@ class Gravity(Term):
     def acceleration(self, ctx) -> np.ndarray:
         return np.broadcast_to(self.g, (ctx.n, ctx.dim))
 
-    def dt_limit(self, scene) -> float:
+    def dt_limit(self, scene, ps) -> float:
         g = float(np.linalg.norm(self.g))
         return scene.time.force * math.sqrt(scene.h / g) if g > 0 else math.inf
 

@@ -39,7 +39,7 @@ class Viscosity(Term):
     def acceleration(self, ctx):
         return float(self.params["nu"]) * apply_weights(ctx.nl, ctx.lap, ctx.u)
 
-    def dt_limit(self, scene) -> float:
+    def dt_limit(self, scene, ps) -> float:
         return scene.time.viscous * scene.h**2 / float(self.params["nu"])
 
 
