@@ -42,7 +42,7 @@ from numba import njit, prange
 from .config import threads_for
 from .errors import NeighbourError
 from .kernels import Kernel, get_kernel, kernel_value
-from .neighbours import NeighbourList
+from .neighbours import NeighbourList, find_neighbours
 from .validation import as_field
 
 __all__ = [
@@ -50,6 +50,7 @@ __all__ = [
     "corrected_gradient_weights",
     "divergence",
     "gradient",
+    "interpolate",
     "kernel_gradient_factor",
     "kernel_sums",
     "least_squares_weights",
@@ -497,3 +498,49 @@ def _kernel_sums(indptr, indices, dx, F, v, use, grad_c, div_r):
                 grad_c[i, a] += v[j] * g
                 s += dx[p, a] * g
             div_r[i] -= v[j] * s
+
+
+def interpolate(
+    points: np.ndarray,
+    query: np.ndarray,
+    values: np.ndarray,
+    h: float,
+    kernel: str | Kernel = "quartic",
+) -> np.ndarray:
+    """Moving-least-squares interpolation of particle values at query points.
+
+    At each query point q the values are fitted with a quadratic polynomial in
+    (x - q)/h weighted by the Wendland taper of the least-squares operators
+    over the kernel support; the fitted constant is the interpolated value.
+    Exact for quadratic fields; a query with fewer than 6 (2D) / 10 (3D)
+    particles in its support gets NaN.
+
+    Parameters
+    ----------
+    points : (n, d) particle positions; query : (m, d); values : (n,) or (n, k)
+    """
+    x = np.asarray(points, dtype=np.float64)
+    q = np.asarray(query, dtype=np.float64).reshape(-1, x.shape[1])
+    vals = np.asarray(values, dtype=np.float64)
+    flat = vals.reshape(x.shape[0], -1)
+    kappa = get_kernel(kernel).support
+    both = find_neighbours(np.concatenate([q, x]), h, support=kappa)
+    out = np.full((q.shape[0], flat.shape[1]), np.nan)
+    d = x.shape[1]
+    for k in range(q.shape[0]):  # query points are few (probe lines): a plain loop is fine
+        cols = both.indices[both.indptr[k] : both.indptr[k + 1]]
+        cols = cols[cols >= q.shape[0]] - q.shape[0]
+        xi = (x[cols] - q[k]) / h
+        s = np.linalg.norm(xi, axis=1) / kappa
+        w = np.where(s < 1, (1 - s) ** 4 * (1 + 4 * s), 0.0)
+        quad = [xi[:, a] * xi[:, b] for a in range(d) for b in range(a, d)]
+        P = np.column_stack([np.ones(cols.size), xi, *quad])
+        if cols.size < P.shape[1] + 1:
+            continue
+        M = (P * w[:, None]).T @ P
+        try:
+            coef = np.linalg.solve(M, (P * w[:, None]).T @ flat[cols])
+        except np.linalg.LinAlgError:
+            continue
+        out[k] = coef[0]
+    return out.reshape((q.shape[0], *vals.shape[1:]))

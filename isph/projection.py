@@ -349,13 +349,8 @@ def _old_wall_velocity(ps: ParticleSet, walls: np.ndarray, old: np.ndarray) -> n
 
 
 def _periodic(physics: Physics, scene: Scene) -> np.ndarray | None:
-    terms = physics.hooks["periodic_axes"]
-    if not terms:
-        return None
-    mask = np.zeros(scene.dim, dtype=bool)
-    for term in terms:
-        mask |= term.periodic_axes()
-    return mask
+    mask = physics.periodic_axes(scene.dim)
+    return mask if mask.any() else None
 
 
 def _wrap(x: np.ndarray, scene: Scene, periodic: np.ndarray) -> None:

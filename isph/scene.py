@@ -92,8 +92,11 @@ class Scene:
         Effect name -> parameters, e.g. ``{"viscosity": {"nu": 0.01}}``.
     kernel, h_factor : smoothing kernel and h / dx
     rho0 : reference density
-    initial_velocity : callable, optional
-        ``f(x) -> v`` for the fluid particles.
+    initial_velocity, initial_pressure : callable, optional
+        ``f(x) -> v`` and ``f(x) -> p`` for the fluid particles.
+    jitter : float
+        Random displacement of the initial fluid lattice, up to +-jitter/2 dx
+        on each axis (seeded, reproducible).
     """
 
     name: str
@@ -110,6 +113,8 @@ class Scene:
     solver: SolverSettings = field(default_factory=SolverSettings)
     output: OutputSettings = field(default_factory=OutputSettings)
     initial_velocity: Callable[[np.ndarray], np.ndarray] | None = None
+    initial_pressure: Callable[[np.ndarray], np.ndarray] | None = None
+    jitter: float = 0.0
     wall_layers: int = 3
 
     @property
@@ -140,6 +145,8 @@ class Scene:
             )
         _positive("scene.h_factor", self.h_factor)
         _positive("scene.rho0", self.rho0)
+        if not (0.0 <= self.jitter <= 0.5):
+            raise InputError(f"scene.jitter must be in [0, 0.5] (in dx); got {self.jitter!r}")
         KERNELS.get(self.kernel)
         bad = set(self.walls) - set(SIDES[: 2 * self.dim])
         if bad:
@@ -188,6 +195,7 @@ class Scene:
         """JSON-able description (the initial-velocity callable is named, not stored)."""
         d = dataclasses.asdict(self)
         d["initial_velocity"] = getattr(self.initial_velocity, "__name__", None)
+        d["initial_pressure"] = getattr(self.initial_pressure, "__name__", None)
         return _jsonable(d)
 
     @classmethod
@@ -195,6 +203,7 @@ class Scene:
         """Build and validate a scene from a mapping; unknown keys are errors."""
         d = dict(_strict(data, cls, "scene"))
         d.pop("initial_velocity", None)
+        d.pop("initial_pressure", None)
         for key, sub in (
             ("time", TimeSettings),
             ("solver", SolverSettings),

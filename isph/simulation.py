@@ -8,7 +8,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-from .geometry import box_walls, lattice
+from .geometry import box_walls, jitter, lattice
 from .particles import DUMMY, FLUID, WALL, ParticleSet
 from .physics import Physics
 from .projection import StepRecord, advance, time_step
@@ -42,8 +42,16 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
         ps.wall[start : start + nw] = owner
         if ps.kind[start + nw :].size:
             ps.wall[start + nw :] = d_owner
+    if scene.jitter > 0:
+        f = ps.fluid
+        ps.x[f] = jitter(ps.x[f], dx, scene.jitter, seed=1)
+        for a in np.flatnonzero(physics.periodic_axes(d)):
+            length = scene.hi[a] - scene.lo[a]
+            ps.x[f, a] = scene.lo[a] + np.mod(ps.x[f, a] - scene.lo[a], length)
     if scene.initial_velocity is not None:
         ps.v[ps.fluid] = np.asarray(scene.initial_velocity(ps.x[ps.fluid]), dtype=float)
+    if scene.initial_pressure is not None:
+        ps.p[ps.fluid] = np.asarray(scene.initial_pressure(ps.x[ps.fluid]), dtype=float)
     return ps
 
 
@@ -161,6 +169,100 @@ class Simulation:
             for k in cols:
                 cols[k].append(getattr(r, k))
         return {k: np.asarray(v) for k, v in cols.items()}
+
+    # --- state save / restore (checkpoints, rollback of a failed step) ---------------
+
+    def state(self, *, records: bool = True) -> tuple[dict[str, np.ndarray], dict]:
+        """Everything a restart needs, as (arrays, meta); arrays are copies.
+
+        ``arrays``: ``particles.<name>`` (every :meth:`ParticleSet.arrays` entry,
+        extras included), ``cache.<key>`` (array warm starts) and, with
+        `records`, the step records as columns ``records.<field>`` and
+        ``records.timings.<key>``.  ``meta`` (JSON-able): ``t``, ``steps``,
+        ``step`` (= steps), ``dt`` (of the last step, or None), ``records`` (how
+        many), ``wall_time``, ``cache`` (non-array cache entries) and ``scene``
+        (:meth:`Scene.to_dict`).  Without `records` the state stands for the first
+        ``meta["records"]`` records of this run (a cheap in-memory snapshot).
+        """
+        arrays = {f"particles.{k}": np.array(v) for k, v in self.particles.arrays().items()}
+        meta_cache = {}
+        for key, value in self.cache.items():
+            if isinstance(value, np.ndarray):
+                arrays[f"cache.{key}"] = value.copy()
+            else:
+                meta_cache[key] = value
+        if records and self.records:
+            arrays.update(self._record_columns(self.records))
+        meta = {
+            "t": self.t,
+            "steps": self.steps,
+            "step": self.steps,
+            "dt": self.records[-1].dt if self.records else None,
+            "records": len(self.records),
+            "wall_time": self.wall_time,
+            "cache": meta_cache,
+            "scene": self.scene.to_dict(),
+        }
+        return arrays, meta
+
+    def restore(self, arrays: dict[str, np.ndarray], meta: dict) -> Simulation:
+        """Return to a state from :meth:`state` (or a checkpoint of it); returns self.
+
+        The particle set and cache are replaced by copies of the arrays.  Record
+        columns, if present, replace the records; otherwise the records are cut
+        back to the first ``meta["records"]`` (the rollback of a failed step).
+        """
+        prefix = "particles."
+        self.particles = ParticleSet.from_arrays(
+            {k[len(prefix) :]: np.array(v) for k, v in arrays.items() if k.startswith(prefix)}
+        )
+        self.t = float(meta["t"])
+        self.steps = int(meta["steps"])
+        self.wall_time = float(meta.get("wall_time", self.wall_time))
+        self.cache = dict(meta.get("cache") or {})
+        self.cache.update({k[6:]: np.array(v) for k, v in arrays.items() if k.startswith("cache.")})
+        if any(k.startswith("records.") for k in arrays):
+            self.records = self._records_from_columns(arrays)
+        else:
+            del self.records[int(meta["records"]) :]
+        return self
+
+    @classmethod
+    def from_state(cls, scene: Scene, arrays: dict[str, np.ndarray], meta: dict) -> Simulation:
+        """A new simulation of `scene` continuing from a saved state."""
+        sim = cls(scene, particles=ParticleSet.from_arrays(
+            {k[10:]: v for k, v in arrays.items() if k.startswith("particles.")}
+        ))  # fmt: skip
+        return sim.restore(arrays, meta)
+
+    @staticmethod
+    def _record_columns(records: list[StepRecord]) -> dict[str, np.ndarray]:
+        """Step records as arrays: ``records.<field>``, ``records.timings.<key>``."""
+        from dataclasses import fields
+
+        names = [f.name for f in fields(StepRecord) if f.name != "timings"]
+        cols = {f"records.{k}": np.asarray([getattr(r, k) for r in records]) for k in names}
+        for k in sorted({k for r in records for k in r.timings}):
+            cols[f"records.timings.{k}"] = np.asarray([r.timings.get(k, np.nan) for r in records])
+        return cols
+
+    @staticmethod
+    def _records_from_columns(arrays: dict[str, np.ndarray]) -> list[StepRecord]:
+        """Inverse of :meth:`_record_columns` (missing timings are NaN there, absent here)."""
+        from dataclasses import fields
+
+        names = [f.name for f in fields(StepRecord) if f.name != "timings"]
+        cols = {k: arrays[f"records.{k}"].tolist() for k in names if f"records.{k}" in arrays}
+        pre = "records.timings."
+        timings = {k[len(pre) :]: v.tolist() for k, v in arrays.items() if k.startswith(pre)}
+        n = len(next(iter(cols.values()))) if cols else 0
+        return [
+            StepRecord(
+                **{k: v[i] for k, v in cols.items()},
+                timings={k: v[i] for k, v in timings.items() if v[i] == v[i]},  # drop NaN
+            )
+            for i in range(n)
+        ]
 
 
 def kinetic_energy(ps: ParticleSet) -> float:

@@ -106,6 +106,15 @@ class Physics:
             hook: [t for t in self.terms.values() if hook in t.HOOKS] for hook in HOOKS
         }
 
+    def periodic_axes(self, dim: int):
+        """Mask of the axes some term makes periodic (all False without one)."""
+        import numpy as np
+
+        mask = np.zeros(dim, dtype=bool)
+        for term in self.hooks["periodic_axes"]:
+            mask |= term.periodic_axes()
+        return mask
+
     def active(self) -> list[str]:
         """Names of the terms built for this scene (what runs)."""
         return list(self.terms)
