@@ -35,12 +35,13 @@ def series(y: np.ndarray, t: float, terms: int = 200) -> np.ndarray:
 
 def make_scene(nx: int = 20, t_end: float = 1.0) -> Scene:
     dx = L / nx
+    width = dx * max(round(0.5 * nx), 8)  # periodic: at least 3 kernel supports
     return Scene(
         name="poiseuille",
         dim=2,
         dx=dx,
-        domain=((0.0, 0.0), (0.5 * L, L)),
-        fluid=[FluidBlock((0.0, 0.0), (0.5 * L, L))],
+        domain=((0.0, 0.0), (width, L)),
+        fluid=[FluidBlock((0.0, 0.0), (width, L))],
         walls=("y-", "y+"),
         effects={"viscosity": {"nu": NU}, "gravity": {"g": (F, 0.0)}, "periodic": {"axes": ["x"]}},
         time=TimeSettings(t_end=t_end),

@@ -57,7 +57,7 @@ def make_scene(nx: int = 50, re: float = 100.0, t_end: float = 2.0) -> Scene:
         effects={
             "viscosity": {"nu": 1.0 / re},
             "periodic": {"axes": ["x", "y"]},
-            "shifting": {"A": 6.0, "max_shift": 0.25},
+            "shifting": {"A": 6.0, "max_shift": 0.25, "speed": "local"},
         },
         time=TimeSettings(t_end=t_end),
         initial_velocity=velocity,

@@ -1,17 +1,65 @@
-"""The ``isph`` command line: ``isph verify``, ``isph bench poisson`` (more to come)."""
+"""The ``isph`` command line: ``isph run CASE``, ``isph verify``, ``isph study``, ``isph bench``.
+
+``isph run cases/lid_driven_cavity.py [case options]`` runs the script exactly
+as ``python cases/lid_driven_cavity.py [case options]`` does: as ``__main__``,
+with ``sys.argv`` = the script and its options and the script's folder first
+on ``sys.path``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.util
+import runpy
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from .registry import Registry
 
 __all__ = ["COMMANDS", "main"]
 
-#: sub-command name -> (help, add_arguments(parser), run(args) -> exit code)
+#: sub-command name -> (help, add_arguments(parser), run(args) -> exit code); a command
+#: whose add_arguments is None gets its arguments unparsed: run(argv list) -> exit code
 COMMANDS: Registry[tuple[str, Callable, Callable]] = Registry("command")
+
+
+def _run_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("script", help="a case script, e.g. cases/lid_driven_cavity.py")
+    p.add_argument(
+        "case_args", nargs=argparse.REMAINDER, metavar="...",
+        help="the case's options (see: isph run SCRIPT --help)",
+    )  # fmt: skip
+
+
+def run_script(script: str, argv: Sequence[str] = ()) -> int:
+    """Run `script` as ``python script *argv`` would (as __main__, sys.argv set).
+
+    A :class:`SystemExit` raised by the script propagates, as with python.
+    """
+    path = Path(script)
+    if not path.is_file():
+        print(f"isph run: no such case script: {script}", file=sys.stderr)
+        return 2
+    saved_argv, saved_path = sys.argv, list(sys.path)
+    sys.argv = [str(path), *argv]
+    sys.path.insert(0, str(path.resolve().parent))
+    try:
+        runpy.run_path(str(path), run_name="__main__")
+    finally:
+        sys.argv, sys.path[:] = saved_argv, saved_path
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    return run_script(args.script, args.case_args)
+
+
+COMMANDS.add(
+    "run",
+    ("run a case script with its options (isph run cases/CASE.py --help)", _run_arguments, _run),
+)
 
 
 def _verify_arguments(p: argparse.ArgumentParser) -> None:
@@ -38,6 +86,18 @@ COMMANDS.add(
 )
 
 
+def _study(argv: list[str]) -> int:
+    """``isph study ...``: every argument goes to ``isph.study.main(argv)``."""
+    if importlib.util.find_spec("isph.study") is None:
+        print("isph study is not available yet", file=sys.stderr)
+        return 2
+    return int(importlib.import_module("isph.study").main(argv) or 0)
+
+
+# add_arguments None: a pass-through command, run(argv) gets its arguments unparsed
+COMMANDS.add("study", ("accuracy-versus-time studies (isph study --help)", None, _study))
+
+
 def _bench_arguments(p: argparse.ArgumentParser) -> None:
     from .bench import add_arguments
 
@@ -62,14 +122,20 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         help_, add_arguments, run = COMMANDS[name]
-        p = sub.add_parser(name, help=help_, description=help_)
-        add_arguments(p)
+        p = sub.add_parser(name, help=help_, description=help_, add_help=add_arguments is not None)
+        if add_arguments is None:
+            p.add_argument("argv", nargs=argparse.REMAINDER)
+        else:
+            add_arguments(p)
         p.set_defaults(run=run)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``isph`` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in COMMANDS and COMMANDS[argv[0]][1] is None:
+        return int(COMMANDS[argv[0]][2](argv[1:]))
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

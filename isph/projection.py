@@ -157,6 +157,9 @@ def advance(
     """
     timings = {"neighbours": 0.0, "assembly": 0.0, "solve": 0.0}
     t_start = time.perf_counter()
+    bad = ps.check_finite()
+    if bad is not None:
+        raise SolverBreakdownError(f"non-finite {bad} before the step at t = {t:.6g}")
     kernel = get_kernel(scene.kernel)
     periodic = _periodic(physics, scene)
     fluid = ps.fluid

@@ -201,7 +201,7 @@ class Scene:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Scene:
         """Build and validate a scene from a mapping; unknown keys are errors."""
-        d = dict(_strict(data, cls, "scene"))
+        d = dict(_strict(_inf(data), cls, "scene"))
         d.pop("initial_velocity", None)
         d.pop("initial_pressure", None)
         for key, sub in (
@@ -242,6 +242,15 @@ def _strict(data: Mapping[str, Any], cls: type, where: str) -> Mapping[str, Any]
 def _positive(name: str, value: float) -> None:
     if not (isinstance(value, int | float) and value > 0 and not math.isnan(value)):
         raise InputError(f"{name} must be > 0; got {value!r}")
+
+
+def _inf(obj: Any) -> Any:
+    """Inverse of the JSON encoding of infinities ("inf")."""
+    if isinstance(obj, Mapping):
+        return {k: _inf(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_inf(v) for v in obj]
+    return math.inf if obj == "inf" else obj
 
 
 def _jsonable(obj: Any) -> Any:

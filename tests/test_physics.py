@@ -1,0 +1,119 @@
+"""Effects: only what a scene names is built and called."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from isph.errors import InputError
+from isph.physics import PHYSICS, Physics
+from isph.physics.base import HOOKS
+from isph.simulation import Simulation
+
+CASES = Path(__file__).resolve().parents[1] / "cases"
+sys.path.insert(0, str(CASES))
+
+
+def tiny_scenes() -> dict:
+    """The scene of every case script, at a tiny resolution."""
+    cav = importlib.import_module("lid_driven_cavity")
+    tg = importlib.import_module("taylor_green")
+    po = importlib.import_module("poiseuille")
+    hy = importlib.import_module("hydrostatic")
+    dam = importlib.import_module("dam_break")
+    return {
+        "lid_driven_cavity": cav.make_scene(12, 100.0, 1.0),
+        "lid_driven_cavity_lagrangian": cav.make_scene(12, 100.0, 1.0, frame="lagrangian"),
+        "taylor_green": tg.make_scene(16, 100.0, 1.0),
+        "poiseuille": po.make_scene(16, 1.0),
+        "hydrostatic": hy.make_scene(10, 1.0),
+        "hydrostatic_3d": hy.make_scene(5, 1.0, dim=3),
+        "dam_break": dam.make_scene(8, 1.0),
+    }
+
+
+SCENES = tiny_scenes()
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_active_terms_are_exactly_the_named_ones(name: str) -> None:
+    scene = SCENES[name]
+    sim = Simulation(scene)
+    assert sim.active_effects() == list(scene.effects)
+    built = {type(t) for t in sim.physics.terms.values()}
+    assert built == {PHYSICS.get(n) for n in scene.effects}
+
+
+def _spy_or_trap(monkeypatch, named: set[type]) -> dict:
+    """Make every hook of an unnamed term raise, and count the calls of named terms."""
+    calls: dict[str, int] = {}
+    for name in PHYSICS.names():
+        cls = PHYSICS.get(name)
+        for hook in cls.HOOKS:
+            original = getattr(cls, hook, None)
+            if original is None or not callable(original):
+                continue
+            if cls in named:
+
+                def spy(self, *a, _orig=original, _key=f"{cls.__name__}.{hook}", **k):
+                    calls[_key] = calls.get(_key, 0) + 1
+                    return _orig(self, *a, **k)
+
+                monkeypatch.setattr(cls, hook, spy)
+            else:
+
+                def trap(self, *a, _key=f"{cls.__name__}.{hook}", **k):
+                    raise AssertionError(f"{_key} was called, but the scene does not name it")
+
+                monkeypatch.setattr(cls, hook, trap)
+    return calls
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_unnamed_terms_are_never_called(name: str, monkeypatch) -> None:
+    scene = SCENES[name]
+    named = {PHYSICS.get(n) for n in scene.effects}
+    calls = _spy_or_trap(monkeypatch, named)
+    sim = Simulation(scene)
+    for _ in range(2):
+        sim.step()
+    # every named term's step hooks ran (dt_limit / periodic_axes run every step too)
+    for cls in named:
+        for hook in cls.HOOKS:
+            if callable(getattr(cls, hook, None)):
+                assert calls.get(f"{cls.__name__}.{hook}", 0) > 0, (
+                    f"{cls.__name__}.{hook} never ran"
+                )
+
+
+def test_dummy_layers_only_when_an_effect_needs_them() -> None:
+    assert Simulation(SCENES["lid_driven_cavity"]).particles.counts()["dummy"] == 0
+    assert Simulation(SCENES["lid_driven_cavity_lagrangian"]).particles.counts()["dummy"] > 0
+    assert Simulation(SCENES["hydrostatic"]).particles.counts()["dummy"] > 0
+
+
+def test_every_term_declares_known_hooks_and_a_documented_formula() -> None:
+    for name in PHYSICS.names():
+        cls = PHYSICS.get(name)
+        assert set(cls.HOOKS) <= set(HOOKS)
+        assert cls.__doc__ and len(cls.__doc__) > 80, f"{name} lacks its formula/reference"
+
+
+def test_term_parameters_are_validated() -> None:
+    scene = SCENES["poiseuille"]
+    with pytest.raises(InputError, match=r"effect 'viscosity': unknown parameter 'mu'; valid: nu"):
+        PHYSICS.get("viscosity").check({"mu": 1.0}, scene)
+    with pytest.raises(InputError, match=r"needs parameter 'g'"):
+        PHYSICS.get("gravity").check({}, scene)
+    ok = PHYSICS.get("shifting").check({}, scene)
+    assert ok["kind"] == "lind" and ok["A"] == 2.0
+
+
+def test_physics_periodic_axes() -> None:
+    p = Physics(SCENES["poiseuille"])
+    np.testing.assert_array_equal(p.periodic_axes(2), [True, False])
+    assert not Physics(SCENES["hydrostatic"]).periodic_axes(2).any()

@@ -1,0 +1,101 @@
+"""Scene validation: unknown keys and effects fail with the valid names;
+bad values name the field."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from isph.errors import InputError, UnknownNameError
+from isph.physics import PHYSICS
+from isph.scene import FluidBlock, Scene, TimeSettings
+
+
+def base(**kw) -> dict:
+    d = {
+        "name": "box",
+        "dim": 2,
+        "dx": 0.1,
+        "domain": [[0, 0], [1, 1]],
+        "fluid": [{"lo": [0, 0], "hi": [1, 1]}],
+        "walls": ["x-", "x+", "y-", "y+"],
+        "effects": {"viscosity": {"nu": 0.01}},
+    }
+    d.update(kw)
+    return d
+
+
+def test_from_dict_round_trip() -> None:
+    s = Scene.from_dict(base())
+    assert (
+        s.dim == 2
+        and s.walls == ("x-", "x+", "y-", "y+")
+        and s.effects == {"viscosity": {"nu": 0.01}}
+    )
+    again = Scene.from_dict(
+        {k: v for k, v in s.to_dict().items() if k not in ("initial_velocity", "initial_pressure")}
+    )
+    assert again.to_dict() == s.to_dict()
+
+
+def test_unknown_key_lists_valid_keys() -> None:
+    with pytest.raises(InputError, match=r"unknown key 'viscosty'.*valid keys are: name, dim, dx"):
+        Scene.from_dict(base(viscosty=1))
+    with pytest.raises(InputError, match=r"scene.time: unknown key 'tend'.*t_end"):
+        Scene.from_dict(base(time={"tend": 1.0}))
+
+
+def test_unknown_effect_lists_valid_effects() -> None:
+    with pytest.raises(UnknownNameError) as err:
+        Scene.from_dict(base(effects={"gravitation": {"g": [0, -1]}}))
+    for name in PHYSICS.names():
+        assert name in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"effects": {"viscosity": {"nu": -1.0}}}, "nu"),
+        ({"effects": {"viscosity": {}}}, "nu"),
+        ({"effects": {"viscosity": {"nu": 0.1, "mu": 1}}}, "mu"),
+        ({"effects": {"gravity": {"g": [0, 0, -9.81]}}}, "g"),
+        ({"time": {"cfl": 0.0}}, "cfl"),
+        ({"time": {"t_end": -1.0}}, "t_end"),
+        ({"time": {"dt_max": 0.0}}, "dt_max"),
+        ({"dx": 2.0}, "dx"),
+        ({"dx": -0.1}, "dx"),
+        ({"dim": 4}, "dim"),
+        ({"walls": ["x-", "w+"]}, "walls"),
+        ({"fluid": [{"lo": [0, 0], "hi": [2, 1]}]}, "fluid"),
+        ({"solver": {"rtol": 2.0}}, "rtol"),
+        ({"solver": {"projection": "exact"}}, "projection"),
+        ({"effects": {"periodic": {"axes": ["z"]}}}, "axes"),
+        ({"effects": {"moving_walls": {"velocity": {"z+": [1, 0]}}}}, "velocity"),
+        ({"effects": {"shifting": {"kind": "magic"}}}, "kind"),
+    ],
+)
+def test_out_of_range_values_name_the_field(change: dict, field: str) -> None:
+    with pytest.raises(InputError, match=field):
+        Scene.from_dict(base(**change))
+
+
+def test_unknown_solver_names_list_valid_ones() -> None:
+    with pytest.raises(UnknownNameError, match="qmr"):
+        Scene.from_dict(base(solver={"method": "sor"}))
+    with pytest.raises(UnknownNameError, match="consistent"):
+        Scene.from_dict(base(solver={"laplacian": "fancy"}))
+
+
+def test_python_scene_validates() -> None:
+    s = Scene(
+        "s",
+        2,
+        0.1,
+        ((0, 0), (1, 1)),
+        [FluidBlock((0, 0), (1, 1))],
+        time=TimeSettings(t_end=math.inf),
+    )
+    s.validate()  # an unbounded end time is allowed (a run is then stopped by its caller)
+    with pytest.raises(InputError, match="jitter"):
+        Scene("s", 2, 0.1, ((0, 0), (1, 1)), [FluidBlock((0, 0), (1, 1))], jitter=0.9).validate()

@@ -1,0 +1,111 @@
+"""Short, low-resolution validations of the simulator against analytic and published data.
+
+Full-resolution validations are the case scripts (numbers in the closing notes).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from isph.errors import SolverBreakdownError
+from isph.particles import FLUID
+from isph.simulation import Simulation
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "cases"))
+cavity = importlib.import_module("lid_driven_cavity")
+taylor_green = importlib.import_module("taylor_green")
+poiseuille = importlib.import_module("poiseuille")
+hydrostatic = importlib.import_module("hydrostatic")
+dam_break = importlib.import_module("dam_break")
+
+
+def test_hydrostatic_pressure_and_rest() -> None:
+    sim = Simulation(hydrostatic.make_scene(16, 2.0))
+    speed = hydrostatic.MaxSpeed()
+    sim.observers.append(speed)
+    sim.run()
+    err = hydrostatic.validate(sim, speed)
+    assert err["max_pressure_error_over_rho_g_H"] < 0.01
+    assert err["max_speed_over_sqrt_gH"] < 1e-3
+
+
+def test_hydrostatic_3d() -> None:
+    sim = Simulation(hydrostatic.make_scene(5, 0.3, dim=3))
+    speed = hydrostatic.MaxSpeed()
+    sim.observers.append(speed)
+    sim.run()
+    err = hydrostatic.validate(sim, speed)
+    assert err["max_pressure_error_over_rho_g_H"] < 0.01
+    assert err["max_speed_over_sqrt_gH"] < 1e-3
+
+
+def test_poiseuille_early_times_against_series() -> None:
+    sim = Simulation(poiseuille.make_scene(10, 0.12))
+    prof = poiseuille.Profiles()
+    sim.observers.append(prof)
+    sim.run(stops=list(poiseuille.SAMPLE_TIMES))
+    err = poiseuille.validate(sim, prof)
+    for key in (
+        "max_error_over_umax_t0.0225",
+        "max_error_over_umax_t0.045",
+        "max_error_over_umax_t0.1125",
+    ):
+        assert err[key] < 0.01, (key, err[key])
+
+
+def test_taylor_green_short_decay() -> None:
+    sim = Simulation(taylor_green.make_scene(32, 100.0, 0.5))
+    log = taylor_green.EnergyLog(100.0)
+    sim.observers.append(log)
+    sim.run()
+    err = taylor_green.validate(sim, log)
+    assert err["decay_rate_error"] < 0.03  # measured 1.5 % at this resolution
+    assert err["l1_velocity"] < 0.012  # measured 0.0062
+
+
+@pytest.mark.slow
+def test_coarse_cavity_against_ghia() -> None:
+    sim = Simulation(cavity.make_scene(16, 100.0, 4.0))
+    sim.run()
+    err = cavity.validate(sim, 100.0)
+    assert err["rms_u_vs_ghia"] < 0.03 and err["rms_v_vs_ghia"] < 0.03  # measured 0.020, 0.019
+
+
+def test_conservation_and_finiteness() -> None:
+    sim = Simulation(dam_break.make_scene(8, 0.5))
+    ps = sim.particles
+    n0, m0 = ps.n, ps.m[ps.kind == FLUID].sum()
+    kinds0 = ps.kind.copy()
+    for _ in range(6):
+        sim.step()
+    assert ps.n == n0 and np.array_equal(ps.kind, kinds0)
+    assert ps.m[ps.kind == FLUID].sum() == m0  # exactly: masses never change
+    assert np.isfinite(ps.x).all() and np.isfinite(ps.v).all() and np.isfinite(ps.p).all()
+    # no fluid particle leaves the tank through a wall
+    f = ps.kind == FLUID
+    assert (ps.x[f, 0] > 0).all() and (ps.x[f, 0] < 4.0).all() and (ps.x[f, 1] > 0).all()
+
+
+def test_records_hold_the_step_diagnostics() -> None:
+    sim = Simulation(poiseuille.make_scene(10, 0.01))
+    sim.run()
+    h = sim.history()
+    assert np.all(np.diff(h["t"]) > 0) and np.isclose(h["t"][-1], 0.01)
+    assert np.all(h["iterations"] >= 0) and np.all(h["converged"])
+    assert np.all(h["max_div"] >= 0) and np.all(h["kinetic_energy"] > 0)
+    for r in sim.records:
+        assert set(r.timings) == {"neighbours", "assembly", "solve", "rest"}
+        assert all(v >= 0 for v in r.timings.values())
+
+
+def test_blow_up_is_reported() -> None:
+    sim = Simulation(poiseuille.make_scene(10, 1.0))
+    sim.step()
+    sim.particles.v[np.flatnonzero(sim.particles.kind == FLUID)[3]] = np.nan
+    with pytest.raises(SolverBreakdownError, match=r"non-finite v before the step at t = "):
+        sim.step()
