@@ -191,7 +191,12 @@ def advance(
     # a wall particle takes part if bulk fluid (not free-surface fluid) lies within
     # WALL_REACH dx: wall particles beside or above a free surface stand in air
     bulk = ps.fluid if ctx.surface_mask is None else ps.fluid & ~ctx.surface_mask
-    active = ps.fluid | (walls & _near(full_nl, bulk, WALL_REACH * scene.dx))
+    reach = WALL_REACH * scene.dx
+    touching = walls & _near(full_nl, ps.fluid, reach)
+    # walls touched only by free-surface fluid (beside a waterline, under a toe) take
+    # part in the flow (no-slip, stencils) but copy the pressure of that fluid
+    copying = touching & ~_near(full_nl, bulk, reach)
+    active = ps.fluid | touching
     if ctx.surface_mask is not None and walls.any():
         _tangent_to_walls(full_nl, ctx.surface_normals, ctx.surface_mask, ps, active, scene.dx)
     nl, idx = full_nl.subset(active)
@@ -229,6 +234,8 @@ def advance(
         accel += a
         if term.AT_WALLS:
             wall_accel += a
+    if scene.time.scheme == "ab2":
+        accel = _adams_bashforth(accel, idx, fluid_a, ps.n, dt, cache)
     u_star = u_n + dt * accel
 
     # --- pressure --------------------------------------------------------------------
@@ -250,6 +257,7 @@ def advance(
             nl, f, volume=V, bc=bc, laplacian=s.laplacian, kernel=scene.kernel,
             method=s.method, preconditioner=s.preconditioner, rtol=s.rtol, maxiter=s.maxiter,
             x0=p_old, ops=ops, aux_x0=cache.get("gauge"),
+            replace_rows=_copy_rows(nl, copying[idx], fluid_a, reach),
         )  # fmt: skip
     if res.auxiliary is not None:
         cache["gauge"] = res.auxiliary
@@ -320,6 +328,45 @@ def _defect_correction(nl, ctx, p_old: np.ndarray, bc: BoundaryConditions) -> np
     boundary = (bc.kind != ROW_LAPLACIAN).astype(float)
     interior = (bc.kind == ROW_LAPLACIAN) & (apply_weights(nl, np.ones(nl.nnz), boundary) == 0)
     return np.where(interior, lap_p - dg_p, 0.0)
+
+
+def _adams_bashforth(accel, idx, fluid_a, n, dt, cache) -> np.ndarray:
+    """Second-order Adams-Bashforth extrapolation of the fluid accelerations.
+
+    a* = a^n + (dt / (2 dt_old)) (a^n - a^{n-1}) (variable-step AB2).  Forward
+    Euler on the explicit convective and viscous terms carries a numerical
+    viscosity -|u|^2 dt / 2 (it made a cavity vortex ~10 % too strong at
+    CFL 0.1); AB2 removes it to third order.  The previous accelerations are
+    kept per particle (cache), so walls joining or leaving the active set do
+    not matter; the first step is Euler.
+    """
+    full = np.zeros((n, accel.shape[1]))
+    full[idx[fluid_a]] = accel[fluid_a]
+    old, dt_old = cache.get("accel"), cache.get("accel_dt")
+    cache["accel"], cache["accel_dt"] = full, dt
+    if old is None or old.shape != full.shape:
+        return accel
+    out = accel.copy()
+    k = idx[fluid_a]
+    out[fluid_a] += dt / (2.0 * dt_old) * (accel[fluid_a] - old[k])
+    return out
+
+
+def _copy_rows(nl: NeighbourList, copy: np.ndarray, fluid: np.ndarray, reach: float):
+    """Rows p_w - mean(p of the fluid within reach) = 0 for the walls in `copy`."""
+    if not copy.any():
+        return None
+    import scipy.sparse as sp
+
+    w = np.where((nl.r < reach) & fluid[nl.indices], 1.0, 0.0)
+    rows = np.repeat(np.arange(nl.n), np.diff(nl.indptr))
+    total = np.bincount(rows, weights=w, minlength=nl.n)
+    M = sp.csr_matrix(
+        (-w / np.maximum(total[rows], 1.0), nl.indices, nl.indptr), shape=(nl.n, nl.n)
+    )
+    M = (M + sp.eye(nl.n, format="csr")).tocsr()
+    sel = np.flatnonzero(copy)
+    return sel, M[sel], np.zeros(sel.size)
 
 
 def _near(nl: NeighbourList, mask: np.ndarray, radius: float) -> np.ndarray:

@@ -37,6 +37,7 @@ class TimeSettings:
     """End time and time-step limits.
 
     dt = min(cfl h / max|u|, viscous h^2 / nu, force sqrt(h / |a|), dt_max).
+    ``scheme``: "ab2" (Adams-Bashforth 2 on the explicit terms, default) or "euler".
     """
 
     t_end: float = 1.0
@@ -45,6 +46,7 @@ class TimeSettings:
     force: float = 0.25
     dt_max: float = math.inf
     dt_min: float = 1e-12
+    scheme: str = "ab2"
 
 
 @dataclass
@@ -171,6 +173,8 @@ class Scene:
             if not (0 < value <= 1):
                 raise InputError(f"scene.time.{key} must be in (0, 1]; got {value!r}")
         _positive("scene.time.dt_max", t.dt_max)
+        if t.scheme not in ("ab2", "euler"):
+            raise InputError(f"scene.time.scheme must be 'ab2' or 'euler'; got {t.scheme!r}")
         _positive("scene.time.dt_min", t.dt_min)
         s = self.solver
         LAPLACIANS.get(s.laplacian)

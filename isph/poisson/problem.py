@@ -217,6 +217,7 @@ def solve_on_neighbours(
     callback: Callable[[np.ndarray], None] | None = None,
     ops: LaplacianOperators | None = None,
     aux_x0: np.ndarray | None = None,
+    replace_rows: tuple[np.ndarray, sp.csr_matrix, np.ndarray] | None = None,
 ) -> PoissonResult:
     """The stages of :func:`solve_poisson` after the neighbour search.
 
@@ -225,6 +226,9 @@ def solve_on_neighbours(
     built the scheme's operators itself (with the same `bc`).  On floating
     problems solved with a second (gauge) solve, its solution is returned as
     ``result.auxiliary`` and `aux_x0` warm-starts it (the next time step).
+    `replace_rows` = (rows, R, values) replaces those rows of the assembled
+    system by the rows of the sparse matrix R (n columns) and right-hand side
+    `values` (constraint rows of a caller, e.g. a wall that copies its fluid).
     """
     t_start = time.perf_counter()
     scheme = LAPLACIANS.get(laplacian)
@@ -233,6 +237,8 @@ def solve_on_neighbours(
     if ops is None:
         ops = scheme.build(nl, volume, density, k, bc, bool(bc.robin.any()))
     A, b = assemble_system(nl, ops, bc, f)
+    if replace_rows is not None:
+        A, b = _replace_rows(A, b, *replace_rows)
     gauge = floating_gauge(nl, bc)
     timings["assembly"] = time.perf_counter() - t_start
 
@@ -277,6 +283,20 @@ def solve_on_neighbours(
         volume=volume,
         auxiliary=aux,
     )
+
+
+def _replace_rows(A: sp.csr_matrix, b: np.ndarray, rows: np.ndarray, R, values):
+    """A and b with `rows` replaced by the rows of R and `values`."""
+    keep = np.ones(A.shape[0])
+    keep[rows] = 0.0
+    place = sp.csr_matrix(
+        (np.ones(rows.size), (rows, np.arange(rows.size))), shape=(A.shape[0], rows.size)
+    )
+    out = (sp.diags(keep) @ A + place @ R).tocsr()
+    out.sort_indices()
+    b = b.copy()
+    b[rows] = values
+    return out, b
 
 
 def _solve_floating(A, b, gauge, c, y, v, u0, preconditioner, settings, callback, timings, aux_x0):
