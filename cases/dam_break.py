@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
+from isph.figures import render_field
 from isph.io import write_csv
 from isph.neighbours import find_neighbours
 from isph.scene import FluidBlock, Scene, TimeSettings
@@ -88,6 +89,7 @@ def validate(sim, log: FrontLog) -> dict:
 
 
 def figures(sim, out: Path, log: FrontLog) -> None:
+    render_field(sim, "speed", out / "field_speed.png")
     import matplotlib
 
     matplotlib.use("Agg")

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
+from isph.figures import render_field
 from isph.io import write_csv
 from isph.scene import FluidBlock, Scene, TimeSettings
 
@@ -64,6 +65,7 @@ def validate(sim, speed: MaxSpeed) -> dict:
 
 
 def figures(sim, out: Path) -> None:
+    render_field(sim, "pressure", out / "field_pressure.png")
     import matplotlib
 
     matplotlib.use("Agg")

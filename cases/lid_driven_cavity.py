@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
+from isph.figures import render_field
 from isph.io import write_csv
 from isph.operators import interpolate
-from isph.scene import FluidBlock, Scene, SolverSettings, TimeSettings
+from isph.scene import FluidBlock, OutputSettings, Scene, SolverSettings, TimeSettings
 
 REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
 GHIA = {100: "ghia_re100.csv", 1000: "ghia_re1000.csv"}
@@ -48,6 +49,7 @@ def make_scene(
         effects=effects,
         time=TimeSettings(t_end=t_end, cfl=0.1),
         solver=SolverSettings(),
+        output=OutputSettings(every=0.5),
     )
 
 
@@ -87,6 +89,7 @@ def validate(sim, re: float) -> dict:
 
 def figures(sim, out: Path, re: float) -> None:
     """centerline_u.csv, centerline_v.csv and their plot against Ghia (PNG)."""
+    render_field(sim, "speed", out / "field_speed.png")
     import matplotlib
 
     matplotlib.use("Agg")

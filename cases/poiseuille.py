@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
+from isph.figures import render_field
 from isph.io import write_csv
 from isph.scene import FluidBlock, Scene, TimeSettings
 
@@ -72,6 +73,7 @@ def validate(sim, prof: Profiles) -> dict:
 
 
 def figures(sim, out: Path, prof: Profiles) -> None:
+    render_field(sim, "speed", out / "field_speed.png")
     import matplotlib
 
     matplotlib.use("Agg")

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
+from isph.figures import render_field
 from isph.io import write_csv
 from isph.scene import FluidBlock, Scene, TimeSettings
 
@@ -101,6 +102,7 @@ def validate(sim, log: EnergyLog) -> dict:
 
 
 def figures(sim, out: Path, log: EnergyLog) -> None:
+    render_field(sim, "speed", out / "field_speed.png")
     import matplotlib
 
     matplotlib.use("Agg")
