@@ -48,7 +48,7 @@ def make_scene(
         walls=("x-", "x+", "y-", "y+"),
         effects=effects,
         time=TimeSettings(t_end=t_end, cfl=0.1),
-        solver=SolverSettings(),
+        solver=SolverSettings(preconditioner="ilu"),
         output=OutputSettings(every=0.5),
     )
 

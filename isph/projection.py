@@ -42,26 +42,18 @@ from .operators import apply_weights, divergence, gradient, kernel_sums
 from .particles import DUMMY, FLUID, WALL, ParticleSet
 from .physics import Physics
 from .poisson import LAPLACIANS, ConvergenceWarning
-from .poisson.boundary import (
-    ROW_DIRICHLET,
-    ROW_LAPLACIAN,
-    ROW_NEUMANN,
-    ROW_ROBIN,
-    BoundaryConditions,
-)
+from .poisson.boundary import ROW_DIRICHLET, ROW_NEUMANN, ROW_ROBIN
 from .poisson.problem import solve_on_neighbours
 from .scene import Scene
+from .step_rows import ActiveSet, active_set, copy_rows, defect_correction
 from .walls import keep_inside
 
 __all__ = ["StepContext", "StepRecord", "advance", "time_step"]
 
 #: closest approach of a fluid particle to a wall face, in dx (the initial gap is 1/2)
 MIN_WALL_GAP = 0.25
-#: a wall particle joins the pressure equation with bulk (non-surface) fluid closer
-#: than this, in dx: the fluid layer next to it, not the surface particles beside
-#: it (a wall particle level with a free surface coupled with the surface rows
-#: into a growing corner oscillation)
-WALL_REACH = 1.05
+#: steps a Lagrangian run reuses its pressure preconditioner (fixed frames: always)
+REBUILD_EVERY = 10
 
 
 @dataclass
@@ -153,79 +145,28 @@ def advance(
 ) -> StepRecord:
     """Advance the particles by one projection step (in place); see the module docstring.
 
-    `cache` carries warm starts between steps.
+    `cache` carries warm starts between steps (and, in a fixed frame, the
+    neighbours and operators, which then never change).
     """
     timings = {"neighbours": 0.0, "assembly": 0.0, "solve": 0.0}
     t_start = time.perf_counter()
     bad = ps.check_finite()
     if bad is not None:
         raise SolverBreakdownError(f"non-finite {bad} before the step at t = {t:.6g}")
-    kernel = get_kernel(scene.kernel)
     periodic = _periodic(physics, scene)
     fluid = ps.fluid
     lagrangian = not physics.hooks["fixed_frame"]
     x_n = ps.x[fluid].copy()
     if lagrangian:
-        ps.x[fluid] += dt * ps.v[fluid]  # x*: this step's pressure answers this step's advection
-    if periodic is not None:
-        _wrap(ps.x, scene, periodic)
-    v_keep = ps.v.copy()
-    keep_inside(ps, scene.walls, MIN_WALL_GAP * scene.dx)
-    ps.v[:] = v_keep  # at x* only positions are held back
-    t0 = time.perf_counter()
-    full_nl = find_neighbours(
-        ps.x, scene.h, support=kernel.support, periodic=periodic,
-        box=(scene.lo, scene.hi) if periodic is not None else None,
-    )  # fmt: skip
-    timings["neighbours"] = time.perf_counter() - t0
-    ctx = StepContext(scene, ps, t, dt, full_nl, np.zeros_like(ps.v), np.zeros_like(ps.v))
-    walls = ps.kind == WALL
-    u_wall_old = ps.v[walls].copy()
-    for term in physics.hooks["wall_velocity"]:
-        term.wall_velocity(ctx)
-    for term in physics.hooks["surface"]:
-        ctx.surface_mask, ctx.surface_normals, surface_distance = term.surface(ctx)
-
-    # --- the active set and its operators ------------------------------------------
-    t0 = time.perf_counter()
-    # a wall particle takes part if bulk fluid (not free-surface fluid) lies within
-    # WALL_REACH dx: wall particles beside or above a free surface stand in air
-    bulk = ps.fluid if ctx.surface_mask is None else ps.fluid & ~ctx.surface_mask
-    reach = WALL_REACH * scene.dx
-    touching = walls & _near(full_nl, ps.fluid, reach)
-    # walls touched only by free-surface fluid (beside a waterline, under a toe) take
-    # part in the flow (no-slip, stencils) but copy the pressure of that fluid
-    copying = touching & ~_near(full_nl, bulk, reach)
-    active = ps.fluid | touching
-    if ctx.surface_mask is not None and walls.any():
-        _tangent_to_walls(full_nl, ctx.surface_normals, ctx.surface_mask, ps, active, scene.dx)
-    nl, idx = full_nl.subset(active)
-    ctx.nl, ctx.idx = nl, idx
-    kind = ps.kind[idx]
-    fluid_a, wall_a = kind == FLUID, kind == WALL
-    rows = np.zeros(nl.n, dtype=np.int8)
-    rows[wall_a] = ROW_NEUMANN
-    distance = np.zeros(nl.n)
-    normals = ps.normal[idx].copy()
-    if ctx.surface_mask is not None:
-        surf = ctx.surface_mask[idx]
-        rows[surf] = ROW_ROBIN
-        normals[surf] = ctx.surface_normals[idx][surf]
-        distance[surf] = surface_distance[idx][surf]
-    bc = BoundaryConditions(rows, np.zeros(nl.n), normals, distance)
-    V = ps.volume[idx]
-    ops = LAPLACIANS.get(scene.solver.laplacian).build(
-        nl, V, None, kernel, bc, with_gradient=True, strict=False
-    )
-    degenerate = ops.degenerate if ops.degenerate is not None else np.zeros(nl.n, dtype=bool)
-    bc.kind[degenerate] = ROW_DIRICHLET  # isolated particles: p = 0 (fluid), p^n (walls)
-    ctx.lap, ctx.grad = ops.data, ops.gradient
-    timings["assembly"] = time.perf_counter() - t0
+        _advect_to_pressure_positions(ps, scene, dt, periodic)
+    geo = _geometry(ps, scene, physics, t, dt, periodic, cache, timings)
+    ctx, act, ops = geo.ctx, geo.act, geo.ops
+    nl, idx, fluid_a = act.nl, act.idx, act.fluid
 
     # --- predictor ------------------------------------------------------------------
     rho = scene.rho0
     u_n = ps.v[idx].copy()
-    u_n[wall_a] = _old_wall_velocity(ps, walls, u_wall_old)[idx][wall_a]
+    u_n[act.wall] = geo.u_wall_old[idx][act.wall]
     ctx.u = u_n
     accel = np.zeros_like(u_n)
     wall_accel = np.zeros_like(u_n)  # what the wall pressure condition balances
@@ -239,28 +180,7 @@ def advance(
     u_star = u_n + dt * accel
 
     # --- pressure --------------------------------------------------------------------
-    f = rho / dt * divergence(nl, ctx.grad, u_star)
-    p_old = ps.p[idx]
-    if scene.solver.projection == "incremental":
-        f += _defect_correction(nl, ctx, p_old, bc)
-    a_wall = ctx.wall_acceleration[idx]
-    wall_rows = bc.kind == ROW_NEUMANN
-    bc.values[wall_rows] = rho * np.einsum(
-        "ia,ia->i", normals[wall_rows], wall_accel[wall_rows] - a_wall[wall_rows]
-    )
-    bc.values[bc.kind == ROW_ROBIN] = 0.0
-    bc.values[degenerate] = np.where(fluid_a[degenerate], 0.0, p_old[degenerate])
-    s = scene.solver
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        res = solve_on_neighbours(
-            nl, f, volume=V, bc=bc, laplacian=s.laplacian, kernel=scene.kernel,
-            method=s.method, preconditioner=s.preconditioner, rtol=s.rtol, maxiter=s.maxiter,
-            x0=p_old, ops=ops, aux_x0=cache.get("gauge"),
-            replace_rows=_copy_rows(nl, copying[idx], fluid_a, reach),
-        )  # fmt: skip
-    if res.auxiliary is not None:
-        cache["gauge"] = res.auxiliary
+    res = _pressure(ps, scene, physics, ctx, act, ops, u_star, wall_accel, dt, cache)
     timings["assembly"] += res.timings["assembly"]
     timings["solve"] = res.timings["solve"] + res.timings["preconditioner"]
     p = res.u
@@ -289,15 +209,7 @@ def advance(
     keep_inside(ps, scene.walls, MIN_WALL_GAP * scene.dx)
     if periodic is not None:
         _wrap(ps.x, scene, periodic)
-    bad = ps.check_finite()
-    if bad is not None:
-        raise SolverBreakdownError(f"non-finite {bad} after the step at t = {t:.6g}")
-    jump = float(np.abs(step + shift[fluid_idx]).max()) if fluid_idx.size else 0.0
-    if jump > scene.h:
-        raise SolverBreakdownError(
-            f"a fluid particle moved {jump / scene.dx:.3g} dx in the step at t = {t:.6g} "
-            "(more than h): the run has blown up"
-        )
+    _check_step(ps, scene, t, step + shift[fluid_idx])
     vf = ps.v[ps.fluid]
     timings["rest"] = time.perf_counter() - t_start - sum(timings.values())
     return StepRecord(
@@ -312,22 +224,109 @@ def advance(
     )
 
 
-def _defect_correction(nl, ctx, p_old: np.ndarray, bc: BoundaryConditions) -> np.ndarray:
-    """(L - D G) p^n on interior Laplacian rows: the defect of the compact Laplacian
-    L against the divergence of the gradient D G that the correction applies.
+def _advect_to_pressure_positions(ps: ParticleSet, scene: Scene, dt: float, periodic) -> None:
+    """x* = x^n + dt u^n: this step's pressure answers this step's advection."""
+    fluid = ps.fluid
+    ps.x[fluid] += dt * ps.v[fluid]
+    if periodic is not None:
+        _wrap(ps.x, scene, periodic)
+    v_keep = ps.v.copy()
+    keep_inside(ps, scene.walls, MIN_WALL_GAP * scene.dx)
+    ps.v[:] = v_keep  # at x* only positions are held back
 
-    Added to the right-hand side it makes the step converge to the projection
-    D G p = (rho/dt) D u* the velocity correction actually uses, so a smooth
-    divergence-free field is not projected again every step (no spurious
-    dissipation; Goda 1979's incremental idea as a defect correction).  Rows
-    next to a wall, free-surface or isolated particle are left out: their
-    one-sided stencils would feed the defect of the boundary rows back.
+
+@dataclass
+class _Geometry:
+    ctx: StepContext
+    act: ActiveSet
+    ops: object
+    u_wall_old: np.ndarray
+
+
+def _geometry(ps, scene, physics, t, dt, periodic, cache, timings) -> _Geometry:
+    """Neighbours, wall motion, free surface, active set and operators of the step.
+
+    In a fixed frame without a free surface all but the wall motion are the same
+    every step, so they are computed once and kept in `cache`.
     """
-    lap_p = apply_weights(nl, ctx.lap, p_old)
-    dg_p = divergence(nl, ctx.grad, gradient(nl, ctx.grad, p_old))
-    boundary = (bc.kind != ROW_LAPLACIAN).astype(float)
-    interior = (bc.kind == ROW_LAPLACIAN) & (apply_weights(nl, np.ones(nl.nnz), boundary) == 0)
-    return np.where(interior, lap_p - dg_p, 0.0)
+    u_wall_old = ps.v.copy()
+    static = bool(physics.hooks["fixed_frame"]) and not physics.hooks["surface"]
+    kept = cache.get("geometry") if static else None
+    if kept is not None and kept[0].n == ps.n:
+        full_nl, act, ops = kept
+    else:
+        t0 = time.perf_counter()
+        full_nl = find_neighbours(
+            ps.x, scene.h, support=get_kernel(scene.kernel).support, periodic=periodic,
+            box=(scene.lo, scene.hi) if periodic is not None else None,
+        )  # fmt: skip
+        timings["neighbours"] = time.perf_counter() - t0
+        act = ops = None
+    ctx = StepContext(scene, ps, t, dt, full_nl, np.zeros_like(ps.v), np.zeros_like(ps.v))
+    for term in physics.hooks["wall_velocity"]:
+        term.wall_velocity(ctx)
+    surface = None
+    for term in physics.hooks["surface"]:
+        surface = term.surface(ctx)
+        ctx.surface_mask, ctx.surface_normals = surface[0], surface[1]
+    t0 = time.perf_counter()
+    if act is None:
+        act = active_set(ps, full_nl, scene.dx, surface)
+        ops = LAPLACIANS.get(scene.solver.laplacian).build(
+            act.nl, ps.volume[act.idx], None, get_kernel(scene.kernel), act.bc,
+            with_gradient=True, strict=False,
+        )  # fmt: skip
+        # rows that cannot carry the operators (isolated particles)
+        act.bc.kind[ops.degenerate] = ROW_DIRICHLET
+        if static:
+            cache["geometry"] = (full_nl, act, ops)
+    ctx.nl, ctx.idx, ctx.lap, ctx.grad = act.nl, act.idx, ops.data, ops.gradient
+    timings["assembly"] = time.perf_counter() - t0
+    return _Geometry(ctx, act, ops, u_wall_old)
+
+
+def _pressure(ps, scene, physics, ctx, act, ops, u_star, wall_accel, dt, cache):
+    """Fill the rows' values and solve the pressure equation (warm-started from p^n)."""
+    rho, s = scene.rho0, scene.solver
+    nl, bc = act.nl, act.bc
+    f = rho / dt * divergence(nl, ctx.grad, u_star)
+    p_old = ps.p[act.idx]
+    if s.projection == "incremental":
+        f += defect_correction(nl, ctx.lap, ctx.grad, p_old, bc.kind)
+    a_wall = ctx.wall_acceleration[act.idx]
+    wall_rows = bc.kind == ROW_NEUMANN
+    bc.values[wall_rows] = rho * np.einsum(
+        "ia,ia->i", bc.normals[wall_rows], wall_accel[wall_rows] - a_wall[wall_rows]
+    )
+    bc.values[bc.kind == ROW_ROBIN] = 0.0
+    fixed = bc.kind == ROW_DIRICHLET  # isolated fluid: p = 0; walls: p^n
+    bc.values[fixed] = np.where(act.fluid[fixed], 0.0, p_old[fixed])
+    reuse = cache.setdefault(
+        "solver", {"max_age": 10**9 if physics.hooks["fixed_frame"] else REBUILD_EVERY}
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        res = solve_on_neighbours(
+            nl, f, volume=ps.volume[act.idx], bc=bc, laplacian=s.laplacian, kernel=scene.kernel,
+            method=s.method, preconditioner=s.preconditioner, rtol=s.rtol, maxiter=s.maxiter,
+            x0=p_old, ops=ops, aux_x0=cache.get("gauge"), replace_rows=copy_rows(act),
+            reuse=reuse,
+        )  # fmt: skip
+    if res.auxiliary is not None:
+        cache["gauge"] = res.auxiliary
+    return res
+
+
+def _check_step(ps: ParticleSet, scene: Scene, t: float, moves: np.ndarray) -> None:
+    bad = ps.check_finite()
+    if bad is not None:
+        raise SolverBreakdownError(f"non-finite {bad} after the step at t = {t:.6g}")
+    jump = float(np.abs(moves).max()) if moves.size else 0.0
+    if jump > scene.h:
+        raise SolverBreakdownError(
+            f"a fluid particle moved {jump / scene.dx:.3g} dx in the step at t = {t:.6g} "
+            "(more than h): the run has blown up"
+        )
 
 
 def _adams_bashforth(accel, idx, fluid_a, n, dt, cache) -> np.ndarray:
@@ -350,52 +349,6 @@ def _adams_bashforth(accel, idx, fluid_a, n, dt, cache) -> np.ndarray:
     k = idx[fluid_a]
     out[fluid_a] += dt / (2.0 * dt_old) * (accel[fluid_a] - old[k])
     return out
-
-
-def _copy_rows(nl: NeighbourList, copy: np.ndarray, fluid: np.ndarray, reach: float):
-    """Rows p_w - mean(p of the fluid within reach) = 0 for the walls in `copy`."""
-    if not copy.any():
-        return None
-    import scipy.sparse as sp
-
-    w = np.where((nl.r < reach) & fluid[nl.indices], 1.0, 0.0)
-    rows = np.repeat(np.arange(nl.n), np.diff(nl.indptr))
-    total = np.bincount(rows, weights=w, minlength=nl.n)
-    M = sp.csr_matrix(
-        (-w / np.maximum(total[rows], 1.0), nl.indices, nl.indptr), shape=(nl.n, nl.n)
-    )
-    M = (M + sp.eye(nl.n, format="csr")).tocsr()
-    sel = np.flatnonzero(copy)
-    return sel, M[sel], np.zeros(sel.size)
-
-
-def _near(nl: NeighbourList, mask: np.ndarray, radius: float) -> np.ndarray:
-    """Particles with a particle of `mask` closer than `radius`."""
-    close = np.where(nl.r < radius, 1.0, 0.0)
-    return apply_weights(nl, close, mask.astype(float)) > 0
-
-
-def _tangent_to_walls(nl, normals, surface, ps, active, dx) -> None:
-    """A free surface meets a wall at right angles: drop the wall-normal part of
-    the surface normal next to a wall (the dummies beyond the wall tilt grad C)."""
-    close = np.where(nl.r < 1.5 * dx, 1.0, 0.0)
-    wall_normal = apply_weights(nl, close, ps.normal * (active & (ps.kind == WALL))[:, None])
-    near = surface & (np.linalg.norm(wall_normal, axis=1) > 0)
-    if not near.any():
-        return
-    nw = wall_normal[near] / np.linalg.norm(wall_normal[near], axis=1)[:, None]
-    n = normals[near] - np.einsum("ia,ia->i", normals[near], nw)[:, None] * nw
-    size = np.linalg.norm(n, axis=1)
-    ok = size > 1e-6
-    n[ok] /= size[ok, None]
-    n[~ok] = normals[near][~ok]
-    normals[near] = n
-
-
-def _old_wall_velocity(ps: ParticleSet, walls: np.ndarray, old: np.ndarray) -> np.ndarray:
-    v = ps.v.copy()
-    v[walls] = old
-    return v
 
 
 def _periodic(physics: Physics, scene: Scene) -> np.ndarray | None:

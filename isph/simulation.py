@@ -55,6 +55,45 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
     return ps
 
 
+#: cache entries derived from the positions alone (rebuilt identically after a restart)
+TRANSIENT = ("geometry",)
+
+
+def _solver_cache_state(entry: dict, arrays: dict) -> dict:
+    """The preconditioner cache as JSON meta plus the CSR arrays of its source matrix.
+
+    The factorisation itself is rebuilt from that matrix on restore, so a resumed
+    run preconditions exactly as the uninterrupted one.
+    """
+    meta = {k: v for k, v in entry.items() if k != "preconditioner"}
+    pc = entry.get("preconditioner")
+    if pc is not None and pc.get("matrix") is not None:
+        M = pc["matrix"]
+        for part in ("data", "indices", "indptr"):
+            arrays[f"cache.solver.matrix.{part}"] = np.array(getattr(M, part))
+        meta["preconditioner"] = {"name": pc["name"], "shape": list(pc["shape"]), "age": pc["age"]}
+    return meta
+
+
+def _solver_cache_restore(meta: dict, arrays: dict) -> dict:
+    import scipy.sparse as sp
+
+    entry = {k: v for k, v in meta.items() if k != "preconditioner"}
+    pc = meta.get("preconditioner")
+    if isinstance(pc, dict) and "object" in pc:  # in-memory snapshot: keep as is
+        entry["preconditioner"] = pc
+    elif pc is not None and "cache.solver.matrix.data" in arrays:
+        shape = tuple(pc["shape"])
+        M = sp.csr_matrix(
+            tuple(
+                np.array(arrays[f"cache.solver.matrix.{p}"]) for p in ("data", "indices", "indptr")
+            ),
+            shape=shape,
+        )
+        entry["preconditioner"] = {**pc, "shape": shape, "object": None, "matrix": M}
+    return entry
+
+
 def set_wall_velocities(ps: ParticleSet, physics: Physics, t: float) -> None:
     """Give moving walls their velocity at time t (so the first dt sees the lid)."""
     for term in physics.hooks["wall_velocity"]:
@@ -187,8 +226,12 @@ class Simulation:
         arrays = {f"particles.{k}": np.array(v) for k, v in self.particles.arrays().items()}
         meta_cache = {}
         for key, value in self.cache.items():
+            if key in TRANSIENT:
+                continue
             if isinstance(value, np.ndarray):
                 arrays[f"cache.{key}"] = value.copy()
+            elif key == "solver":
+                meta_cache[key] = _solver_cache_state(value, arrays)
             else:
                 meta_cache[key] = value
         if records and self.records:
@@ -220,7 +263,12 @@ class Simulation:
         self.steps = int(meta["steps"])
         self.wall_time = float(meta.get("wall_time", self.wall_time))
         self.cache = dict(meta.get("cache") or {})
-        self.cache.update({k[6:]: np.array(v) for k, v in arrays.items() if k.startswith("cache.")})
+        if "solver" in self.cache:
+            self.cache["solver"] = _solver_cache_restore(self.cache["solver"], arrays)
+        self.cache.update(
+            {k[6:]: np.array(v) for k, v in arrays.items() if k.startswith("cache.") and
+             not k.startswith("cache.solver.")}
+        )  # fmt: skip
         if any(k.startswith("records.") for k in arrays):
             self.records = self._records_from_columns(arrays)
         else:

@@ -15,7 +15,7 @@ from isph.errors import InputError
 from isph.io import list_checkpoints, load_checkpoint, read_frame, read_pvd
 from isph.kernels import get_kernel
 from isph.output import SERIES, RunOutput, frame_fields, load_simulation, resume
-from isph.simulation import Simulation
+from isph.simulation import TRANSIENT, Simulation
 
 FIELDS = {"velocity", "speed", "pressure", "density", "mass", "volume", "kind", "wall", "normal",
           "neighbours"}  # fmt: skip
@@ -144,7 +144,16 @@ def test_restart_is_bit_for_bit(tmp_path, name):
     for k, v in straight.particles.arrays().items():
         np.testing.assert_array_equal(sim.particles.arrays()[k], v, err_msg=k)
     for key, v in straight.cache.items():
-        np.testing.assert_array_equal(sim.cache[key], v)
+        if key == "solver":  # the reused preconditioner: same source matrix and age
+            pa, pb = v.get("preconditioner"), sim.cache[key].get("preconditioner")
+            assert (pa is None) == (pb is None)
+            if pa is not None:
+                assert (pa["name"], tuple(pa["shape"]), pa["age"]) == (
+                    pb["name"], tuple(pb["shape"]), pb["age"],
+                )  # fmt: skip
+                assert (pa["matrix"] != pb["matrix"]).nnz == 0
+        elif key not in TRANSIENT:
+            np.testing.assert_array_equal(sim.cache[key], v)
     for a, b in zip(straight.records, sim.records, strict=True):
         assert (a.t, a.dt, a.iterations, a.residual, a.converged, a.max_div) == (
             b.t, b.dt, b.iterations, b.residual, b.converged, b.max_div,

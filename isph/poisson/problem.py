@@ -218,6 +218,7 @@ def solve_on_neighbours(
     ops: LaplacianOperators | None = None,
     aux_x0: np.ndarray | None = None,
     replace_rows: tuple[np.ndarray, sp.csr_matrix, np.ndarray] | None = None,
+    reuse: dict | None = None,
 ) -> PoissonResult:
     """The stages of :func:`solve_poisson` after the neighbour search.
 
@@ -229,6 +230,10 @@ def solve_on_neighbours(
     `replace_rows` = (rows, R, values) replaces those rows of the assembled
     system by the rows of the sparse matrix R (n columns) and right-hand side
     `values` (constraint rows of a caller, e.g. a wall that copies its fluid).
+    `reuse` (a dict kept by the caller) keeps the preconditioner between calls:
+    it is rebuilt when the matrix size changes or after ``reuse["max_age"]``
+    calls (default 10); a time step's matrix differs little from the last one's,
+    so an older factorisation still preconditions it well.
     """
     t_start = time.perf_counter()
     scheme = LAPLACIANS.get(laplacian)
@@ -247,16 +252,17 @@ def solve_on_neighbours(
     settings = dict(method=method, rtol=rtol, atol=atol, maxiter=maxiter)
     defect = aux = None
     if gauge is None:
-        res = solve(A, b, preconditioner=preconditioner, x0=u0, callback=callback, **settings)
+        precond, t_pc = _preconditioner(A, preconditioner, reuse)
+        res = solve(A, b, preconditioner=precond, x0=u0, callback=callback, **settings)
         u, iterations = res.x, res.iterations
-        timings["preconditioner"] = res.timings["preconditioner"]
+        timings["preconditioner"] = res.timings["preconditioner"] + t_pc
         timings["solve"] = res.timings["solve"]
     else:
         y = ops.left_null if not bc.neumann[gauge.floating].any() else None
         f_coef = ops.neumann.f_coef if ops.neumann is not None else 0.0
         u, A, b, res, iterations, defect, aux = _solve_floating(
             A, b, gauge, source_direction(bc, f_coef), y, volume, u0, preconditioner,
-            settings, callback, timings, aux_x0,
+            settings, callback, timings, aux_x0, reuse,
         )  # fmt: skip
 
     bnorm = float(np.linalg.norm(b))
@@ -299,7 +305,35 @@ def _replace_rows(A: sp.csr_matrix, b: np.ndarray, rows: np.ndarray, R, values):
     return out, b
 
 
-def _solve_floating(A, b, gauge, c, y, v, u0, preconditioner, settings, callback, timings, aux_x0):
+def _preconditioner(M: sp.csr_matrix, name, reuse: dict | None):
+    """(preconditioner, set-up seconds): a name is built, or reused from `reuse`."""
+    if not isinstance(name, str):
+        return name, 0.0
+    t0 = time.perf_counter()
+    if reuse is not None:
+        entry = reuse.get("preconditioner")
+        if (
+            entry is not None
+            and entry["name"] == name
+            and tuple(entry["shape"]) == M.shape
+            and entry["age"] < reuse.get("max_age", 10)
+        ):
+            entry["age"] += 1
+            if entry["object"] is None:  # restored from a checkpoint: rebuild the same one
+                entry["object"] = PRECONDITIONERS.get(name)(entry["matrix"])
+                return entry["object"], time.perf_counter() - t0
+            return entry["object"], 0.0
+    P = PRECONDITIONERS.get(name)(M)
+    if reuse is not None:
+        reuse["preconditioner"] = {
+            "name": name, "shape": M.shape, "age": 0, "object": P, "matrix": M.copy()
+        }  # fmt: skip
+    return P, time.perf_counter() - t0
+
+
+def _solve_floating(
+    A, b, gauge, c, y, v, u0, preconditioner, settings, callback, timings, aux_x0, reuse=None
+):
     """Pinned solve(s) of a floating problem; see :mod:`isph.poisson.boundary`.
 
     Returns (u, reported matrix, reported rhs, main SolveResult, iterations, defect,
@@ -308,8 +342,7 @@ def _solve_floating(A, b, gauge, c, y, v, u0, preconditioner, settings, callback
     t0 = time.perf_counter()
     A_pin = pinned(A, gauge.pins, symmetric=True)
     t1 = time.perf_counter()
-    precond = PRECONDITIONERS.get(preconditioner)(A_pin)
-    timings["preconditioner"] = time.perf_counter() - t1
+    precond, timings["preconditioner"] = _preconditioner(A_pin, preconditioner, reuse)
     timings["assembly"] += t1 - t0
 
     def pinned_solve(rhs, x0, cb):
