@@ -10,9 +10,13 @@ in every row and the particle itself included (its diagonal entry), so the
 sparse matrices of :mod:`isph.poisson.laplacian` reuse ``indptr``/``indices``
 as they are.
 
-The search bins particles into cubic cells of edge >= kappa * max(h), sorts
-them by cell (counting sort) and scans the 3^d surrounding cells twice: once to
-count, once to fill.  Cost O(n) for bounded density.
+The search bins particles into cells of edge >= kappa * max(h) / span (span per
+axis, see ``_SPAN``), sorts them by cell (counting sort, last axis fastest) and
+scans the surrounding cells twice: once to count, once to fill.  The cells along
+the last axis are contiguous in the sorted order, so a particle scans
+(2 span + 1)^(d-1) runs of particles rather than (2 span + 1)^d cells, and the
+thin cells along that axis trim the candidates to 3 x 3 x 2.25 rc^3 in 3D
+(27 rc^3 with plain cells of edge rc).  Cost O(n) for bounded density.
 """
 
 from __future__ import annotations
@@ -28,6 +32,13 @@ from .errors import InputError
 from .validation import as_field, as_points
 
 __all__ = ["NeighbourList", "find_neighbours"]
+
+#: cells per cut-off radius rc on each axis, by dimension.  The last axis is cut
+#: into rc/4 cells (its run stays one contiguous range, 2.25 rc long instead of
+#: 3 rc); thinner cells on the other axes mean more, shorter runs, which measured
+#: slower (2D and 3D, n = 2.5e3 .. 1e6); rc/2 .. rc/8 on the last axis measured
+#: within 5 per cent of rc/4.
+_SPAN = {1: (4,), 2: (1, 4), 3: (1, 1, 4)}
 
 
 @dataclass
@@ -145,7 +156,7 @@ def find_neighbours(
         raise InputError(f"periodic must have one flag per axis ({d}); got {periodic!r}")
     threads_for(n)
     rc = support * float(hh.max())
-    lo = x.min(axis=0)
+    lo, hi = _bounds(x)  # numba: numpy's axis-0 reductions of (n, d) cost 50 us at n = 2500
     length = np.zeros(d)
     if per.any():
         if box is None:
@@ -158,33 +169,34 @@ def find_neighbours(
                     f"box: periodic axis {a} has length {length[a]:g}, less than "
                     f"3 * support * max(h) = {3 * rc:g}"
                 )
-            if x[:, a].min() < blo[a] or x[:, a].max() >= bhi[a]:
+            if lo[a] < blo[a] or hi[a] >= bhi[a]:
                 raise InputError(
                     f"points: on periodic axis {a} every particle must lie in [lo, hi)"
                 )
             lo[a] = blo[a]
-    extent = x.max(axis=0) - lo
-    csize = np.full(d, rc)
-    ncell = _cell_counts(extent, length, csize, per)
+    extent = hi - lo
+    span = np.array(_SPAN[d], dtype=np.int64)
+    csize = rc / span
+    ncell = _cell_counts(extent, length, csize, per, span)
     while float(np.prod(ncell)) > 4.0 * n + 1e6:
         # sparse cloud with a small h: larger cells keep memory O(n)
         csize *= 2.0
-        ncell = _cell_counts(extent, length, csize, per)
+        ncell = _cell_counts(extent, length, csize, per, span)
     for a in np.flatnonzero(per):
-        # periodic cells tile the box exactly and are never smaller than rc
-        while ncell[a] > 3 and length[a] / ncell[a] < rc:
+        # periodic cells tile the box exactly and are never smaller than rc / span
+        while ncell[a] > 2 * span[a] + 1 and length[a] / ncell[a] < rc / span[a]:
             ncell[a] -= 1
         csize[a] = length[a] / ncell[a]
     ncell = ncell.astype(np.int64)
-    cell_start, order = _bin(x, lo, csize, ncell)
-    xs = np.ascontiguousarray(x[order])  # cell-sorted copies: neighbours are close in memory
-    hs = hh[order]
+    cell_start, order, xt, hs = _bin(x, hh, lo, csize, ncell)
+    uniform = bool(hh.min() == hh.max())
     indptr = np.zeros(n + 1, dtype=np.int64)
     unsorted = np.empty(0, dtype=np.int32)
-    _scan(xs, hs, order, support, per, length, ncell, cell_start, indptr, unsorted, False)
+    args = (xt, hs, order, support, uniform, per, length, ncell, span, cell_start, indptr)
+    _scan(*args, unsorted, False)
     np.cumsum(indptr, out=indptr)
     unsorted = np.empty(indptr[-1], dtype=np.int32)
-    _scan(xs, hs, order, support, per, length, ncell, cell_start, indptr, unsorted, True)
+    _scan(*args, unsorted, True)
     indices = _transpose_pattern(indptr, unsorted)
     del unsorted
     dx = np.empty((indptr[-1], d))
@@ -193,14 +205,15 @@ def find_neighbours(
     return NeighbourList(indptr, indices, dx, r, hh, float(support))
 
 
-def _cell_counts(extent, length, csize, per):
+def _cell_counts(extent, length, csize, per, span):
     """Cells per axis, as floats (huge extent/h ratios must not overflow int64).
 
-    A periodic axis has at least 3 cells, so the -1/0/+1 offsets visit distinct
-    cells; with exactly 3 every cell neighbours every other, so none is missed.
+    A periodic axis has at least 2 span + 1 cells, so the -span..span offsets visit
+    distinct cells; with exactly that many every cell neighbours every other, so
+    none is missed.
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        periodic = np.maximum(np.floor(length / csize), 3.0)
+        periodic = np.maximum(np.floor(length / csize), 2.0 * span + 1.0)
         counts = np.where(per, periodic, np.floor(extent / csize) + 1.0)
     # a cloud spread over 1e300 cells still gets finite counts (then the cap coarsens them)
     return np.nan_to_num(counts, nan=1.0, posinf=2.0**40).clip(1.0, 2.0**40)
@@ -220,8 +233,26 @@ def _check_box(box, d: int, per: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
-def _bin(x, lo, csize, ncell):
-    """Counting sort of particles by cell: (cell_start, cell_particles)."""
+def _bounds(x):
+    """Per-axis minimum and maximum of the points."""
+    n, d = x.shape
+    lo = x[0].copy()
+    hi = x[0].copy()
+    for i in range(1, n):
+        for a in range(d):
+            lo[a] = min(lo[a], x[i, a])
+            hi[a] = max(hi[a], x[i, a])
+    return lo, hi
+
+
+@njit(cache=True)
+def _bin(x, h, lo, csize, ncell):
+    """Counting sort of particles by cell.
+
+    Returns (cell_start, order, xt, hs): the first sorted particle of every cell,
+    the original index of every sorted particle, and cell-sorted copies of the
+    coordinates by axis, ``xt`` (3, n) with zero rows on missing axes, and of `h`.
+    """
     n, d = x.shape
     total = 1
     for a in range(d):
@@ -239,78 +270,160 @@ def _bin(x, lo, csize, ncell):
     for c in range(total):
         cell_start[c + 1] += cell_start[c]
     cursor = cell_start[:-1].copy()
-    cell_particles = np.empty(n, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    xt = np.zeros((3, n))
+    hs = np.empty(n)
     for i in range(n):
-        cell_particles[cursor[cell_of[i]]] = i
+        s = cursor[cell_of[i]]
         cursor[cell_of[i]] += 1
-    return cell_start, cell_particles
+        order[s] = i
+        hs[s] = h[i]
+        for a in range(d):
+            xt[a, s] = x[i, a]
+    return cell_start, order, xt, hs
 
 
 @njit(cache=True, inline="always")
-def _neighbour_cell(c, offset_code, ncell, per):
-    """Linear index of the cell at (cell c) + offset, offset in {-1,0,1}^d; -1 if outside."""
-    out = 0
-    stride = 1
-    code = offset_code
-    for a in range(ncell.shape[0] - 1, -1, -1):
-        k = c % ncell[a] + code % 3 - 1
-        c //= ncell[a]
-        code //= 3
-        if per[a]:
-            k %= ncell[a]
-        elif k < 0 or k >= ncell[a]:
-            return -1
-        out += k * stride
-        stride *= ncell[a]
-    return out
+def _visit(x0, x1, x2, hs, si, j0, j1, s0, s1, s2, half_support, uniform, r2, hits, m, fill):
+    """Test the candidates sj in [j0, j1) against particle si; returns the updated count m.
 
-
-@njit(cache=True, inline="always")
-def _separation(x, i, j, a, per, length):
-    t = x[i, a] - x[j, a]
-    if per[a]:
-        t -= length[a] * np.rint(t / length[a])
-    return t
+    ``x0, x1, x2`` are the cell-sorted coordinates by axis (zeros on missing
+    axes, which add exactly 0 to r^2); ``s`` is the periodic image shift of the
+    run, subtracted after the difference so that t equals the minimum image
+    ``t - L rint(t / L)`` of the brute-force test bit for bit.  The distances go
+    to the scratch ``r2`` in a branch-free (vectorised) loop; then the hits are
+    counted, or compacted into ``hits[m:]`` without branches (which is why
+    `hits` must hold every candidate).
+    """
+    y0, y1, y2 = x0[si], x1[si], x2[si]
+    hi = hs[si]
+    rc = half_support * (hi + hi)
+    rc2 = rc * rc
+    a = np.uint64(j0)
+    for sj in range(a, np.uint64(j1)):
+        t0 = (y0 - x0[sj]) - s0
+        t1 = (y1 - x1[sj]) - s1
+        t2 = (y2 - x2[sj]) - s2
+        r2[sj - a] = t0 * t0 + t1 * t1 + t2 * t2
+    for sj in range(a, np.uint64(j1)):
+        if not uniform:
+            rc = half_support * (hi + hs[sj])
+            rc2 = rc * rc
+        if fill:
+            hits[np.uint64(m)] = sj
+        m += r2[sj - a] < rc2
+    return m
 
 
 @njit(cache=True, parallel=True)
-def _scan(xs, hs, order, support, per, length, ncell, cell_start, indptr, indices, fill):
-    """Visit candidate pairs cell by cell on the cell-sorted copies ``xs``, ``hs``.
+def _scan(xt, hs, order, support, uniform, per, length, ncell, span, cell_start, indptr, indices,
+          fill):  # fmt: skip
+    """Visit candidate pairs on the cell-sorted copies ``xt`` (3, n) and ``hs``.
 
     ``fill`` false: count the neighbours of particle i into ``indptr[i + 1]``.
     ``fill`` true: write them, unsorted, into ``indices[indptr[i]:indptr[i + 1]]``.
-    Each row belongs to one cell, so parallel cells never write the same row.
+
+    Cells are at least rc / span wide, so the neighbours of a cell lie within
+    +-span cells on every axis.  Cells are numbered with the last axis fastest,
+    so the 2 span + 1 cells along the last axis are one contiguous run of sorted
+    particles: a particle scans (2 span + 1)^(d-1) runs (a periodic wrap splits
+    a run in two) instead of (2 span + 1)^d cells.  Parallel over lines of cells
+    along the last axis; each row belongs to one cell, so no two threads write it.
     """
-    d = xs.shape[1]
-    noff = 3**d
-    for cu in prange(cell_start.shape[0] - 1):
-        c = np.int64(cu)  # prange indices are unsigned; keep cell arithmetic signed
-        if cell_start[c] == cell_start[c + 1]:
-            continue
-        near = np.empty(noff, dtype=np.int64)  # the surrounding cells, decoded once per cell
-        k = 0
-        for o in range(noff):
-            c2 = _neighbour_cell(c, o, ncell, per)
-            if c2 >= 0:
-                near[k] = c2
-                k += 1
-        for si in range(cell_start[c], cell_start[c + 1]):
-            i = order[si]
-            m = indptr[i] if fill else 0
-            for q in range(k):
-                c2 = near[q]
-                for sj in range(cell_start[c2], cell_start[c2 + 1]):
-                    rc = 0.5 * support * (hs[si] + hs[sj])
-                    r2 = 0.0
-                    for a in range(d):
-                        t = _separation(xs, si, sj, a, per, length)
-                        r2 += t * t
-                    if r2 < rc * rc:
-                        if fill:
-                            indices[m] = order[sj]
-                        m += 1
-            if not fill:
-                indptr[i + 1] = m
+    d = ncell.shape[0]
+    nlast = ncell[d - 1]
+    nlines = 1
+    for a in range(d - 1):
+        nlines *= ncell[a]
+    nq_max = 1
+    for a in range(d - 1):
+        nq_max *= 2 * span[a] + 1
+    half_support = 0.5 * support
+    x0, x1, x2 = xt[0], xt[1], xt[2]
+    for lu in prange(nlines):
+        line = np.int64(lu)  # prange indices are unsigned; keep cell arithmetic signed
+        # neighbour lines: first cell of each, and its image shift (s0, s1, s2) on
+        # axes 0..d-2; the shift on the last axis depends on the run
+        base = np.empty(nq_max, dtype=np.int64)
+        shift = np.zeros((nq_max, 3))
+        nq = 0
+        for code in range(nq_max):
+            rest, rem, b, stride, inside = line, code, 0, nlast, True
+            for a in range(d - 2, -1, -1):
+                width = 2 * span[a] + 1
+                kk = rest % ncell[a] + rem % width - span[a]
+                rest //= ncell[a]
+                rem //= width
+                img = 0
+                if kk < 0 or kk >= ncell[a]:
+                    if not per[a]:
+                        inside = False
+                        break
+                    img = -1 if kk < 0 else 1
+                    kk -= img * ncell[a]
+                b += kk * stride
+                stride *= ncell[a]
+                shift[nq, a] = img * length[a]
+            if inside:
+                base[nq] = b
+                nq += 1
+        nr_max = 3 * nq
+        run_lo = np.empty(nr_max, dtype=np.int64)
+        run_hi = np.empty(nr_max, dtype=np.int64)
+        run_shift = np.zeros((nr_max, 3))
+        r2 = np.empty(64)
+        hits = np.empty(64, dtype=np.int64)
+        for k in range(nlast):
+            c = line * nlast + k
+            if cell_start[c] == cell_start[c + 1]:
+                continue
+            # the runs of this cell: cells [k - span, k + span] along the last axis of
+            # every neighbour line, clipped, or wrapped (split, with their shifts)
+            nr, most, total = 0, 0, 0
+            for q in range(nq):
+                lo, hi = k - span[d - 1], k + span[d - 1]
+                for part in range(3):
+                    if part == 0:  # wrapped below 0, or the clipped/unwrapped middle
+                        if per[d - 1] and lo < 0:
+                            a0, a1, img = lo + nlast, nlast - 1, -1.0
+                        else:
+                            continue
+                    elif part == 1:
+                        if per[d - 1] and hi >= nlast:
+                            a0, a1, img = 0, hi - nlast, 1.0
+                        else:
+                            continue
+                    else:
+                        a0, a1, img = max(lo, 0), min(hi, nlast - 1), 0.0
+                    j0 = cell_start[base[q] + a0]
+                    j1 = cell_start[base[q] + a1 + 1]
+                    if j0 == j1:
+                        continue
+                    run_lo[nr], run_hi[nr] = j0, j1
+                    for a in range(d - 1):
+                        run_shift[nr, a] = shift[q, a]
+                    run_shift[nr, d - 1] = img * length[d - 1]
+                    nr += 1
+                    most = max(most, j1 - j0)
+                    total += j1 - j0
+            if most > r2.size:
+                r2 = np.empty(2 * most)
+            if fill and total > hits.size:
+                hits = np.empty(2 * total, dtype=np.int64)
+            for si in range(cell_start[c], cell_start[c + 1]):
+                m = 0
+                for t in range(nr):
+                    m = _visit(
+                        x0, x1, x2, hs, si, run_lo[t], run_hi[t], run_shift[t, 0],
+                        run_shift[t, 1], run_shift[t, 2], half_support, uniform, r2, hits, m, fill,
+                    )  # fmt: skip
+                i = order[si]
+                if fill:
+                    p = indptr[i]
+                    for e in range(m):
+                        indices[p + e] = order[hits[e]]
+                else:
+                    indptr[i + 1] = m
 
 
 @njit(cache=True)
@@ -334,14 +447,19 @@ def _transpose_pattern(indptr, indices):
 
 @njit(cache=True, parallel=True)
 def _measure(x, per, length, indptr, indices, dx, r):
-    """Pair vectors and distances of every stored pair."""
+    """Pair vectors and distances of every stored pair (the rint only on periodic axes)."""
     d = x.shape[1]
+    wrap = False
+    for a in range(d):
+        wrap |= per[a]
     for i in prange(indptr.shape[0] - 1):
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
+        for p in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
+            j = np.uint64(indices[p])
             r2 = 0.0
             for a in range(d):
-                t = _separation(x, i, j, a, per, length)
+                t = x[i, a] - x[j, a]
+                if wrap and per[a]:
+                    t -= length[a] * np.rint(t / length[a])
                 dx[p, a] = t
                 r2 += t * t
             r[p] = np.sqrt(r2)

@@ -115,44 +115,70 @@ def corrected_gradient_weights(
 @njit(cache=True, parallel=True)
 def _corrected_gradient(indptr, indices, dx, F, v, todo, out, status):
     d = dx.shape[1]
-    for i in prange(indptr.shape[0] - 1):
-        if not todo[i]:
+    n = indptr.shape[0] - 1
+    chunk = 512  # rows per task: scratch is allocated per chunk, not per particle
+    for ch in prange((n + chunk - 1) // chunk):
+        B = np.empty((d, d))
+        Binv = np.empty((d, d))
+        diag = np.empty(d)
+        for i in range(ch * chunk, min(n, (ch + 1) * chunk)):
+            if not todo[i]:
+                for p in range(indptr[i], indptr[i + 1]):
+                    for a in range(d):
+                        out[p, a] = 0.0
+                continue
+            B[:] = 0.0
             for p in range(indptr[i], indptr[i + 1]):
+                w = v[indices[p]] * F[p]
                 for a in range(d):
-                    out[p, a] = 0.0
-            continue
-        B = np.zeros((d, d))
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
+                    for b in range(d):
+                        # V_j grad_i W_ij (x_j - x_i)^T, with x_j - x_i = -dx
+                        B[a, b] -= w * dx[p, a] * dx[p, b]
+            scale = 0.0
             for a in range(d):
-                for b in range(d):
-                    # V_j grad_i W_ij (x_j - x_i)^T, with x_j - x_i = -dx
-                    B[a, b] -= v[j] * F[p] * dx[p, a] * dx[p, b]
-        scale = 0.0
-        for a in range(d):
-            scale += abs(B[a, a])
-        if scale == 0.0 or abs(np.linalg.det(B)) <= 1e-10 * (scale / d) ** d:
-            status[i] = 1
-            for p in range(indptr[i], indptr[i + 1]):
-                for a in range(d):
-                    out[p, a] = 0.0
-            continue
-        Binv = np.linalg.inv(B)
-        diag = np.zeros(d)
-        self_p = -1
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j == i:
-                self_p = p
+                scale += abs(B[a, a])
+            # determinant and inverse by cofactors (d <= 3): LAPACK's LU costs more
+            # than the whole row for a 2 x 2 or 3 x 3 matrix
+            if d == 1:
+                det = B[0, 0]
+                Binv[0, 0] = 1.0
+            elif d == 2:
+                det = B[0, 0] * B[1, 1] - B[0, 1] * B[1, 0]
+                Binv[0, 0], Binv[0, 1] = B[1, 1], -B[0, 1]
+                Binv[1, 0], Binv[1, 1] = -B[1, 0], B[0, 0]
+            else:
+                for a in range(3):
+                    a1, a2 = (a + 1) % 3, (a + 2) % 3
+                    for b in range(3):
+                        b1, b2 = (b + 1) % 3, (b + 2) % 3
+                        # cofactor C_ab, stored transposed: adj(B) = C^T
+                        Binv[b, a] = B[a1, b1] * B[a2, b2] - B[a1, b2] * B[a2, b1]
+                det = B[0, 0] * Binv[0, 0] + B[0, 1] * Binv[1, 0] + B[0, 2] * Binv[2, 0]
+            if scale == 0.0 or not abs(det) > 1e-10 * (scale / d) ** d:
+                status[i] = 1
+                for p in range(indptr[i], indptr[i + 1]):
+                    for a in range(d):
+                        out[p, a] = 0.0
                 continue
             for a in range(d):
-                s = 0.0
+                diag[a] = 0.0
                 for b in range(d):
-                    s += Binv[a, b] * dx[p, b]
-                out[p, a] = v[j] * F[p] * s
-                diag[a] -= out[p, a]
-        for a in range(d):
-            out[self_p, a] = diag[a]
+                    Binv[a, b] /= det
+            self_p = -1
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                if j == i:
+                    self_p = p
+                    continue
+                w = v[j] * F[p]
+                for a in range(d):
+                    s = 0.0
+                    for b in range(d):
+                        s += Binv[a, b] * dx[p, b]
+                    out[p, a] = w * s
+                    diag[a] -= out[p, a]
+            for a in range(d):
+                out[self_p, a] = diag[a]
 
 
 def least_squares_weights(
@@ -235,7 +261,8 @@ def _fit(nl, volume, kernel, order, rows, normals, degenerate=None):
     gcoef = np.zeros(nl.n)
     status = np.zeros(nl.n, dtype=np.int8)
     todo = np.ones(nl.n, dtype=np.bool_) if rows is None else np.asarray(rows, dtype=np.bool_)
-    nrm = np.zeros((nl.n, nl.dim)) if normals is None else np.ascontiguousarray(normals)
+    # no normals: an empty array (the kernel then skips the constraint for every row)
+    nrm = np.zeros((0, nl.dim)) if normals is None else np.ascontiguousarray(normals)
     _least_squares(
         nl.indptr, nl.indices, nl.dx, nl.r, nl.h, v, kappa, order, todo, nrm, out, gcoef, status
     )
@@ -286,90 +313,114 @@ def _is_square_term(a, d):
 def _least_squares(indptr, indices, dx, r, h, v, kappa, order, todo, normals, out, gcoef, status):
     d = dx.shape[1]
     m = d + d * (d + 1) // 2 if order == 2 else d
-    for i in prange(indptr.shape[0] - 1):
-        if not todo[i]:
-            for p in range(indptr[i], indptr[i + 1]):
-                for c in range(d + 1):
-                    out[p, c] = 0.0
-            continue
-        hi = h[i]
-        M = np.zeros((m, m))
+    n = indptr.shape[0] - 1
+    longest = 0
+    for i in range(n):
+        longest = max(longest, indptr[i + 1] - indptr[i])
+    with_normals = normals.shape[0] > 0
+    chunk = 512  # rows per task: scratch is allocated per chunk, not per particle
+    for ch in prange((n + chunk - 1) // chunk):
+        M = np.empty((m, m))
+        E = np.empty((m, d + 1))
         P = np.empty(m)
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j == i:
+        acc = np.empty(d + 1)
+        # the fit weight and basis of every neighbour, kept from the normal equations
+        # for the weights (one kernel and basis evaluation per pair)
+        Pk = np.empty((longest, m))
+        omk = np.empty(longest)
+        for i in range(ch * chunk, min(n, (ch + 1) * chunk)):
+            if not todo[i]:
+                for p in range(indptr[i], indptr[i + 1]):
+                    for c in range(d + 1):
+                        out[p, c] = 0.0
                 continue
-            om = _fit_weight(v[j], r[p] / (0.5 * (hi + h[j])), kappa)
-            _basis(dx, p, hi, d, order, P)
-            for a in range(m):
-                for b in range(m):
-                    M[a, b] += om * P[a] * P[b]
-        # right-hand sides: the gradient components and the Laplacian (sum of xi_a^2/2 terms)
-        E = np.zeros((m, d + 1))
-        for a in range(d):
-            E[a, a] = 1.0
-        if order == 2:
-            k = d
-            for a in range(d):
-                for b in range(a, d):
-                    if a == b:
-                        E[k, d] = 1.0
-                    k += 1
-        if not _cholesky_solve(M, E):
-            status[i] = 1
-            for p in range(indptr[i], indptr[i + 1]):
-                for c in range(d + 1):
-                    out[p, c] = 0.0
-            continue
-        nn = 0.0
-        for a in range(d):
-            nn += normals[i, a] * normals[i, a]
-        constrained = order == 2 and nn > 0.0
-        if constrained:
-            # Fit under n . grad u = g (Lagrange): a = Z b - beta' Z c with c = (n, 0),
-            # Z c = sum_a n_a Z e_a, so the Laplacian column becomes z_e - beta z_c and
-            # the known g moves to the right-hand side with coefficient -beta / h.
-            zc_dot_c = 0.0
-            zc_dot_e = 0.0
-            for a in range(m):
-                zc = 0.0
-                for b in range(d):
-                    zc += normals[i, b] * E[a, b]
-                if a < d:
-                    zc_dot_c += normals[i, a] * zc
-                else:
-                    zc_dot_e += _is_square_term(a, d) * zc
-            beta = zc_dot_e / zc_dot_c
-            for a in range(m):
-                zc = 0.0
-                for b in range(d):
-                    zc += normals[i, b] * E[a, b]
-                E[a, d] -= beta * zc
-            gcoef[i] = -beta / hi
-        acc = np.zeros(d + 1)
-        self_p = -1
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j == i:
-                self_p = p
-                continue
-            om = _fit_weight(v[j], r[p] / (0.5 * (hi + h[j])), kappa)
-            _basis(dx, p, hi, d, order, P)
-            for c in range(d + 1):
-                s = 0.0
+            hi = h[i]
+            p0 = indptr[i]
+            M[:] = 0.0
+            for p in range(p0, indptr[i + 1]):
+                j = indices[p]
+                if j == i:
+                    continue
+                om = _fit_weight(v[j], r[p] / (0.5 * (hi + h[j])), kappa)
+                _basis(dx, p, hi, d, order, P)
+                k = p - p0
+                omk[k] = om
                 for a in range(m):
-                    s += P[a] * E[a, c]
-                s *= om / (hi if c < d else hi * hi)
-                out[p, c] = s
-                acc[c] += s
-        for c in range(d + 1):
-            out[self_p, c] = -acc[c]
+                    Pk[k, a] = P[a]
+                    opa = om * P[a]
+                    for b in range(a + 1):  # the lower triangle: all the Cholesky reads
+                        M[a, b] += opa * P[b]
+            # right-hand sides: the gradient components and the Laplacian (sum of xi_a^2/2)
+            E[:] = 0.0
+            for a in range(d):
+                E[a, a] = 1.0
+            if order == 2:
+                k = d
+                for a in range(d):
+                    for b in range(a, d):
+                        if a == b:
+                            E[k, d] = 1.0
+                        k += 1
+            if not _cholesky_solve(M, E):
+                status[i] = 1
+                for p in range(indptr[i], indptr[i + 1]):
+                    for c in range(d + 1):
+                        out[p, c] = 0.0
+                continue
+            nn = 0.0
+            if with_normals:
+                for a in range(d):
+                    nn += normals[i, a] * normals[i, a]
+            if order == 2 and nn > 0.0:
+                # Fit under n . grad u = g (Lagrange): a = Z b - beta' Z c with c = (n, 0),
+                # Z c = sum_a n_a Z e_a, so the Laplacian column becomes z_e - beta z_c and
+                # the known g moves to the right-hand side with coefficient -beta / h.
+                zc_dot_c = 0.0
+                zc_dot_e = 0.0
+                for a in range(m):
+                    zc = 0.0
+                    for b in range(d):
+                        zc += normals[i, b] * E[a, b]
+                    if a < d:
+                        zc_dot_c += normals[i, a] * zc
+                    else:
+                        zc_dot_e += _is_square_term(a, d) * zc
+                beta = zc_dot_e / zc_dot_c
+                for a in range(m):
+                    zc = 0.0
+                    for b in range(d):
+                        zc += normals[i, b] * E[a, b]
+                    E[a, d] -= beta * zc
+                gcoef[i] = -beta / hi
+            acc[:] = 0.0
+            self_p = -1
+            for p in range(p0, indptr[i + 1]):
+                if indices[p] == i:
+                    self_p = p
+                    continue
+                k = p - p0
+                w_grad, w_lap = omk[k] / hi, omk[k] / (hi * hi)
+                for c in range(d + 1):
+                    s = 0.0
+                    for a in range(m):
+                        s += Pk[k, a] * E[a, c]
+                    s *= w_grad if c < d else w_lap
+                    out[p, c] = s
+                    acc[c] += s
+            for c in range(d + 1):
+                out[self_p, c] = -acc[c]
 
 
 @njit(cache=True)
 def _cholesky_solve(M, E):
-    """Solve M X = E in place (X overwrites E) for a small SPD M; False if M is singular."""
+    """Solve M X = E in place (X overwrites E) for a small SPD M; False if M is singular.
+
+    Reads and overwrites the lower triangle of M only (L, with L L^T = M).  Each
+    pivot is inverted once (m divisions, not m^2 / 2 + 2 m k), and the
+    substitutions run over all k right-hand sides row by row.
+    """
     m = M.shape[0]
+    k = E.shape[1]
     tr = 0.0
     for a in range(m):
         tr += M[a, a]
@@ -378,27 +429,31 @@ def _cholesky_solve(M, E):
     tol = 1e-11 * tr / m
     for a in range(m):
         s = M[a, a]
-        for k in range(a):
-            s -= M[a, k] * M[a, k]
+        for q in range(a):
+            s -= M[a, q] * M[a, q]
         if s <= tol:
             return False
         M[a, a] = np.sqrt(s)
+        inv = 1.0 / M[a, a]
         for b in range(a + 1, m):
             t = M[b, a]
-            for k in range(a):
-                t -= M[b, k] * M[a, k]
-            M[b, a] = t / M[a, a]
-    for c in range(E.shape[1]):
-        for a in range(m):
+            for q in range(a):
+                t -= M[b, q] * M[a, q]
+            M[b, a] = t * inv
+    for a in range(m):  # forward: L Y = E
+        inv = 1.0 / M[a, a]
+        for c in range(k):
             t = E[a, c]
-            for k in range(a):
-                t -= M[a, k] * E[k, c]
-            E[a, c] = t / M[a, a]
-        for a in range(m - 1, -1, -1):
+            for q in range(a):
+                t -= M[a, q] * E[q, c]
+            E[a, c] = t * inv
+    for a in range(m - 1, -1, -1):  # backward: L^T X = Y
+        inv = 1.0 / M[a, a]
+        for c in range(k):
             t = E[a, c]
-            for k in range(a + 1, m):
-                t -= M[k, a] * E[k, c]
-            E[a, c] = t / M[a, a]
+            for q in range(a + 1, m):
+                t -= M[q, a] * E[q, c]
+            E[a, c] = t * inv
     return True
 
 
@@ -425,16 +480,27 @@ def apply_weights(nl: NeighbourList, weights: np.ndarray, u: np.ndarray) -> np.n
     `weights` (nnz,) or (nnz, k); `u` (n,) or (n, k') -> (n,), (n, k) or (n, k, k').
     """
     threads_for(nl.n)
-    w = weights.reshape(nl.nnz, -1)
-    uu = np.asarray(u, dtype=np.float64).reshape(nl.n, -1)
+    w = np.ascontiguousarray(weights, dtype=np.float64).reshape(nl.nnz, -1)
+    uu = np.ascontiguousarray(u, dtype=np.float64).reshape(nl.n, -1)
     out = np.zeros((nl.n, w.shape[1], uu.shape[1]))
-    _contract(nl.indptr, nl.indices, np.ascontiguousarray(w), np.ascontiguousarray(uu), out)
+    _contract(nl.indptr, nl.indices, w, uu, out)
     shape = (nl.n, *weights.shape[1:], *np.shape(u)[1:])
     return out.reshape(shape)
 
 
 @njit(cache=True, parallel=True)
 def _contract(indptr, indices, w, u, out):
+    """out[i, a, b] += sum_p w[p, a] u[j_p, b] over the pairs p of row i."""
+    if w.shape[1] == 1 and u.shape[1] == 1:
+        # scalar weights and field: the sum stays in a register, and unsigned indices
+        # spare numba's negative-index test (2.5x faster at n = 2,500 and 1e5)
+        w1, u1 = w[:, 0], u[:, 0]
+        for i in prange(indptr.shape[0] - 1):
+            s = 0.0
+            for p in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
+                s += w1[p] * u1[np.uint64(indices[p])]
+            out[i, 0, 0] += s
+        return
     for i in prange(indptr.shape[0] - 1):
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]

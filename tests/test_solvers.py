@@ -349,3 +349,57 @@ def test_timings_and_dense_input() -> None:
     res = solve(A, CASES[0].b, preconditioner="amg")
     assert res.converged and set(res.timings) == {"preconditioner", "solve"}
     assert all(t >= 0 for t in res.timings.values())
+
+
+class _Opaque(spla.LinearOperator):
+    """A preconditioner the solver knows nothing about (forces the general QMR)."""
+
+    def __init__(self, M) -> None:
+        super().__init__(np.float64, M.shape)
+        self.M = M
+
+    def _matvec(self, x):
+        return self.M.matvec(x)
+
+    def _rmatvec(self, x):
+        return self.M.rmatvec(x)
+
+
+@pytest.mark.parametrize("pc", ["none", "jacobi", "amg"])
+@pytest.mark.parametrize("mixed", [False, True], ids=["S=-I", "S=diag"])
+def test_sign_symmetric_qmr_agrees_with_the_general_qmr(pc: str, mixed: bool) -> None:
+    """S A symmetric, S = sign(diag A): QMR takes its one-product form.
+
+    S = -I (a negative Laplacian): the shadow starts agree up to scale, so the
+    residual history is that of the two-product QMR.  Mixed signs (decoupled
+    Dirichlet identity rows beside negative Laplacian rows): a different but
+    equally valid shadow start; both reach the direct solution.
+    """
+    A = _dirichlet_poisson(24) if mixed else sp.csr_array(-poisson((24, 24), format="csr"))
+    b = np.random.default_rng(3).standard_normal(A.shape[0])
+    M = PRECONDITIONERS.get(pc)(A)
+    assert krylov._sign_symmetry(A, M) is not None  # the fast path is taken
+    assert krylov._sign_symmetry(A, _Opaque(M)) is None  # ... and here it is not
+    fast = solve(A, b, preconditioner=M, rtol=1e-10)
+    general = solve(A, b, preconditioner=_Opaque(M), rtol=1e-10)
+    assert fast.converged and general.converged
+    if not mixed:
+        assert abs(fast.iterations - general.iterations) <= 1
+        k = min(fast.iterations, general.iterations) // 2
+        np.testing.assert_allclose(fast.residuals[:k], general.residuals[:k], rtol=1e-6)
+    x = spla.spsolve(A.tocsc(), b)
+    np.testing.assert_allclose(fast.x, x, rtol=0, atol=1e-8 * np.abs(x).max())
+
+
+def test_is_sign_symmetric_matches_dense_check() -> None:
+    from isph.poisson.preconditioners import is_sign_symmetric
+
+    A = _dirichlet_poisson(8)
+    s = np.sign(A.diagonal())
+    assert is_sign_symmetric(A, s) and not is_sign_symmetric(A, -s * (np.arange(64) % 2))
+    B = A.copy()
+    B.data[np.flatnonzero(B.indices != np.repeat(np.arange(64), np.diff(B.indptr)))[5]] *= 1.01
+    dense = s[:, None] * B.toarray()
+    assert is_sign_symmetric(B, s) == bool(np.allclose(dense, dense.T, rtol=0, atol=1e-12))
+    C = sp.csr_array(A + sp.csr_array(([1e-3], ([0], [9])), shape=A.shape))  # pattern broken
+    assert not is_sign_symmetric(C, s)

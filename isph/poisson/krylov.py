@@ -19,7 +19,7 @@ from numba import njit
 from scipy.linalg.blas import dgemv
 
 from ..errors import InputError
-from .preconditioners import Preconditioner, as_square_csr
+from .preconditioners import Preconditioner, as_square_csr, is_sign_symmetric
 
 #: restarts from the current iterate after residual drift or a breakdown
 MAX_RESTARTS = 3
@@ -65,6 +65,28 @@ def _axpby(a, x, b, y):  # pragma: no cover - numba
         y[i] = v
         ss += v * v
     return ss
+
+
+@njit(cache=True)
+def _signed_dot(s, x, y):  # pragma: no cover - numba
+    """sum_i s_i x_i y_i (s: int8 signs)."""
+    acc = 0.0
+    for i in range(x.size):
+        acc += s[i] * (x[i] * y[i])
+    return acc
+
+
+@njit(cache=True)
+def _csr_matvec_signed_dot(indptr, indices, data, x, out, s):  # pragma: no cover - numba
+    """out = A x; returns sum_i s_i x_i out_i (the dot fused into the product)."""
+    acc = 0.0
+    for i in range(indptr.size - 1):
+        t = 0.0
+        for k in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
+            t += data[k] * x[np.uint64(indices[k])]
+        out[i] = t
+        acc += s[i] * (x[i] * t)
+    return acc
 
 
 def _dot(x: np.ndarray, y: np.ndarray) -> float:
@@ -119,6 +141,27 @@ def _preconditioner(M: object) -> tuple[Callable, Callable]:
     return apply, apply_t
 
 
+def _sign_symmetry(A: sp.csr_array, M: object) -> np.ndarray | None:
+    """s = sign(diag A) as int8 if S A is symmetric and M^{-T} = S M^{-1} S, else None.
+
+    Every Poisson system of isph with a symmetric Laplacian qualifies: Dirichlet
+    identity rows (+1) beside negative-definite Laplacian rows make A indefinite
+    but S A symmetric, and jacobi, ic and (symmetric) amg satisfy the relation.
+    One pass over A (no transpose is formed).
+    """
+    if M is not None and not isinstance(M, Preconditioner):
+        return None  # an arbitrary operator: nothing known about its transpose
+    d = A.diagonal()
+    if not np.all(d != 0):
+        return None
+    s = np.sign(d)
+    if M is not None and not M.sign_symmetric(s):
+        return None
+    if not is_sign_symmetric(A, s):
+        return None
+    return s.astype(np.int8)
+
+
 class _Monitor:
     """Counts iterations, records the residual history, calls the callback, decides stop."""
 
@@ -161,6 +204,10 @@ def run(steps, A, b, x0, rtol, atol, maxiter, M, callback, transpose=False, **op
     if b.shape != (n,) or x.shape != (n,):
         raise InputError(f"b and x0 must have shape ({n},) to match A; got {b.shape}, {x.shape}")
     maxiter = default_maxiter(n) if maxiter is None else int(maxiter)
+    fast = getattr(steps, "sign_symmetric", None)
+    signs = _sign_symmetry(A, M) if fast is not None else None
+    if signs is not None:  # S A symmetric and M^{-T} = S M^{-1} S: no A^T, no M^{-T}
+        steps, transpose, options = fast, False, {**options, "signs": signs}
     op = _Operator(A)
     op_t = _Operator(A.T.tocsr()) if transpose else None  # fast CSR product with A^T
     apply, apply_t = _preconditioner(M)
@@ -314,6 +361,26 @@ def _qmr_update(eta, c, p, pt, d, s, x, r):  # pragma: no cover - numba
     return ss
 
 
+class _QuasiMinimal:
+    """The quasi-minimisation of both QMR forms ([1] Fig. 2.8, last block): theta,
+    gamma, eta and the fused update of d, s, x and r from p and p~ = A p."""
+
+    def __init__(self, x: np.ndarray) -> None:
+        self.gamma, self.eta, self.theta = 1.0, -1.0, 0.0
+        self.d, self.s = np.zeros_like(x), np.zeros_like(x)
+
+    def step(self, rho_prev, rho, beta, p, pt, x, r, mon) -> int | None:
+        gamma_prev = self.gamma
+        theta_prev, theta = self.theta, rho / (gamma_prev * abs(beta))
+        gamma = 1.0 / math.sqrt(1.0 + theta * theta)
+        if _bad(gamma):
+            return -1
+        self.eta = -self.eta * rho_prev * gamma * gamma / (beta * gamma_prev * gamma_prev)
+        self.gamma, self.theta = gamma, theta
+        rr = _qmr_update(self.eta, (theta_prev * gamma) ** 2, p, pt, self.d, self.s, x, r)
+        return mon.step(math.sqrt(rr))
+
+
 def qmr_steps(op, op_t, b, x, r, apply, apply_t, mon):
     """Preconditioned QMR without look-ahead, [1] Fig. 2.8 with M1 = M, M2 = I.
 
@@ -321,12 +388,12 @@ def qmr_steps(op, op_t, b, x, r, apply, apply_t, mon):
     coefficients of the updates that use them (no extra vector passes).  The
     residual r is updated explicitly (r -= s, s = A d), so its norm is the history.
     """
-    vt, y, wt, zt, p, q, pt, d, s = _zeros(x, 9)
+    vt, y, wt, zt, p, q, pt = _zeros(x, 7)
     np.copyto(vt, r)
     rho = norm(apply(vt, y))
     np.copyto(wt, r)
     xi = norm(wt)
-    gamma, eta, theta, eps = 1.0, -1.0, 0.0, math.inf
+    eps, qm = math.inf, _QuasiMinimal(x)
     while True:
         if _bad(rho) or _bad(xi):
             return -1
@@ -346,16 +413,57 @@ def qmr_steps(op, op_t, b, x, r, apply, apply_t, mon):
         rho_prev, rho = rho, norm(apply(vt, y))
         op_t(q, wt, -beta / xi)  # w~ = A^T q - beta w
         xi = norm(wt)
-        gamma_prev = gamma
-        theta_prev, theta = theta, rho / (gamma_prev * abs(beta))
-        gamma = 1.0 / math.sqrt(1.0 + theta * theta)
-        if _bad(gamma):
-            return -1
-        eta = -eta * rho_prev * gamma * gamma / (beta * gamma_prev * gamma_prev)
-        rr = _qmr_update(eta, (theta_prev * gamma) ** 2, p, pt, d, s, x, r)
-        status = mon.step(math.sqrt(rr))
+        status = qm.step(rho_prev, rho, beta, p, pt, x, r, mon)
         if status is not None:
             return status
+
+
+def qmr_sign_symmetric_steps(op, op_t, b, x, r, apply, apply_t, mon, signs):
+    """QMR for a sign-symmetric system: S A symmetric and M^{-T} = S M^{-1} S.
+
+    With the shadow start w~ = S r (Templates takes r; for S = +-I the two are the
+    same up to a scale, to which QMR is blind) the left Lanczos vectors stay
+    multiples of the right ones, w~_k = c_k S v~_k and q_k = c_{k+1} S p_k
+    (Freund & Nachtigal's J-symmetric Lanczos, J = S; R. W. Freund, N. M.
+    Nachtigal, SIAM J. Sci. Comput. 16 (1995) 58-78): since A^T S = S A and
+    M^{-T} S = S M^{-1}, z~ = (c rho / xi) S y / rho and A^T q = c' S A p, so an
+    iteration needs one product with A and one preconditioner solve instead of
+    two of each.  The scalars are those of :func:`qmr_steps` with
+    xi = |c| ||v~||, delta = c <S v~, y> / (rho xi), eps = c' <S p, A p> and
+    c' = c rho / xi.
+    """
+    vt, y, p, pt = _zeros(x, 4)
+    np.copyto(vt, r)
+    rho = norm(apply(vt, y))
+    c = 1.0
+    xi = norm(vt)  # ||w~|| = |c| ||v~||, S preserves norms
+    eps, qm = math.inf, _QuasiMinimal(x)
+    indptr, indices, data = op.indptr, op.indices, op.data
+    while True:
+        if _bad(rho) or _bad(xi):
+            return -1
+        delta = c * _signed_dot(signs, vt, y) / (rho * xi)
+        if _bad(delta):
+            return -1
+        _axpby(1.0 / rho, y, -xi * delta / eps, p)  # p = y~ - (xi delta / eps) p
+        c_next = c * rho / xi  # q = c_next S p
+        eps = c_next * _csr_matvec_signed_dot(indptr, indices, data, p, pt, signs)  # p~ = A p
+        if _bad(eps):
+            return -1
+        beta = eps / delta
+        if _bad(beta):
+            return -1
+        vnorm = math.sqrt(_axpby(1.0, pt, -beta / rho, vt))  # v~ = p~ - beta v
+        rho_prev, rho = rho, norm(apply(vt, y))
+        c = c_next  # w~ = A^T q - beta w = c_next S v~
+        xi = abs(c) * vnorm
+        status = qm.step(rho_prev, rho, beta, p, pt, x, r, mon)
+        if status is not None:
+            return status
+
+
+#: the driver switches QMR to this variant when the system allows it
+qmr_steps.sign_symmetric = qmr_sign_symmetric_steps
 
 
 def gmres_steps(op, op_t, b, x, r, apply, apply_t, mon, restart=30):

@@ -8,8 +8,15 @@ Every method has scipy's signature ::
 `M` applies :math:`M^{-1}` (a :class:`~isph.poisson.preconditioners.Preconditioner`,
 any object with ``matvec``/``rmatvec``, or None).  QMR takes `M` as its left
 preconditioner :math:`M_1` (:math:`M_2 = I`), which hides scipy's ``M1``/``M2``
-split; GMRES preconditions on the right, so its Arnoldi residual is the true
-residual.  Stopping test: :math:`\\|r_k\\| \\le \\max(\\mathrm{rtol}\\,\\|b\\|, \\mathrm{atol})`.
+split; when :math:`S A` is symmetric (:math:`S = \\operatorname{diag}(\\operatorname{sign}
+a_{ii})`: every isph system with a symmetric Laplacian, Dirichlet rows included)
+and the preconditioner satisfies :math:`M^{-T} = S M^{-1} S` (none, jacobi, ic,
+symmetric amg), it runs the sign-symmetric form of QMR, which needs neither
+:math:`A^T` nor :math:`M^{-T}`: half the work per iteration, the shadow residual
+starting at :math:`S r_0` instead of :math:`r_0` (the same iterates for
+:math:`S = \\pm I`, and measured identical on isph's Dirichlet systems).  GMRES
+preconditions on the right, so its Arnoldi residual is the true residual.
+Stopping test: :math:`\\|r_k\\| \\le \\max(\\mathrm{rtol}\\,\\|b\\|, \\mathrm{atol})`.
 
 ``info`` is 0 (converged), the number of iterations (not converged) or negative
 (breakdown, see ``BREAKDOWNS[-info - 1]``).  ``history`` holds

@@ -1,0 +1,109 @@
+"""``isph bench poisson`` at tiny sizes: the references agree, the table is complete.
+
+No timing is asserted; the benchmark's own comparisons are checked instead: the
+cKDTree + COO reference builds the same matrix as the isph pipeline, every
+method x preconditioner gets a row, and solves that cannot finish within the
+budget are reported as estimates from the probe, marked "est.".
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from isph import bench
+from isph.neighbours import find_neighbours
+from isph.poisson import PRECONDITIONERS, SOLVERS
+
+
+def _args(**kw) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    args = p.parse_args(["poisson"])
+    for k, v in kw.items():
+        setattr(args, k, v)
+    return args
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_reference_pipeline_builds_the_same_matrix(dim: int) -> None:
+    p = bench._problem(dim, 400 if dim == 2 else 343)
+    out = bench.bench_stages(p, repeat=1)
+    assert out["n"] == p.n and out["pairs_agree"]
+    assert out["agreement"] < 1e-12
+    # and the reference pairs are exactly the neighbour pattern
+    nl = find_neighbours(p.points, p.h)
+    i, j, dx, r = bench.reference_neighbours(p.points, 2.0 * p.h)
+    pattern = sp.csr_array((np.ones(i.size), (i, j)), shape=(p.n, p.n))
+    pattern.sum_duplicates()
+    np.testing.assert_array_equal(pattern.indptr, nl.indptr)
+    np.testing.assert_array_equal(pattern.indices, nl.indices)
+    np.testing.assert_allclose(np.linalg.norm(dx, axis=1), r, rtol=1e-14)
+
+
+def test_iteration_bytes_count_what_the_recurrences_touch() -> None:
+    p = bench._problem(2, 400)
+    base = bench._quiet(lambda: bench.solve_poisson(**p.arguments(), maxiter=1))
+    A = sp.csr_array(base.matrix)
+    n = A.shape[0]
+    assert set(SOLVERS) <= set(bench.WORK) and "qmr-S" in bench.WORK
+    jacobi = PRECONDITIONERS.get("jacobi")(A)
+    csr = 12 * A.nnz + 8 * (n + 1)
+    # qmr-S: 21.25 vector passes, one product with A, one Jacobi apply (3 passes)
+    assert bench.iteration_bytes("qmr-S", A, jacobi) == pytest.approx(24.25 * 8 * n + csr)
+    assert bench.iteration_bytes("qmr", A, jacobi) == pytest.approx(36 * 8 * n + 2 * csr)
+    # the Dirichlet system of the benchmark is sign-symmetric: qmr runs its S variant
+    assert bench._variant("qmr", A, jacobi) == "qmr-S"
+    assert bench._variant("qmr", A, PRECONDITIONERS.get("ilu")(A)) == "qmr"
+
+
+def test_table_has_every_row_and_marks_estimates(capsys: pytest.CaptureFixture) -> None:
+    args = _args(
+        sizes="400,900", sizes_3d="343", repeat=1, probe=4, floor_iterations=6,
+        max_solve_seconds=0.0,
+    )  # fmt: skip
+    assert bench.run(args) == 0
+    text = capsys.readouterr().out
+    blocks = re.split(r"\n== ", text)[1:]
+    assert len(blocks) == 3
+    rows = re.compile(r"^(\w+)\s+(\w+)\s+(\S+)\s+(\S+)\s+(est\. \w+|\d+|-)\s", re.M)
+    for k, block in enumerate(blocks):
+        for stage in ("neighbours vs cKDTree", "assembly vs numpy+COO", "neighbours + assembly"):
+            assert stage in block
+        assert re.search(r"qmr \+ jacobi \(qmr-S\), 6 iterations: .* the floor", block)
+        assert "default pipeline (solve_poisson, qmr + amg)" in block
+        found = {(m.group(1), m.group(2)): m.group(5) for m in rows.finditer(block)}
+        combos = {(m, pc) for m in SOLVERS for pc in PRECONDITIONERS}
+        assert combos <= set(found)
+        # a zero budget: whatever the probe did not finish is an estimate, never a full
+        # run; from the second 2D size on, set-ups predicted from the first exceed it too
+        if k != 1:  # estimates, or solves the probe itself finished (ilu here)
+            assert all(v.startswith("est.") or int(v) <= 4 for v in found.values()), block
+            assert any(v.startswith("est.") for v in found.values())
+        else:
+            assert all(v == "-" for v in found.values()) and "set-up est." in block
+        for line in block.splitlines():
+            if "est. " in line and "set-up est." not in line:
+                assert "probe" in line
+    summary = text.split("\ntargets\n", 1)[1]
+    assert "neighbours + assembly vs cKDTree + COO" in summary
+    assert re.search(r"grow as n\^[-\d.]+ over 2D n = 441\.\.961", summary)
+
+
+def test_probe_estimate_against_the_full_solve() -> None:
+    """The estimated iteration count is of the order of the measured one."""
+    p = bench._problem(2, 1600)
+    base = bench._quiet(lambda: bench.solve_poisson(**p.arguments(), maxiter=1))
+    A, b = sp.csr_array(base.matrix), base.rhs
+    M = PRECONDITIONERS.get("jacobi")(A)
+    full = bench.bench_solve(A, b, "cg", "jacobi", M, 0.0, _args(probe=10), 20e9)
+    est = bench.bench_solve(
+        A, b, "cg", "jacobi", M, 0.0, _args(probe=10, max_solve_seconds=0.0), 20e9
+    )
+    assert not full["estimated"] and full["converged"]
+    assert est["estimated"] and not est["converged"]
+    assert full["iterations"] / 4 <= est["iterations"] <= 4 * full["iterations"]
