@@ -81,7 +81,6 @@ _DIAGONAL_PASSES = {"none": 2.0, "jacobi": 3.0}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("what", choices=["poisson"], help="what to benchmark")
     p.add_argument(
         "--sizes",
         default="1e4,1e5,1e6",

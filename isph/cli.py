@@ -98,16 +98,24 @@ def _study(argv: list[str]) -> int:
 COMMANDS.add("study", ("accuracy-versus-time studies (isph study --help)", None, _study))
 
 
-def _bench_arguments(p: argparse.ArgumentParser) -> None:
-    from .bench import add_arguments
+#: ``isph bench NAME``: name -> (help, module with add_arguments(p) and run(args))
+BENCHES = {
+    "poisson": ("Poisson pipeline against cKDTree + COO, solvers against the bandwidth floor",
+                "isph.bench"),
+    "step": ("simulator time per step and per particle-step, split by stage", "isph.bench_step"),
+}  # fmt: skip
 
-    add_arguments(p)
+
+def _bench_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="what", metavar="WHAT", required=True)
+    for name, (help_, module) in BENCHES.items():
+        q = sub.add_parser(name, help=help_, description=help_)
+        importlib.import_module(module).add_arguments(q)
+        q.set_defaults(bench_module=module)
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from .bench import run
-
-    return run(args)
+    return int(importlib.import_module(args.bench_module).run(args) or 0)
 
 
 COMMANDS.add(

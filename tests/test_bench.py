@@ -23,7 +23,7 @@ from isph.poisson import PRECONDITIONERS, SOLVERS
 def _args(**kw) -> argparse.Namespace:
     p = argparse.ArgumentParser()
     bench.add_arguments(p)
-    args = p.parse_args(["poisson"])
+    args = p.parse_args([])
     for k, v in kw.items():
         setattr(args, k, v)
     return args
@@ -107,3 +107,19 @@ def test_probe_estimate_against_the_full_solve() -> None:
     assert not full["estimated"] and full["converged"]
     assert est["estimated"] and not est["converged"]
     assert full["iterations"] / 4 <= est["iterations"] <= 4 * full["iterations"]
+
+
+def test_bench_step_split_is_part_of_the_step(capsys: pytest.CaptureFixture) -> None:
+    """``isph bench step`` parses; the split of a step never exceeds the step."""
+    from isph import bench_step
+    from isph.cli import build_parser
+
+    args = build_parser().parse_args(["bench", "step", "--sizes", "12", "--steps", "3"])
+    assert args.bench_module == "isph.bench_step" and args.sizes == "12"
+    import tiny_scenes
+
+    r = bench_step.bench_scene(tiny_scenes.taylor_green(t_end=1e9), steps=3, warmup=1)
+    parts = sum(r["split_ms"].values())
+    assert 0.0 < parts <= 1.25 * r["ms_per_step"]  # medians of parts vs median of totals
+    assert r["fluid_particles"] > 0 and r["iterations"] > 0
+    assert r["us_per_particle_step"] == pytest.approx(1e3 * r["ms_per_step"] / r["fluid_particles"])

@@ -1,0 +1,95 @@
+"""``isph bench step``: time per step of the simulator, split by stage.
+
+For the lid-driven cavity and the Taylor-Green vortex (the case scripts'
+scenes) at several resolutions: a few warm-up steps (numba compilation,
+preconditioner set-up), then the median over timed steps of the time per
+step, per particle-step, and of its split into neighbours, assembly, solve
+and the rest.  The Lagrangian cavity is included for comparison with the
+Eulerian default.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from .simulation import Simulation
+
+__all__ = ["add_arguments", "run"]
+
+CASES_DIR = Path(__file__).resolve().parents[1] / "cases"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sizes", default="50,100,200", help="particles across (nx), comma separated")
+    p.add_argument("--steps", type=int, default=10, help="timed steps per run (median)")
+    p.add_argument("--warmup", type=int, default=3, help="untimed steps first")
+
+
+def _scenes(nx: int) -> dict:
+    sys.path.insert(0, str(CASES_DIR))
+    cavity = importlib.import_module("lid_driven_cavity")
+    tg = importlib.import_module("taylor_green")
+    return {
+        "cavity (eulerian)": cavity.make_scene(nx, 100.0, 1e9),
+        "cavity (lagrangian)": cavity.make_scene(nx, 100.0, 1e9, frame="lagrangian"),
+        "taylor-green": tg.make_scene(nx, 100.0, 1e9),
+    }
+
+
+def bench_scene(scene, steps: int, warmup: int) -> dict:
+    """Median step time and split of `steps` steps after `warmup` steps."""
+    sim = Simulation(scene)
+    for _ in range(warmup):
+        sim.step()
+    wall, parts = [], {k: [] for k in ("neighbours", "assembly", "solve", "rest")}
+    iterations = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        rec = sim.step()
+        wall.append(time.perf_counter() - t0)
+        iterations.append(rec.iterations)
+        for k in parts:
+            parts[k].append(rec.timings.get(k, 0.0))
+    n = int(sim.particles.fluid.sum())
+    ms = 1e3 * float(np.median(wall))
+    return {
+        "fluid_particles": n,
+        "ms_per_step": ms,
+        "us_per_particle_step": 1e3 * ms / n,
+        "split_ms": {k: 1e3 * float(np.median(v)) for k, v in parts.items()},
+        "iterations": float(np.median(iterations)),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    sizes = [int(s) for s in args.sizes.split(",") if s]
+    header = (
+        f"{'scene':22s} {'nx':>4s} {'fluid':>7s} {'ms/step':>9s} {'us/p-step':>9s} "
+        f"{'neigh':>7s} {'assem':>7s} {'solve':>7s} {'rest':>7s} {'iters':>6s}"
+    )
+    print(header)
+    print("-" * len(header))
+    with threadpool_limits(1):
+        for nx in sizes:
+            for name, scene in _scenes(nx).items():
+                try:
+                    r = bench_scene(scene, args.steps, args.warmup)
+                except Exception as exc:  # a blow-up is a result too
+                    print(f"{name:22s} {nx:4d}  failed: {str(exc)[:60]}")
+                    continue
+                s = r["split_ms"]
+                print(
+                    f"{name:22s} {nx:4d} {r['fluid_particles']:7d} {r['ms_per_step']:9.1f} "
+                    f"{r['us_per_particle_step']:9.2f} {s['neighbours']:7.1f} {s['assembly']:7.1f} "
+                    f"{s['solve']:7.1f} {s['rest']:7.1f} {r['iterations']:6.0f}",
+                    flush=True,
+                )
+    print("(times in ms per step, medians; split = neighbours / assembly / solve / rest)")
+    return 0
