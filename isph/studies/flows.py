@@ -1,0 +1,253 @@
+"""``isph study cavity`` and ``isph study taylor-green``: flow error against wall time.
+
+Resolution x Laplacian x solver settings on two cases with reference data:
+
+* lid-driven cavity, Re = 100: RMS error of the centreline velocities against
+  Ghia et al. (1982) at their 17 points, ``sqrt((rms_u^2 + rms_v^2) / 2)``;
+* Taylor-Green vortex, Re = 100: the L1 velocity error against the analytic
+  solution at the end time (and the error of the energy decay rate).
+
+The cost is the wall time per simulated second.  The case scripts in
+``cases/`` build the scenes and measure the errors; the study only replaces
+the scene's solver settings.  ``rtol = "auto"`` updates the scene's tolerance
+after every step from the latest pressure field
+(:func:`isph.studies.tolerance.auto_rtol` with ``solution=p``); the time it
+takes is added to the run's wall time.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import sys
+import time
+import warnings
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..simulation import Simulation
+from .records import RunTable, add_orders
+from .tolerance import auto_rtol
+
+__all__ = ["CASES", "FlowRun", "flow_runs", "load_case", "run_flow", "run_flow_study"]
+
+CASES_DIR = Path(__file__).resolve().parents[2] / "cases"
+RE = 100.0
+
+#: solver settings compared: label -> (method, preconditioner, rtol)
+PRESETS = {
+    "qmr+jacobi 1e-8": ("qmr", "jacobi", 1e-8),
+    "qmr+jacobi auto": ("qmr", "jacobi", "auto"),
+    "qmr+jacobi 1e-4": ("qmr", "jacobi", 1e-4),
+    "bicgstab+amg 1e-8": ("bicgstab", "amg", 1e-8),
+}
+
+
+@dataclass(frozen=True)
+class CaseSpec:
+    module: str
+    levels: dict[str, tuple[int, ...]]
+    t_end: dict[str, float]
+    presets: dict[str, tuple[str, ...]]
+
+
+CASES = {
+    "cavity": CaseSpec(
+        "lid_driven_cavity",
+        # nx < 16 is unstable by t ~ 2 (the time step collapses); t = 10 is near steady
+        {"quick": (12, 16), "medium": (16, 20, 24), "full": (16, 24, 32)},
+        {"quick": 0.5, "medium": 6.0, "full": 10.0},
+        {
+            "quick": ("qmr+jacobi 1e-8", "qmr+jacobi auto"),
+            "medium": tuple(PRESETS),
+            "full": tuple(PRESETS),
+        },
+    ),
+    "taylor-green": CaseSpec(
+        "taylor_green",
+        {"quick": (12, 16, 24), "medium": (16, 24, 32, 48), "full": (16, 24, 32, 48, 64, 96)},
+        {"quick": 0.2, "medium": 1.0, "full": 1.0},
+        {
+            "quick": ("qmr+jacobi 1e-8", "qmr+jacobi auto"),
+            "medium": tuple(PRESETS),
+            "full": tuple(PRESETS),
+        },
+    ),
+}
+
+
+@dataclass(frozen=True)
+class FlowRun:
+    case: str
+    nx: int
+    laplacian: str
+    preset: str
+    t_end: float
+
+
+def load_case(name: str, cases_dir: Path = CASES_DIR):
+    """Import a case script of ``cases/`` as a module."""
+    if str(cases_dir) not in sys.path:
+        sys.path.insert(0, str(cases_dir))
+    return importlib.import_module(name)
+
+
+#: steps between two updates of the automatic tolerance (the pressure's length
+#: scale changes slowly; every step cost ~5 % of a small run's wall time)
+AUTO_EVERY = 10
+
+
+class AutoToleranceObserver:
+    """Observer: sets ``scene.solver.rtol`` from the current pressure every `every` steps."""
+
+    def __init__(self, sim: Simulation, every: int = AUTO_EVERY) -> None:
+        self.seconds = 0.0
+        self.every = every
+        self.values: list[float] = []
+        self.update(sim)
+
+    def update(self, sim: Simulation) -> None:
+        t0 = time.perf_counter()
+        ps, scene = sim.particles, sim.scene
+        fluid = ps.fluid
+        axes = scene.effects.get("periodic", {}).get("axes", [])
+        periodic = [a in axes for a in ("x", "y", "z")[: scene.dim]]
+        box = (np.asarray(scene.lo), np.asarray(scene.hi)) if any(periodic) else None
+        est = auto_rtol(
+            ps.x[fluid],
+            h=scene.h,
+            solution=ps.p[fluid],
+            laplacian=scene.solver.laplacian,
+            kernel=scene.kernel,
+            periodic=periodic if any(periodic) else None,
+            box=box,
+        )
+        sim.scene.solver = replace(scene.solver, rtol=est.rtol)
+        self.values.append(est.rtol)
+        self.seconds += time.perf_counter() - t0
+
+    def __call__(self, sim: Simulation, record) -> None:
+        if sim.steps % self.every == 0:
+            self.update(sim)
+
+
+def _errors(case: str, module, sim: Simulation, log) -> dict:
+    if case == "cavity":
+        v = module.validate(sim, RE)
+        err = math.sqrt(0.5 * (v["rms_u_vs_ghia"] ** 2 + v["rms_v_vs_ghia"] ** 2))
+        return {
+            "error": err,
+            "rms_u_vs_ghia": v["rms_u_vs_ghia"],
+            "rms_v_vs_ghia": v["rms_v_vs_ghia"],
+        }
+    v = module.validate(sim, log)
+    return {"error": v["l1_velocity"], "decay_rate_error": v["decay_rate_error"]}
+
+
+def run_flow(run: FlowRun) -> dict:
+    """Run one flow; return its row (errors, wall time per simulated second, split)."""
+    spec = CASES[run.case]
+    module = load_case(spec.module)
+    method, preconditioner, rtol = PRESETS[run.preset]
+    scene = module.make_scene(run.nx, RE, run.t_end)
+    scene = replace(
+        scene,
+        solver=replace(
+            scene.solver,
+            laplacian=run.laplacian,
+            method=method,
+            preconditioner=preconditioner,
+            rtol=1e-8 if rtol == "auto" else rtol,
+        ),
+    )
+    sim = Simulation(scene)
+    log = module.EnergyLog(RE) if run.case == "taylor-green" else None
+    if log is not None:
+        sim.observers.append(log)
+    auto = AutoToleranceObserver(sim) if rtol == "auto" else None
+    if auto is not None:
+        sim.observers.append(auto)
+    row = {
+        "study": run.case,
+        "nx": run.nx,
+        "dx": 1.0 / run.nx,
+        "laplacian": run.laplacian,
+        "preset": run.preset,
+        "method": method,
+        "preconditioner": preconditioner,
+        "rtol": str(rtol) if rtol == "auto" else f"{rtol:.0e}",
+        "t_end": run.t_end,
+    }
+    status, message = "ok", ""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            sim.run()
+        except (RuntimeError, ValueError, FloatingPointError) as e:
+            status, message = "breakdown", f"{type(e).__name__}: {e}"
+    s = sim.summary()
+    split = s["time_split_s"]
+    tol_s = auto.seconds if auto is not None else 0.0
+    wall = s["wall_time_s"] + tol_s
+    row.update(
+        n=s["particles"],
+        status=status,
+        t=sim.t,
+        steps=sim.steps,
+        rtol_value=float(np.mean(auto.values)) if auto is not None else rtol,
+        wall_s=wall,
+        wall_per_sim_s=wall / max(sim.t, 1e-300),
+        neighbours_s=split["neighbours"],
+        assembly_s=split["assembly"],
+        solve_s=split["solve"],
+        rest_s=split["rest"],
+        tolerance_s=tol_s,
+        iterations_mean=s["solver"]["iterations_mean"],
+        iterations_max=s["solver"]["iterations_max"],
+        unconverged_steps=s["solver"]["unconverged_steps"],
+        max_div_u=s["max_div_u"],
+        message=message,
+    )
+    if status == "ok" and sim.steps:
+        with warnings.catch_warnings():  # a fit of the decay rate over a few steps (--quick)
+            warnings.simplefilter("ignore", np.exceptions.RankWarning)
+            row.update(_errors(run.case, module, sim, log))
+    return row
+
+
+def flow_runs(case: str, mode: str = "full") -> list[FlowRun]:
+    spec = CASES[case]
+    return [
+        FlowRun(case, nx, lap, preset, spec.t_end[mode])
+        for lap in ("consistent", "brookshaw")
+        for preset in spec.presets[mode]
+        for nx in spec.levels[mode]
+    ]
+
+
+def warm_up(case: str) -> None:
+    """A few steps of every setting at a small size: compile (numba) before timing."""
+    for lap in ("consistent", "brookshaw"):
+        for preset in PRESETS:
+            run_flow(FlowRun(case, 12, lap, preset, 0.02))
+
+
+def run_flow_study(case: str, out_dir: Path, mode: str = "full", echo=print) -> RunTable:
+    """Run every FlowRun of `case`, writing ``runs.csv`` after each."""
+    table = RunTable(out_dir / "runs.csv")
+    warm_up(case)
+    runs = flow_runs(case, mode)
+    t0 = time.perf_counter()
+    for k, run in enumerate(runs, 1):
+        row = table.add(run_flow(run))
+        echo(
+            f"[{k}/{len(runs)} {time.perf_counter() - t0:6.0f} s] {case} nx={run.nx:<3d} "
+            f"{run.laplacian:11s} {run.preset:18s} {row['status']:9s} "
+            f"err={row.get('error', math.nan):.3e} wall/sim-s={row['wall_per_sim_s']:.2f} s "
+            f"it={row['iterations_mean']:.1f}"
+        )
+    add_orders(table.rows, ("study", "laplacian", "preset"))
+    table.write()
+    return table
