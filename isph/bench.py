@@ -37,8 +37,8 @@ from collections.abc import Callable
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
-from threadpoolctl import threadpool_limits
 
+from .config import one_blas_thread
 from .kernels import get_kernel
 from .neighbours import find_neighbours
 from .poisson import PRECONDITIONERS, SOLVERS, assemble_laplacian, solve, solve_poisson
@@ -308,7 +308,7 @@ def bench_size(dim: int, n_target: float, args: argparse.Namespace, setups: dict
     A, b = sp.csr_array(base.matrix), base.rhs
     bandwidth = copy_bandwidth()
     out.update(bandwidth=bandwidth, solves=[])
-    with threadpool_limits(1):
+    with one_blas_thread():
         jacobi = PRECONDITIONERS.get("jacobi")(A)
         out["floor"] = bench_floor(A, b, jacobi, args)
         for pc in PRECONDITIONERS:
@@ -450,7 +450,7 @@ def _summary(results: list[dict]) -> None:
 def run(args: argparse.Namespace) -> int:
     sizes = [(2, float(s)) for s in args.sizes.split(",") if s]
     sizes += [(3, float(s)) for s in args.sizes_3d.split(",") if s]
-    with threadpool_limits(1):
+    with one_blas_thread():
         # load the numba caches (or compile) before any clock starts
         _quiet(lambda: solve_poisson(**_problem(2, 100).arguments(), preconditioner=args.best))
         _quiet(lambda: solve_poisson(**_problem(3, 125).arguments(), preconditioner=args.best))

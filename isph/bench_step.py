@@ -17,8 +17,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from .config import one_blas_thread
 from .simulation import Simulation
 
 __all__ = ["add_arguments", "run"]
@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     )
     print(header)
     print("-" * len(header))
-    with threadpool_limits(1):
+    with one_blas_thread():
         for nx in sizes:
             for name, scene in _scenes(nx).items():
                 try:

@@ -52,8 +52,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from threadpoolctl import threadpool_limits
 
+from ..config import one_blas_thread
 from ..errors import InputError
 from ..registry import Registry
 from .krylov import (
@@ -325,7 +325,7 @@ def solve(
             timings,
         )
     options = {} if restart is None else {"restart": int(restart)}
-    with threadpool_limits(1):
+    with one_blas_thread():
         t0 = time.perf_counter()
         M = build(A) if build is not None else preconditioner
         t1 = time.perf_counter()
