@@ -45,7 +45,7 @@ from .poisson import LAPLACIANS, ConvergenceWarning
 from .poisson.boundary import ROW_DIRICHLET, ROW_NEUMANN, ROW_ROBIN
 from .poisson.problem import solve_on_neighbours
 from .scene import Scene
-from .step_rows import ActiveSet, active_set, copy_rows, defect_correction
+from .step_rows import ActiveSet, active_set, defect_correction
 from .walls import keep_inside
 
 __all__ = ["StepContext", "StepRecord", "advance", "time_step"]
@@ -309,7 +309,7 @@ def _pressure(ps, scene, physics, ctx, act, ops, u_star, wall_accel, dt, cache):
         res = solve_on_neighbours(
             nl, f, volume=ps.volume[act.idx], bc=bc, laplacian=s.laplacian, kernel=scene.kernel,
             method=s.method, preconditioner=s.preconditioner, rtol=s.rtol, maxiter=s.maxiter,
-            x0=p_old, ops=ops, aux_x0=cache.get("gauge"), replace_rows=copy_rows(act),
+            x0=p_old, ops=ops, aux_x0=cache.get("gauge"),
             reuse=reuse,
         )  # fmt: skip
     if res.auxiliary is not None:

@@ -2,10 +2,9 @@
 
 The active set is the fluid plus the wall particles that touch it.  Rows:
 Laplacian rows for bulk fluid, Neumann rows for walls, Robin rows for
-free-surface particles, Dirichlet rows for particles whose neighbourhood
-cannot carry the operators (isolated spray), and "copy" rows for walls touched
-only by free-surface fluid (beside a waterline, under a toe), which take the
-mean pressure of that fluid.
+free-surface particles and Dirichlet rows for particles whose neighbourhood
+cannot carry the operators (isolated spray).  Wall particles touched only by
+free-surface fluid (beside a waterline, under a toe) stand in air and stay out.
 """
 
 from __future__ import annotations
@@ -13,19 +12,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from .neighbours import NeighbourList
 from .operators import apply_weights, divergence, gradient
 from .particles import FLUID, WALL, ParticleSet
 from .poisson.boundary import ROW_LAPLACIAN, ROW_NEUMANN, ROW_ROBIN, BoundaryConditions
 
-__all__ = ["ActiveSet", "active_set", "copy_rows", "defect_correction", "near"]
+__all__ = ["ActiveSet", "active_set", "defect_correction", "near"]
 
 #: a wall particle joins the pressure equation with bulk (non-surface) fluid closer
 #: than this, in dx: the fluid layer next to it, not the surface particles beside
-#: it (a wall particle level with a free surface coupled with the surface rows
-#: into a growing corner oscillation); walls touched only by surface fluid copy it
+#: it.  Measured: a wall particle level with a free surface in a Neumann row
+#: coupled with the surface rows into a growing corner oscillation, and as a row
+#: copying the surface pressure it made a tank at rest drift (max speed 7e-7 ->
+#: 4e-3 sqrt(gH) over 10 s) and the dam break blow up at T = 0.6 instead of 1.25.
 WALL_REACH = 1.05
 
 
@@ -37,7 +37,6 @@ class ActiveSet:
     idx: np.ndarray  # their indices in the particle set
     fluid: np.ndarray  # (n_a,) bool
     wall: np.ndarray  # (n_a,) bool
-    copying: np.ndarray  # (n_a,) bool: walls that copy the surface pressure
     bc: BoundaryConditions  # row kinds, normals, Robin distances (values filled per step)
     reach: float
 
@@ -58,9 +57,7 @@ def active_set(
     walls = ps.kind == WALL
     reach = WALL_REACH * dx
     bulk = ps.fluid if surface is None else ps.fluid & ~surface[0]
-    touching = walls & near(full_nl, ps.fluid, reach)
-    copying = touching & ~near(full_nl, bulk, reach)
-    active = ps.fluid | touching
+    active = ps.fluid | (walls & near(full_nl, bulk, reach))
     if surface is not None and walls.any():
         _tangent_to_walls(full_nl, surface[1], surface[0], ps, active, dx)
     nl, idx = full_nl.subset(active)
@@ -75,7 +72,7 @@ def active_set(
         normals[surf] = surface[1][idx][surf]
         distance[surf] = surface[2][idx][surf]
     bc = BoundaryConditions(rows, np.zeros(nl.n), normals, distance)
-    return ActiveSet(nl, idx, kind == FLUID, kind == WALL, copying[idx], bc, reach)
+    return ActiveSet(nl, idx, kind == FLUID, kind == WALL, bc, reach)
 
 
 def _tangent_to_walls(nl, normals, surface, ps, active, dx) -> None:
@@ -93,22 +90,6 @@ def _tangent_to_walls(nl, normals, surface, ps, active, dx) -> None:
     n[ok] /= size[ok, None]
     n[~ok] = normals[beside][~ok]
     normals[beside] = n
-
-
-def copy_rows(act: ActiveSet):
-    """Rows p_w - mean(p of the fluid within reach) = 0 of the copying walls, or None."""
-    if not act.copying.any():
-        return None
-    nl = act.nl
-    w = np.where((nl.r < act.reach) & act.fluid[nl.indices], 1.0, 0.0)
-    rows = np.repeat(np.arange(nl.n), np.diff(nl.indptr))
-    total = np.bincount(rows, weights=w, minlength=nl.n)
-    M = sp.csr_matrix(
-        (-w / np.maximum(total[rows], 1.0), nl.indices, nl.indptr), shape=(nl.n, nl.n)
-    )
-    M = (M + sp.eye(nl.n, format="csr")).tocsr()
-    sel = np.flatnonzero(act.copying)
-    return sel, M[sel], np.zeros(sel.size)
 
 
 def defect_correction(

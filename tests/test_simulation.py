@@ -25,13 +25,15 @@ dam_break = importlib.import_module("dam_break")
 
 
 def test_hydrostatic_pressure_and_rest() -> None:
-    sim = Simulation(hydrostatic.make_scene(16, 2.0))
+    # long enough (t = 8, ~30 sloshing periods of a cell) for a slowly growing
+    # mode at the waterline to show: one grew from 1e-6 to 4e-3 sqrt(gH) by t = 8
+    sim = Simulation(hydrostatic.make_scene(16, 8.0))
     speed = hydrostatic.MaxSpeed()
     sim.observers.append(speed)
     sim.run()
     err = hydrostatic.validate(sim, speed)
     assert err["max_pressure_error_over_rho_g_H"] < 0.01
-    assert err["max_speed_over_sqrt_gH"] < 1e-3
+    assert err["max_speed_over_sqrt_gH"] < 1e-4
 
 
 def test_hydrostatic_3d() -> None:

@@ -217,7 +217,6 @@ def solve_on_neighbours(
     callback: Callable[[np.ndarray], None] | None = None,
     ops: LaplacianOperators | None = None,
     aux_x0: np.ndarray | None = None,
-    replace_rows: tuple[np.ndarray, sp.csr_matrix, np.ndarray] | None = None,
     reuse: dict | None = None,
 ) -> PoissonResult:
     """The stages of :func:`solve_poisson` after the neighbour search.
@@ -227,9 +226,6 @@ def solve_on_neighbours(
     built the scheme's operators itself (with the same `bc`).  On floating
     problems solved with a second (gauge) solve, its solution is returned as
     ``result.auxiliary`` and `aux_x0` warm-starts it (the next time step).
-    `replace_rows` = (rows, R, values) replaces those rows of the assembled
-    system by the rows of the sparse matrix R (n columns) and right-hand side
-    `values` (constraint rows of a caller, e.g. a wall that copies its fluid).
     `reuse` (a dict kept by the caller) keeps the preconditioner between calls:
     it is rebuilt when the matrix size changes or after ``reuse["max_age"]``
     calls (default 10); a time step's matrix differs little from the last one's,
@@ -242,8 +238,6 @@ def solve_on_neighbours(
     if ops is None:
         ops = scheme.build(nl, volume, density, k, bc, bool(bc.robin.any()))
     A, b = assemble_system(nl, ops, bc, f)
-    if replace_rows is not None:
-        A, b = _replace_rows(A, b, *replace_rows)
     gauge = floating_gauge(nl, bc)
     timings["assembly"] = time.perf_counter() - t_start
 
@@ -289,20 +283,6 @@ def solve_on_neighbours(
         volume=volume,
         auxiliary=aux,
     )
-
-
-def _replace_rows(A: sp.csr_matrix, b: np.ndarray, rows: np.ndarray, R, values):
-    """A and b with `rows` replaced by the rows of R and `values`."""
-    keep = np.ones(A.shape[0])
-    keep[rows] = 0.0
-    place = sp.csr_matrix(
-        (np.ones(rows.size), (rows, np.arange(rows.size))), shape=(A.shape[0], rows.size)
-    )
-    out = (sp.diags(keep) @ A + place @ R).tocsr()
-    out.sort_indices()
-    b = b.copy()
-    b[rows] = values
-    return out, b
 
 
 def _preconditioner(M: sp.csr_matrix, name, reuse: dict | None):
