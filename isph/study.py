@@ -10,9 +10,10 @@ Each study writes into ``output/study/<name>/`` (``--out``): ``runs.csv``
 (every run: settings, error, iterations, time split), ``results.md`` (the
 headline numbers and tables) and PNG plots (error against time with the Pareto
 front, observed order against resolution, iterations against n).
-``--figures DIR`` also copies the plots there as ``<name>_<plot>.png`` (the
-README's figures live in ``docs/figures``); ``--report-only`` rebuilds the
-report from an existing ``runs.csv``.  ``--quick`` finishes in about a minute.
+``--figures DIR`` also copies the headline plot (error against time,
+:data:`README_FIGURES`) there as ``<name>_<plot>.png`` (the README's figures
+live in ``docs/figures``); ``--report-only`` rebuilds the report from an
+existing ``runs.csv``.  ``--quick`` finishes in about a minute.
 
 The solver tolerance rule ``rtol = "auto"`` is :func:`auto_rtol`
 (:mod:`isph.studies.tolerance`).
@@ -39,6 +40,8 @@ __all__ = [
 
 STUDIES = ("poisson", "cavity", "taylor-green")
 POISSON_SWEEPS = ("resolution", "problems", "solvers", "tolerance", "kernels")
+#: the plots ``--figures`` copies (the README shows them)
+README_FIGURES = ("error_vs_time.png",)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,7 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default output/study/NAME)"
     )
-    p.add_argument("--figures", type=Path, default=None, help="also copy the plots here")
+    p.add_argument(
+        "--figures", type=Path, default=None, help="also copy the headline plot here (README)"
+    )
     p.add_argument(
         "--only",
         default=None,
@@ -110,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         plots, lines = write_flow_report(args.name, rows, out), flow_summary_lines(rows)
     if args.figures is not None:
         args.figures.mkdir(parents=True, exist_ok=True)
-        for path in plots:
+        for path in (p for p in plots if p.name in README_FIGURES):
             shutil.copyfile(path, args.figures / f"{args.name.replace('-', '_')}_{path.name}")
     for line in lines:
         print(line)

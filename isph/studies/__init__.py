@@ -2,7 +2,8 @@
 
 Modules, in data-flow order: ``tolerance`` (the rtol = "auto" rule),
 ``records`` (rows, CSV, Pareto fronts, orders, Markdown), ``poisson`` and
-``flows`` (the runs), ``plots``, ``poisson_report`` and ``flow_report``.
+``flows`` (the runs), ``plots``, ``poisson_findings`` (what the Poisson rows say),
+``poisson_report`` and ``flow_report``.
 """
 
 from .tolerance import AutoTolerance, auto_rtol, discretisation_error, rtol_for_error

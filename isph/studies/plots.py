@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import io
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -22,6 +23,7 @@ __all__ = ["plot_against_n", "plot_convergence", "plot_error_vs_time", "style_cy
 
 MARKERS = "osD^vP*Xh<>"
 COLOURS = [f"C{i}" for i in range(10)]
+DPI = 100  # the README's figures stay under ~200 KB
 
 
 def _pyplot():
@@ -52,10 +54,17 @@ def _panels(rows, panel_key):
 
 
 def _save(fig, path: Path) -> Path:
+    """Save as a PNG of at most 256 colours (line plots need no more: a third of the size)."""
+    from PIL import Image
+
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, dpi=DPI, format="png")
     _pyplot().close(fig)
+    buffer.seek(0)
+    with Image.open(buffer) as image:
+        image.convert("RGB").quantize(colors=256).save(path, optimize=True)
     return path
 
 
@@ -75,15 +84,22 @@ def plot_error_vs_time(
     ylabel: str = "relative L2 error",
     title: str = "",
     open_marker: Callable[[dict], bool] = lambda r: False,
+    columns: int | None = None,
 ) -> Path:
-    """Error against cost; one line per series (sorted by `order`), Pareto front in black."""
+    """Error against cost; one line per series (sorted by `order`), Pareto front in black
+    (one panel per `panel_key` value, `columns` panels a row)."""
     plt = _pyplot()
     rows = _finite(rows, cost, error)
     panels = _panels(rows, panel_key)
-    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 5.2), squeeze=False)
+    ncol = min(columns or len(panels), len(panels))
+    nrow = math.ceil(len(panels) / ncol)
+    size = (6.5, 5.2) if nrow == 1 and ncol <= 2 else (3.9, 3.3)
+    fig, axes = plt.subplots(
+        nrow, ncol, figsize=(size[0] * ncol, size[1] * nrow), squeeze=False, sharey="row"
+    )
     colours = style_cycle([colour(r) for r in rows])
     markers = style_cycle([marker(r) for r in rows])
-    for ax, (key, group) in zip(axes[0], panels, strict=True):
+    for ax, (key, group) in zip(axes.flat, panels, strict=False):
         for _, members in group_by([{**r, "_s": series(r)} for r in group], "_s").items():
             members.sort(key=lambda r: r[order])
             r0 = members[0]
@@ -114,6 +130,8 @@ def plot_error_vs_time(
             title=f"{title} {panel_title(key)}".strip(),
         )
         ax.grid(alpha=0.3, which="both")
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
     _legend(axes[0][0], colours, markers, front=True)
     return _save(fig, path)
 

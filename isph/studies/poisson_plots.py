@@ -29,15 +29,15 @@ def poisson_plots(rows: list[dict], out: Path) -> list[Path]:
     dim_title = {2: "2D", 3: "3D"}.get
     paths = [
         plot_error_vs_time(
-            res,
+            [{**r, "_panel": f"{r['dim']}D, {r['particles']}"} for r in res],
             out / "error_vs_time.png",
             series=lambda r: f"{_label(r)} {r['rtol']}",
             colour=lambda r: r["laplacian"],
-            marker=lambda r: r["particles"],
+            marker=lambda r: f"rtol {r['rtol']}",
             open_marker=lambda r: r["rtol"] == "auto",
-            panel_key="dim",
-            panel_title=dim_title,
-            title="Poisson, unit box, Dirichlet (open: rtol auto):",
+            panel_key="_panel",
+            columns=len({r["particles"] for r in res}) or None,
+            title="Poisson:",
         ),
         plot_convergence(
             [r for r in res if r["rtol"] == "1e-08"],
@@ -85,21 +85,24 @@ def poisson_plots(rows: list[dict], out: Path) -> list[Path]:
     return paths
 
 
-def preconditioner_plot(solvers: list[dict], path: Path) -> Path:
-    """Iterations and total time against n of each preconditioner with its fastest
-    method at that n (solid: consistent, dashed: brookshaw)."""
+def preconditioner_plot(solvers: list[dict], path: Path, method: str = "qmr") -> Path:
+    """Iterations of `method` and total time of each preconditioner's fastest method,
+    against n (solid: consistent, dashed: brookshaw; one panel per dim and quantity)."""
     best: dict[tuple, dict] = {}
     for r in solvers:
         key = (r["dim"], r["m"], r["laplacian"], r["preconditioner"])
         if key not in best or r["total_s"] < best[key]["total_s"]:
             best[key] = r
-    labels = {"iterations": "iterations", "total_s": "total time [s]"}
-    rows = [
-        {**r, "value": r[q], "_panel": f"{r['dim']}D: {labels[q]}"}
-        for q in labels
-        for r in sorted(best.values(), key=lambda r: (r["dim"], q))
+    iterations = [
+        {**r, "value": r["iterations"], "_panel": f"{r['dim']}D: iterations ({method})"}
+        for r in solvers
+        if r["method"] == method
     ]
-    rows.sort(key=lambda r: (r["_panel"].split(":")[1], r["dim"]))
+    times = [
+        {**r, "value": r["total_s"], "_panel": f"{r['dim']}D: total time [s], fastest method"}
+        for r in best.values()
+    ]
+    rows = sorted(iterations, key=lambda r: r["dim"]) + sorted(times, key=lambda r: r["dim"])
     return plot_against_n(
         rows,
         path,
@@ -107,8 +110,8 @@ def preconditioner_plot(solvers: list[dict], path: Path) -> Path:
         series=lambda r: r["preconditioner"],
         linestyle=lambda r: "-" if r["laplacian"] == "consistent" else "--",
         linestyle_label={"-": "consistent", "--": "brookshaw"}.get,
-        panel=lambda r: r["_panel"] + ", fastest method per preconditioner",
-        ylabel=lambda key: key.split(":")[1].split(",")[0].strip(),
+        panel=lambda r: r["_panel"],
+        ylabel=lambda key: key.split(": ")[1].split(",")[0].split(" (")[0],
         columns=2,
     )
 

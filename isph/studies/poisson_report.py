@@ -1,246 +1,321 @@
 """The report of ``isph study poisson``: ``results.md`` and the PNG plots.
 
-The summaries are computed from the rows, so the same code reports the quick
-and the full study:
-
-* auto against 1e-8 (pairs of runs that differ only in rtol): error ratio and
-  time ratio;
-* the fastest method x preconditioner at each n;
-* the Pareto front of error against total time;
-* per fixed discretisation, the loosest rtol within 2 % of the converged error.
+``results.md`` opens with the conclusions (which preconditioner wins at which
+n, when the consistent Laplacian pays for itself, which tolerance is enough,
+rtol = auto against 1e-8), then compact tables; every run is in ``runs.csv``
+only.  The numbers come from :mod:`isph.studies.poisson_findings`, so the
+quick and the full study are reported by the same code.
 """
 
 from __future__ import annotations
 
 import math
 import statistics
+from collections import Counter
 from pathlib import Path
 
 from .poisson import SERIES
+from .poisson_findings import (
+    NOISE_S,
+    TIE,
+    auto_pairs,
+    convergence_orders,
+    iteration_growth,
+    laplacian_payoff,
+    loosest_rtols,
+    pareto_fronts,
+    preconditioner_ranking,
+    ratio_summary,
+    winners_from,
+)
 from .poisson_plots import poisson_plots
-from .records import add_orders, group_by, markdown_table, pareto_front
+from .records import add_orders, group_by, markdown_table
 
-__all__ = ["auto_pairs", "fastest_solvers", "loosest_rtols", "write_poisson_report"]
+__all__ = ["summary_lines", "write_poisson_report"]
 
 E = ".2e"
-T = ".3f"
 FMT = {
     "error": E,
     "error_direct": E,
-    "solution_diff": E,
-    "residual": E,
+    "error_coarsest": E,
+    "error_finest": E,
+    "consistent_error": E,
     "estimated_error": E,
     "rtol_value": ".1e",
-    "observed_order": ".2f",
-    "total_s": T,
-    "solve_s": T,
-    "assembly_s": T,
-    "neighbours_s": T,
-    "preconditioner_s": T,
-    "tolerance_s": T,
-    "other_s": T,
-    "error_ratio": ".3f",
-    "time_ratio": ".2f",
-    "h_factor": ".2g",
+    "loosest": ".0e",
+    "auto_rtol": ".1e",
+    "order": ".2f",
+    "order_finest": ".2f",
+    "order_fit": ".2f",
+    "exponent": ".2f",
+    "total_s": ".3f",
+    "consistent_s": ".3f",
+    "margin": ".2f",
+    "speedup": ".1f",
+    "cost_same_n": ".2f",
+    "loosest_over_error": ".3f",
+    "loosest_time_ratio": ".2f",
+    "auto_error_ratio": ".4f",
+    "auto_time_ratio": ".2f",
+    "error_ratio_median": ".4f",
+    "error_ratio_max": ".4f",
+    "iterations_ratio_median": ".2f",
+    "time_ratio_median": ".2f",
+    "time_ratio_min": ".2f",
+    "time_ratio_max": ".2f",
+    "solve_ratio_median": ".2f",
+    **{f"{pc}_ms": ".1f" for pc in ("none", "jacobi", "ilu", "ic", "amg")},
 }
-KEY = (
-    "sweep",
-    "dim",
-    "m",
-    "problem",
-    "particles",
-    "kernel",
-    "laplacian",
-    "method",
-    "preconditioner",
-)
+PCS = ("none", "jacobi", "ilu", "ic", "amg")
+DISORDERED = ("jittered", "random")
 
 
-def _ok(r: dict) -> bool:
-    return r.get("status") == "ok" and isinstance(r.get("error"), float) and r["error"] > 0
+def _range(values, fmt: str) -> str:
+    values = [v for v in values if v is not None]
+    lo, hi = min(values), max(values)
+    return format(lo, fmt) if format(lo, fmt) == format(hi, fmt) else f"{lo:{fmt}}-{hi:{fmt}}"
 
 
-def auto_pairs(rows: list[dict], tight: str = "1e-08") -> list[dict]:
-    """Runs at rtol=auto beside the same run at `tight`: error and time ratios."""
-    out = []
-    for group in group_by(rows, *KEY).values():
-        by = {r["rtol"]: r for r in group}
-        a, t = by.get("auto"), by.get(tight)
-        if a is None or t is None or not (_ok(a) and _ok(t)):
+def preconditioner_lines(rows: list[dict]) -> list[str]:
+    ranking = preconditioner_ranking(rows)
+    if not ranking:
+        return [f"preconditioners: no solve took {1e3 * NOISE_S:.0f} ms or more (all noise)"]
+    lines = []
+    for dim, wins in group_by(winners_from(ranking), "dim").items():
+        parts = [
+            f"{w['laplacian']}: **{w['fastest']}** {w['total_s']:.2f} s "
+            f"({w['runner_up']} x{w['margin']:.2f}); {w['preconditioner']} fastest or within "
+            f"{100 * (TIE - 1):.0f} % from n = {w['since_n']}"
+            for w in wins
+        ]
+        lines.append(
+            f"Fastest preconditioner, {dim[0]}D, largest n = {wins[0]['n']}: " + "; ".join(parts)
+        )
+    slowest = Counter()
+    ratios = []
+    for r in ranking:
+        times = {pc: r[f"{pc}_ms"] for pc in PCS if r.get(f"{pc}_ms") is not None}
+        worst = max(times, key=times.get)
+        slowest[worst] += 1
+        ratios.append(times[worst] / (1e3 * r["total_s"]))
+    pc, k = slowest.most_common(1)[0]
+    lines.append(
+        f"Slowest preconditioner: {pc} at {k} of {len(ranking)} timed levels (n where the "
+        f"fastest solve takes >= {1e3 * NOISE_S:.0f} ms), x{_range(ratios, '.1f')} the fastest: "
+        "its set-up costs more than the iterations it saves."
+    )
+    return lines
+
+
+def laplacian_lines(rows: list[dict]) -> list[str]:
+    pay = laplacian_payoff(rows)
+    lines = []
+    for dim, group in group_by(pay, "dim").items():
+        dis = [p for p in group if p["particles"] in DISORDERED]
+        if not dis:
             continue
-        out.append(
-            {
-                **{k: a[k] for k in KEY},
-                "n": a["n"],
-                "rtol_value": a["rtol_value"],
-                "estimated_error": a["estimated_error"],
-                "error": t["error"],
-                "error_auto": a["error"],
-                "error_ratio": a["error"] / t["error"],
-                "iterations": t["iterations"],
-                "iterations_auto": a["iterations"],
-                "total_s": t["total_s"],
-                "total_auto_s": a["total_s"],
-                "time_ratio": a["total_s"] / t["total_s"],
-            }
+        matched = [p for p in dis if p.get("speedup")]
+        text = (
+            f"Consistent Laplacian, {dim[0]}D, jittered and random particles: "
+            "brookshaw(_normalised) "
+            f"stall at {_range([p['error'] for p in dis], '.1e')} relative error at the finest "
+            f"level (order there {_range([p['order'] for p in dis], '.2f')}); the consistent "
+            f"Laplacian reaches that error"
         )
-    return out
-
-
-def fastest_solvers(rows: list[dict]) -> list[dict]:
-    """For each (dim, n, laplacian) of the solvers sweep: the fastest converged run
-    and the fastest run of each preconditioner."""
-    out = []
-    solver_rows = [r for r in rows if r["sweep"] == "solvers"]
-    for (dim, m, lap), group in group_by(solver_rows, "dim", "m", "laplacian").items():
-        done = [r for r in group if r.get("converged") == 1]
-        if not done:
-            continue
-        best = min(done, key=lambda r: r["total_s"])
-        per_pc = {}
-        for r in sorted(done, key=lambda r: r["total_s"]):
-            per_pc.setdefault(r["preconditioner"], r)
-        out.append(
-            {
-                "dim": dim,
-                "m": m,
-                "n": best["n"],
-                "laplacian": lap,
-                "fastest": f"{best['method']} + {best['preconditioner']}",
-                "total_s": best["total_s"],
-                "iterations": best["iterations"],
-                **{f"{pc}_s": r["total_s"] for pc, r in per_pc.items()},
-                **{f"{pc}_best": r["method"] for pc, r in per_pc.items()},
-            }
+        if matched:
+            text += (
+                f" at n = {_range([p['consistent_n'] for p in matched], 'd')} in "
+                f"{_range([p['consistent_s'] for p in matched], '.3f')} s against their "
+                f"{_range([p['total_s'] for p in matched], '.2f')} s at n = "
+                f"{_range([p['n'] for p in matched], 'd')}: x"
+                f"{_range([p['speedup'] for p in matched], '.0f')} faster at equal error"
+            )
+        same = [p["cost_same_n"] for p in dis if p.get("cost_same_n")]
+        if same:
+            text += f"; at the same n it costs x{statistics.median(same):.2f} (median)"
+        lines.append(text + ".")
+        full = next(
+            (
+                p
+                for p in group
+                if p["particles"] == "lattice-full" and p["laplacian"] == "brookshaw_normalised"
+            ),
+            None,
         )
-    return out
-
-
-def loosest_rtols(rows: list[dict], within: float = 1.02) -> list[dict]:
-    """Per tolerance-sweep problem: the loosest fixed rtol whose error is within
-    `within` of the direct solution's, against what auto chose."""
-    out = []
-    tol_rows = [r for r in rows if r["sweep"] == "tolerance" and _ok(r)]
-    for key, group in group_by(tol_rows, "dim", "m", "problem", "particles", "laplacian").items():
-        e_direct = group[0].get("error_direct") or min(r["error"] for r in group)
-        fixed = sorted((r for r in group if r["rtol"] != "auto"), key=lambda r: -r["rtol_value"])
-        good = [r for r in fixed if r["error"] <= within * e_direct]
-        ref = next((r for r in fixed if r["rtol"] == "1e-08"), None)
-        auto = next((r for r in group if r["rtol"] == "auto"), None)
-        row = dict(zip(("dim", "m", "problem", "particles", "laplacian"), key, strict=True))
-        row.update(
-            n=group[0]["n"], error_direct=e_direct, loosest=good[0]["rtol_value"] if good else None
+        cons = next(
+            (
+                o
+                for o in convergence_orders(rows)
+                if o["dim"] == dim[0]
+                and o["particles"] == "lattice-full"
+                and o["laplacian"] == "consistent"
+            ),
+            None,
         )
-        if good:
-            row["loosest_over_error"] = good[0]["rtol_value"] / e_direct
-        if auto is not None:
-            row.update(auto_rtol=auto["rtol_value"], auto_error_ratio=auto["error"] / e_direct)
-            if ref is not None:
-                row["auto_time_ratio"] = auto["total_s"] / ref["total_s"]
-        out.append(row)
-    return out
+        if full is not None and cons is not None:
+            lines.append(
+                f"On a full-support lattice ({dim[0]}D) it does not pay: brookshaw_normalised "
+                f"converges at order {full['order']:.2f} to {full['error']:.2e}, the consistent "
+                f"Laplacian to {cons['error_finest']:.2e}."
+            )
+    return lines
+
+
+def tolerance_lines(rows: list[dict]) -> list[str]:
+    loose = [t for t in loosest_rtols(rows) if t.get("loosest")]
+    if not loose:
+        return []
+    k = min(t["loosest_over_error"] for t in loose)
+    tighter = [t["loosest"] / 1e-8 for t in loose]
+    times = [t["loosest_time_ratio"] for t in loose if t.get("loosest_time_ratio")] or [math.nan]
+    lines = [
+        f"Tolerance: rtol <= {k:.3f} x the discretisation error kept the error within 2 % of "
+        f"the direct solve in all {len(loose)} problems (the loosest that did: "
+        f"{_range([t['loosest'] for t in loose], '.0e')}); 1e-8 is "
+        f"{_range(tighter, ',.0f')} times tighter than needed, and the loosest sufficient rtol "
+        f"took x{statistics.median(times):.2f} (median) the total time of 1e-8."
+    ]
+    autos = [t["loosest"] / t["auto_rtol"] for t in loose if t.get("auto_rtol")]
+    if autos:
+        lines.append(
+            f"rtol = auto chose {_range(autos, '.1f')} times tighter than the loosest "
+            f"sufficient rtol (safe, so it saves less than the best fixed choice), error x"
+            f"{_range([t['auto_error_ratio'] for t in loose], '.3f')} the direct solve's."
+        )
+    return lines
+
+
+def auto_lines(rows: list[dict]) -> list[str]:
+    pairs = auto_pairs(rows)
+    if not pairs:
+        return []
+    s = ratio_summary(pairs, group=None)[0]
+    text = (
+        f"rtol = auto against 1e-8 over {s['pairs']} pairs: error ratio median "
+        f"{s['error_ratio_median']:.4f} (max {s['error_ratio_max']:.4f}), iterations x"
+        f"{s['iterations_ratio_median']:.2f}"
+    )
+    if s["timed_pairs"]:
+        text += (
+            f"; over the {s['timed_pairs']} pairs taking >= {1e3 * NOISE_S:.0f} ms: total time "
+            f"x{s['time_ratio_median']:.2f} median (x{s['time_ratio_min']:.2f}-"
+            f"{s['time_ratio_max']:.2f}; {s['slower']} slower), preconditioner + solve + "
+            f"estimate x{s['solve_ratio_median']:.2f}"
+        )
+    return [text + "."]
+
+
+def summary_lines(rows: list[dict]) -> list[str]:
+    """The conclusions (the head of results.md, also printed at the end of the study)."""
+    return [
+        *preconditioner_lines(rows),
+        *laplacian_lines(rows),
+        *tolerance_lines(rows),
+        *auto_lines(rows),
+    ]
 
 
 def _section(title: str, rows: list[dict], cols: list[str], note: str = "") -> str:
     if not rows:
         return ""
+    note = f"{note}\n\n" if note else ""
     return f"## {title}\n\n{note}{markdown_table(rows, cols, FMT)}\n"
 
 
-def summary_lines(rows: list[dict]) -> list[str]:
-    """Headline numbers (also printed at the end of the study)."""
-    lines = []
-    pairs = auto_pairs(rows)
-    if pairs:
-        er = [p["error_ratio"] for p in pairs]
-        tr = [p["time_ratio"] for p in pairs]
-        it = [p["iterations_auto"] / max(p["iterations"], 1) for p in pairs]
-        lines.append(
-            f"rtol auto vs 1e-8 over {len(pairs)} runs: error ratio median "
-            f"{statistics.median(er):.4f}, max {max(er):.4f}; iterations ratio median "
-            f"{statistics.median(it):.2f}; time ratio median {statistics.median(tr):.2f} "
-            f"(min {min(tr):.2f}, max {max(tr):.2f})"
+def _iteration_sections(rows: list[dict]) -> str:
+    text = ""
+    for dim, group in group_by(iteration_growth(rows), "dim").items():
+        ns = sorted({int(k[2:]) for r in group for k in r if k.startswith("n=")})
+        text += _section(
+            f"Iterations against n, {dim[0]}D (QMR)",
+            group,
+            ["laplacian", "preconditioner", *(f"n={n}" for n in ns), "exponent"],
+            "exponent: a in iterations ~ n^a (least squares); ic is refused on the "
+            "non-symmetric consistent matrix.",
         )
-    for f in fastest_solvers(rows):
-        lines.append(
-            f"fastest {f['dim']}D n={f['n']} {f['laplacian']}: {f['fastest']} "
-            f"{f['total_s']:.3f} s ({f['iterations']} it)"
-        )
-    for t in loosest_rtols(rows):
-        lines.append(
-            f"tolerance {t['dim']}D m={t['m']} {t['problem']} {t['particles']} {t['laplacian']}: "
-            f"error {t['error_direct']:.2e}, loosest rtol within 2 %: "
-            f"{t.get('loosest') or math.nan:.0e}; auto {t.get('auto_rtol', math.nan):.1e} "
-            f"(error x{t.get('auto_error_ratio', math.nan):.3f}, "
-            f"time x{t.get('auto_time_ratio', math.nan):.2f})"
-        )
-    return lines
+    return text
 
 
 def write_poisson_report(rows: list[dict], out: Path) -> list[Path]:
     """Write ``results.md`` and the plots into `out`; return the plot paths."""
     add_orders(rows, SERIES)  # (again: a runs.csv of a study that stopped early has none)
     paths = poisson_plots(rows, out)
-    res = [r for r in rows if r["sweep"] == "resolution"]
-    front = []
-    for group in group_by([r for r in res if _ok(r)], "dim").values():
-        idx = pareto_front([r["total_s"] for r in group], [r["error"] for r in group])
-        front += [group[i] for i in idx]
-    split = [
-        "neighbours_s",
-        "assembly_s",
-        "preconditioner_s",
-        "solve_s",
-        "tolerance_s",
-        "other_s",
-        "total_s",
-    ]
-    base = ["dim", "m", "n", "particles", "laplacian"]
-    text = "# isph study poisson\n\n" + "".join(f"- {s}\n" for s in summary_lines(rows)) + "\n"
-    text += _section(
-        "Pareto front (error against total time)",
-        front,
-        [*base, "rtol", "error", "iterations", "total_s"],
+    counts = Counter(r["sweep"] for r in rows)
+    text = "# isph study poisson\n\n## Conclusions\n\n"
+    text += "".join(f"- {s}\n" for s in summary_lines(rows))
+    text += (
+        f"\nTimes are single solves (neighbours + assembly + preconditioner + solve) on a "
+        f"2-core machine shared with other work: runs under {1e3 * NOISE_S:.0f} ms are left out "
+        f"of the timing conclusions and differences under {100 * (TIE - 1):.0f} % are ties.  "
+        f"Every run ({len(rows)}: "
+        + ", ".join(f"{k} {v}" for k, v in counts.items())
+        + ") is in `runs.csv`.\n\n"
     )
     text += _section(
-        "rtol auto against 1e-8",
-        auto_pairs(rows),
-        [
-            "sweep",
-            "dim",
-            "n",
-            "problem",
-            "particles",
-            "kernel",
-            "laplacian",
-            "rtol_value",
-            "estimated_error",
-            "error",
-            "error_ratio",
-            "iterations",
-            "iterations_auto",
-            "time_ratio",
-        ],
-    )
-    text += _section(
-        "Fastest solver per n",
-        fastest_solvers(rows),
+        "Fastest preconditioner per n",
+        preconditioner_ranking(rows),
         [
             "dim",
             "n",
             "laplacian",
             "fastest",
             "total_s",
-            "iterations",
-            "none_s",
-            "jacobi_s",
-            "ilu_s",
-            "ic_s",
-            "amg_s",
+            "runner_up",
+            "margin",
+            *(f"{pc}_ms" for pc in PCS),
         ],
+        "Solvers sweep (jittered particles, Dirichlet box, rtol 1e-8): the total time of each "
+        "preconditioner with its fastest method, in ms; margin = runner-up / fastest.",
+    )
+    text += _iteration_sections(rows)
+    text += _section(
+        "Convergence orders",
+        convergence_orders(rows),
+        [
+            "dim",
+            "particles",
+            "laplacian",
+            "levels",
+            "n_max",
+            "error_coarsest",
+            "error_finest",
+            "order_finest",
+            "order_fit",
+        ],
+        "Resolution sweep, rtol 1e-8: order_finest between the two finest levels, "
+        "order_fit over all levels (error ~ dx^p).",
     )
     text += _section(
-        "Loosest tolerance within 2 % of the converged error",
+        "Consistent against radial Laplacians at equal error",
+        laplacian_payoff(rows),
+        [
+            "dim",
+            "particles",
+            "laplacian",
+            "n",
+            "error",
+            "order",
+            "total_s",
+            "consistent_n",
+            "consistent_error",
+            "consistent_s",
+            "speedup",
+            "cost_same_n",
+        ],
+        "The finest run of each radial Laplacian against the cheapest consistent run at "
+        "least as accurate (speedup = time of the radial run / time of that consistent run); "
+        f"cost_same_n: consistent / radial time at the same n (median, runs >= "
+        f"{1e3 * NOISE_S:.0f} ms).",
+    )
+    text += _section(
+        "Pareto front per particle set",
+        pareto_fronts(rows),
+        ["dim", "particles", "n", "laplacian", "rtol", "error", "iterations", "total_s"],
+        "Resolution sweep: the runs no other run on the same particles beats in both error "
+        "and time.",
+    )
+    text += _section(
+        "Loosest tolerance within 2 % of the direct solve's error",
         loosest_rtols(rows),
         [
             "dim",
@@ -251,65 +326,33 @@ def write_poisson_report(rows: list[dict], out: Path) -> list[Path]:
             "error_direct",
             "loosest",
             "loosest_over_error",
+            "loosest_time_ratio",
             "auto_rtol",
             "auto_error_ratio",
             "auto_time_ratio",
         ],
+        "Tolerance sweep (rtol 1e-2 ... 1e-10 and auto); time ratios against rtol 1e-8.",
     )
-    for sweep, cols in (
-        (
-            "resolution",
-            [*base, "rtol", "rtol_value", "error", "observed_order", "iterations", *split],
-        ),
-        (
-            "problems",
+    pairs = auto_pairs(rows)
+    if pairs:
+        text += _section(
+            "rtol = auto against 1e-8",
+            ratio_summary(pairs),
             [
-                "m",
-                "n",
-                "problem",
-                "laplacian",
-                "rtol",
-                "rtol_value",
-                "error",
-                "error_direct",
-                "iterations",
-                "total_s",
+                "runs",
+                "pairs",
+                "error_ratio_median",
+                "error_ratio_max",
+                "iterations_ratio_median",
+                "timed_pairs",
+                "time_ratio_median",
+                "time_ratio_min",
+                "time_ratio_max",
+                "solve_ratio_median",
+                "slower",
             ],
-        ),
-        (
-            "solvers",
-            [
-                "dim",
-                "n",
-                "laplacian",
-                "method",
-                "preconditioner",
-                "status",
-                "iterations",
-                "error",
-                "solution_diff",
-                *split,
-            ],
-        ),
-        (
-            "tolerance",
-            [
-                *base,
-                "problem",
-                "rtol",
-                "rtol_value",
-                "error",
-                "error_direct",
-                "iterations",
-                "solve_s",
-                "total_s",
-            ],
-        ),
-        (
-            "kernels",
-            ["m", "n", "kernel", "laplacian", "error", "observed_order", "iterations", "total_s"],
-        ),
-    ):
-        text += _section(f"All runs: {sweep}", [r for r in rows if r["sweep"] == sweep], cols)
+            "Pairs of runs that differ only in rtol; time ratios over pairs whose 1e-8 run "
+            f"takes >= {1e3 * NOISE_S:.0f} ms; solve = preconditioner + solve + the estimate.",
+        )
     (out / "results.md").write_text(text, encoding="utf-8")
     return paths
