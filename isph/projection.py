@@ -190,6 +190,9 @@ def advance(
     u_check = np.where(fluid_a[:, None], u_new, ps.v[idx])  # walls hold u_w^{n+1}
     div_after = divergence(nl, ctx.grad, u_check)[fluid_a]
     fluid_idx = idx[fluid_a]
+    # diagnostics written with the frames (ParticleSet.extra)
+    ps.extra["divergence"] = np.zeros(ps.n)
+    ps.extra["divergence"][fluid_idx] = div_after
     ps.p[:] = 0.0
     ps.p[idx] = p
     ps.v[fluid_idx] = u_new[fluid_a]
@@ -269,6 +272,7 @@ def _geometry(ps, scene, physics, t, dt, periodic, cache, timings) -> _Geometry:
     for term in physics.hooks["surface"]:
         surface = term.surface(ctx)
         ctx.surface_mask, ctx.surface_normals = surface[0], surface[1]
+        ps.extra["free_surface"] = surface[0].astype(np.int8)
     t0 = time.perf_counter()
     if act is None:
         act = active_set(ps, full_nl, scene.dx, surface)

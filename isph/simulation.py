@@ -124,6 +124,12 @@ class Simulation:
         self.wall_time = 0.0
         self.observers: list[Callable[[Simulation, StepRecord], None]] = []
         set_wall_velocities(self.particles, self.physics, self.t)
+        # diagnostics each step overwrites, present from the start so that every
+        # frame of a series holds the same arrays
+        ps = self.particles
+        ps.extra.setdefault("divergence", np.zeros(ps.n))
+        if self.physics.hooks["surface"]:
+            ps.extra.setdefault("free_surface", np.zeros(ps.n, dtype=np.int8))
 
     def next_dt(self, until: float) -> float:
         """The adaptive time step, shortened to land exactly on `until`."""

@@ -18,7 +18,7 @@ from isph.output import SERIES, RunOutput, frame_fields, load_simulation, resume
 from isph.simulation import TRANSIENT, Simulation
 
 FIELDS = {"velocity", "speed", "pressure", "density", "mass", "volume", "kind", "wall", "normal",
-          "neighbours"}  # fmt: skip
+          "neighbours", "divergence"}  # fmt: skip
 
 
 class Recorder:
@@ -82,6 +82,29 @@ def test_extra_particle_arrays_become_fields(tmp_path):
     assert "neighbours" not in fields
     np.testing.assert_array_equal(fields["free_surface"], flag)
     np.testing.assert_array_equal(fields["wall"], sim.particles.wall)
+
+
+def test_divergence_and_free_surface_fields(tmp_path):
+    """divergence is the step's post-projection div u (its max is the record's
+    max_div); free_surface flags the top layer of a tank and nothing deep."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "cases"))
+    import hydrostatic
+
+    sim = Simulation(hydrostatic.make_scene(10, 0.05))
+    assert set(frame_fields(sim, neighbours=False)) >= {"divergence", "free_surface"}
+    rec = sim.step()
+    fields = frame_fields(sim, neighbours=False)
+    fluid = sim.particles.fluid
+    assert np.abs(fields["divergence"][fluid]).max() == rec.max_div
+    assert not fields["divergence"][~fluid].any()
+    y = sim.particles.x[:, 1]
+    flag = fields["free_surface"].astype(bool)
+    top = fluid & (y > 1.0 - 0.1)  # H = 1, dx = 0.1: the top row
+    assert flag[top].all() and not flag[fluid & (y < 0.7)].any() and not flag[~fluid].any()
+    assert "free_surface" not in frame_fields(Simulation(poiseuille()), neighbours=False)
 
 
 def test_paraview_reads_the_run_series(tmp_path):
