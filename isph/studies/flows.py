@@ -42,7 +42,11 @@ PRESETS = {
     "qmr+jacobi auto": ("qmr", "jacobi", "auto"),
     "qmr+jacobi 1e-4": ("qmr", "jacobi", 1e-4),
     "bicgstab+amg 1e-8": ("bicgstab", "amg", 1e-8),
+    # the cavity's own setting (fixed particles: the factorisation is reused across steps)
+    "qmr+ilu 1e-8": ("qmr", "ilu", 1e-8),
+    "qmr+ilu auto": ("qmr", "ilu", "auto"),
 }
+FLOW_PRESETS = ("qmr+jacobi 1e-8", "qmr+jacobi auto", "qmr+jacobi 1e-4", "bicgstab+amg 1e-8")
 
 
 @dataclass(frozen=True)
@@ -65,14 +69,16 @@ CASES = {
             "full": tuple(PRESETS),
         },
     ),
+    # (full: nx 96 is 2 minutes of wall per preset; ILU is left out: the particles move,
+    # so its factorisation is rebuilt every 10 steps)
     "taylor-green": CaseSpec(
         "taylor_green",
         {"quick": (12, 16, 24), "medium": (16, 24, 32, 48), "full": (16, 24, 32, 48, 64, 96)},
         {"quick": 0.2, "medium": 1.0, "full": 1.0},
         {
             "quick": ("qmr+jacobi 1e-8", "qmr+jacobi auto"),
-            "medium": tuple(PRESETS),
-            "full": tuple(PRESETS),
+            "medium": FLOW_PRESETS,
+            "full": FLOW_PRESETS,
         },
     ),
 }
@@ -230,7 +236,7 @@ def flow_runs(case: str, mode: str = "full") -> list[FlowRun]:
 def warm_up(case: str) -> None:
     """A few steps of every setting at a small size: compile (numba) before timing."""
     for lap in ("consistent", "brookshaw"):
-        for preset in PRESETS:
+        for preset in dict.fromkeys(p for presets in CASES[case].presets.values() for p in presets):
             run_flow(FlowRun(case, 12, lap, preset, 0.02))
 
 
