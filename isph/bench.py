@@ -245,9 +245,11 @@ def _timed_iterations(A, b, method: str, M, maxiter: int, rtol: float) -> dict:
 def bench_solve(A, b, method: str, pc: str, M, setup: float, args, bandwidth: float) -> dict:
     """One method x preconditioner: probe, estimate, full solve if it fits the budget.
 
-    The full solve is capped at twice the estimated iterations (+ 20), so a method
-    whose convergence stalls after the probe (restarted GMRES) stops near the
-    budget and is reported as not converged.
+    The full solve is capped by the time budget (``--max-solve-seconds`` at the
+    probe's time per iteration), so a method whose convergence slows down after
+    the probe (restarted GMRES, Krylov methods past their superlinear start)
+    stops near the budget and is reported as not converged; an estimate from
+    the probe alone is only a lower bound for those.
     """
     row = dict(method=method, preconditioner=pc, setup=setup)
     try:
@@ -274,12 +276,14 @@ def bench_solve(A, b, method: str, pc: str, M, setup: float, args, bandwidth: fl
     if setup + estimate * per_it > args.max_solve_seconds:
         row.update(iterations=estimate, solve=estimate * per_it, converged=False, estimated=True)
         return row
-    cap = min(default_maxiter(A.shape[0]), 2 * estimate + 20)
+    budget = max(int((args.max_solve_seconds - setup) / per_it), estimate)
+    cap = min(default_maxiter(A.shape[0]), budget)
     full = _quiet(lambda: solve(A, b, method=method, preconditioner=M, rtol=args.rtol, maxiter=cap))
     its = max(full.iterations, 1)
     row.update(
         iterations=full.iterations, solve=full.timings["solve"], converged=full.converged,
         per_iteration=full.timings["solve"] / its, estimated=False, capped=cap,
+        budget=args.max_solve_seconds,
     )  # fmt: skip
     return row
 
@@ -385,7 +389,7 @@ def _print(out: dict) -> None:
         else:
             note = "" if s["converged"] else "NOT converged"
             if not s["converged"] and s["iterations"] >= s.get("capped", math.inf):
-                note += " (stopped at 2 x the estimate + 20 iterations)"
+                note += f" (stopped at the {s['budget']:g} s budget)"
         print(f"{s['method']:9s} {s['preconditioner']:8s} {s['variant']:8s} {s['setup']:9.3f} "
               f"{its:>7s} {solve_s:>10s} {s['per_iteration'] * 1e3:8.2f} {floor} {ratio}  "
               f"{note}")  # fmt: skip
