@@ -65,7 +65,8 @@ def _solver_cache_state(entry: dict, arrays: dict) -> dict:
     The factorisation itself is rebuilt from that matrix on restore, so a resumed
     run preconditions exactly as the uninterrupted one.
     """
-    meta = {k: v for k, v in entry.items() if k != "preconditioner"}
+    # "_" keys (the fixed system's gauge and pinned matrices) are rebuilt on restore
+    meta = {k: v for k, v in entry.items() if k != "preconditioner" and not k.startswith("_")}
     pc = entry.get("preconditioner")
     if pc is not None and pc.get("matrix") is not None:
         M = pc["matrix"]

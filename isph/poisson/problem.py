@@ -238,7 +238,10 @@ def solve_on_neighbours(
     if ops is None:
         ops = scheme.build(nl, volume, density, k, bc, bool(bc.robin.any()))
     A, b = assemble_system(nl, ops, bc, f)
-    gauge = floating_gauge(nl, bc)
+    system = _fixed_system(reuse, nl, ops, bc)
+    if "gauge" not in system:
+        system["gauge"] = floating_gauge(nl, bc)
+    gauge = system["gauge"]
     timings["assembly"] = time.perf_counter() - t_start
 
     u0 = np.zeros(nl.n) if x0 is None else np.array(x0, dtype=np.float64)
@@ -256,7 +259,7 @@ def solve_on_neighbours(
         f_coef = ops.neumann.f_coef if ops.neumann is not None else 0.0
         u, A, b, res, iterations, defect, aux = _solve_floating(
             A, b, gauge, source_direction(bc, f_coef), y, volume, u0, preconditioner,
-            settings, callback, timings, aux_x0, reuse,
+            settings, callback, timings, aux_x0, reuse, system,
         )  # fmt: skip
 
     bnorm = float(np.linalg.norm(b))
@@ -311,8 +314,32 @@ def _preconditioner(M: sp.csr_matrix, name, reuse: dict | None):
     return P, time.perf_counter() - t0
 
 
+def _fixed_system(reuse: dict | None, nl, ops, bc) -> dict:
+    """What depends only on the matrix (gauge, pinned matrices), kept in
+    ``reuse["_system"]`` while the caller passes the same neighbour list and
+    operators objects with the same row kinds (a fixed frame); a fresh dict
+    otherwise.  The leading underscore keeps it out of checkpoints: it is
+    rebuilt, identically, after a restart."""
+    if reuse is None:
+        return {}
+    entry = reuse.get("_system")
+    if (
+        entry is None
+        or entry["nl"] is not nl  # identity: the entry holds them, so ids stay unique
+        or entry["ops"] is not ops
+        or not np.array_equal(entry["kind"], bc.kind)
+        or not np.array_equal(entry["normals"], bc.normals)
+        or not np.array_equal(entry["distance"], bc.distance)
+    ):
+        entry = {"nl": nl, "ops": ops, "kind": bc.kind.copy(), "normals": bc.normals.copy(),
+                 "distance": bc.distance.copy()}  # fmt: skip
+        reuse["_system"] = entry
+    return entry
+
+
 def _solve_floating(
-    A, b, gauge, c, y, v, u0, preconditioner, settings, callback, timings, aux_x0, reuse=None
+    A, b, gauge, c, y, v, u0, preconditioner, settings, callback, timings, aux_x0, reuse=None,
+    system=None,
 ):
     """Pinned solve(s) of a floating problem; see :mod:`isph.poisson.boundary`.
 
@@ -320,7 +347,10 @@ def _solve_floating(
     the second solve's solution or None).
     """
     t0 = time.perf_counter()
-    A_pin = pinned(A, gauge.pins, symmetric=True)
+    system = {} if system is None else system
+    if "pinned" not in system:
+        system["pinned"] = pinned(A, gauge.pins, symmetric=True), pinned(A, gauge.pins)
+    A_pin, A_report = system["pinned"]
     t1 = time.perf_counter()
     precond, timings["preconditioner"] = _preconditioner(A_pin, preconditioner, reuse)
     timings["assembly"] += t1 - t0
@@ -365,4 +395,4 @@ def _solve_floating(
     # leaves their residuals unchanged, and the pin rows hold the final values.
     u = zero_mean(gauge, u, v)
     b[gauge.pins] = u[gauge.pins]
-    return u, pinned(A, gauge.pins), b, main, iterations, defect, None if aux is None else aux.x
+    return u, A_report, b, main, iterations, defect, None if aux is None else aux.x
