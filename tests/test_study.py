@@ -17,6 +17,7 @@ import pytest
 from isph.cli import main as isph_main
 from isph.poisson import solve_poisson
 from isph.poisson.gallery import box_problem
+from isph.studies.poisson_findings import laplacian_payoff, preconditioner_ranking
 from isph.studies.records import observed_orders, pareto_front, read_rows
 from isph.studies.tolerance import RTOL_CEILING, RTOL_FLOOR, length_scale
 from isph.study import auto_rtol, discretisation_error, rtol_for_error
@@ -152,6 +153,34 @@ def test_pareto_front_in_the_report_is_not_dominated(poisson):
             assert not any(c2 <= c and e2 < e for c2, e2 in pts)
 
 
+def test_report_conclusions_match_a_brute_force_reading_of_the_rows(poisson):
+    rows, out = poisson
+    text = (out / "results.md").read_text()
+    assert text.index("## Conclusions") < text.index("## Convergence orders")
+    assert "## All runs" not in text  # every run is in runs.csv only
+    converged = [r for r in rows if r["sweep"] == "solvers" and r.get("converged") == 1]
+    for rank in preconditioner_ranking(rows, min_total=0.0):
+        group = [r for r in converged if (r["dim"], r["m"], r["laplacian"]) ==
+                 (rank["dim"], rank["m"], rank["laplacian"])]  # fmt: skip
+        fastest = min(group, key=lambda r: r["total_s"])
+        assert rank["total_s"] == fastest["total_s"]
+        assert rank["preconditioner"] == fastest["preconditioner"]
+        assert rank["margin"] >= 1.0
+    res = [r for r in rows if r["sweep"] == "resolution" and r["rtol"] == "1e-08"
+           and r["status"] == "ok"]  # fmt: skip
+    payoff = laplacian_payoff(rows)
+    assert payoff
+    for p in payoff:
+        same = [r for r in res if (r["dim"], r["particles"]) == (p["dim"], p["particles"])]
+        finest = max((r for r in same if r["laplacian"] == p["laplacian"]), key=lambda r: r["n"])
+        assert p["error"] == finest["error"]
+        good = [r for r in same if r["laplacian"] == "consistent" and r["error"] <= p["error"]]
+        if good:
+            assert p["consistent_s"] == min(r["total_s"] for r in good)
+        else:
+            assert p.get("consistent_s") is None
+
+
 # --- the rule and the helpers ---------------------------------------------------------
 
 
@@ -225,3 +254,5 @@ def test_flow_study_auto_tolerance_and_timings(tmp_path_factory, name):
         assert auto["error"] == pytest.approx(tight["error"], rel=0.05)
         assert auto["rtol_value"] > tight["rtol_value"]
         assert auto["iterations_mean"] < tight["iterations_mean"]
+    text = (out / "results.md").read_text()
+    assert "## Conclusions" in text and "qmr+jacobi auto against qmr+jacobi 1e-8" in text
