@@ -8,13 +8,12 @@ the Laplacians at equal error, each solver preset and rtol = auto against
 from __future__ import annotations
 
 import math
-import statistics
 from pathlib import Path
 
 import numpy as np
 
 from .plots import plot_against_n, plot_convergence, plot_error_vs_time
-from .records import group_by, markdown_table, pareto_front
+from .records import group_by, markdown_table, pareto_front, ratio_stats
 
 __all__ = ["flow_summary_lines", "preset_pairs", "write_flow_report"]
 
@@ -97,31 +96,13 @@ def preset_pairs(rows: list[dict]) -> list[dict]:
 
 
 def preset_summary(pairs: list[dict]) -> list[dict]:
-    """Per preset: median and extreme ratios against its reference (time ratios over
-    pairs whose reference takes >= NOISE_S of wall time)."""
+    """Per preset and Laplacian: median and extreme ratios against its reference
+    (time ratios over pairs whose reference takes >= NOISE_S of wall time)."""
     out = []
     keys = ("preset", "against", "laplacian")
-    for (preset, against, lap), group in group_by(pairs, *keys).items():
+    for values, group in group_by(pairs, *keys).items():
         timed = [p for p in group if p["wall_s"] >= NOISE_S] or group
-        tr = [p["time_ratio"] for p in timed]
-        out.append(
-            {
-                "preset": preset,
-                "against": against,
-                "laplacian": lap,
-                "pairs": len(group),
-                "error_ratio_median": statistics.median(p["error_ratio"] for p in group),
-                "error_ratio_max": max(p["error_ratio"] for p in group),
-                "iterations_ratio_median": statistics.median(p["iterations_ratio"] for p in group),
-                "timed_pairs": len(timed),
-                "time_ratio_median": statistics.median(tr),
-                "time_ratio_min": min(tr),
-                "time_ratio_max": max(tr),
-                "slower": sum(t > 1.0 for t in tr),
-                "solve_ratio_median": statistics.median(p["solve_ratio"] for p in timed),
-                "solve_ratio_max": max(p["solve_ratio"] for p in timed),
-            }
-        )
+        out.append({**dict(zip(keys, values, strict=True)), **ratio_stats(group, timed)})
     return out
 
 

@@ -23,7 +23,8 @@ import statistics
 
 import numpy as np
 
-from .records import group_by, pareto_front
+from .poisson import SERIES
+from .records import group_by, pareto_front, ratio_stats
 
 __all__ = [
     "NOISE_S",
@@ -41,17 +42,8 @@ __all__ = [
 NOISE_S = 0.02  # below 20 ms a total time is mostly timer and scheduling noise
 TIE = 1.10  # a setting within 10 % of the fastest is a tie
 RADIAL = ("brookshaw", "brookshaw_normalised")
-KEY = (
-    "sweep",
-    "dim",
-    "m",
-    "problem",
-    "particles",
-    "kernel",
-    "laplacian",
-    "method",
-    "preconditioner",
-)
+#: the settings of a run but its tolerance (runs that differ only in rtol share it)
+KEY = ("m", *(k for k in SERIES if k != "rtol"))
 
 
 def ok(r: dict) -> bool:
@@ -267,32 +259,16 @@ def auto_pairs(rows: list[dict], tight: str = "1e-08") -> list[dict]:
     return out
 
 
-def ratio_summary(pairs: list[dict], group: str | None = "sweep",
-                  min_total: float = NOISE_S) -> list[dict]:  # fmt: skip
+def ratio_summary(
+    pairs: list[dict], group: str | None = "sweep", min_total: float = NOISE_S
+) -> list[dict]:
     """Medians (and extremes) of the auto/1e-8 ratios, per `group` and over all
     pairs (the time ratios only over pairs whose 1e-8 run takes >= `min_total`)."""
     groups = group_by(pairs, group) if group else {}
     out = []
     for label, members in [*((k[0], v) for k, v in groups.items()), ("all", pairs)]:
         timed = [p for p in members if p["total_s"] >= min_total]
-        row = {
-            "runs": label,
-            "pairs": len(members),
-            "error_ratio_median": statistics.median(p["error_ratio"] for p in members),
-            "error_ratio_max": max(p["error_ratio"] for p in members),
-            "iterations_ratio_median": statistics.median(p["iterations_ratio"] for p in members),
-            "timed_pairs": len(timed),
-        }
-        if timed:
-            tr = [p["time_ratio"] for p in timed]
-            row.update(
-                time_ratio_median=statistics.median(tr),
-                time_ratio_min=min(tr),
-                time_ratio_max=max(tr),
-                solve_ratio_median=statistics.median(p["solve_ratio"] for p in timed),
-                slower=sum(t > 1.0 for t in tr),
-            )
-        out.append(row)
+        out.append({"runs": label, **ratio_stats(members, timed)})
     return out if groups else out[-1:]
 
 

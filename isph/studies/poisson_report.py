@@ -107,8 +107,14 @@ def preconditioner_lines(rows: list[dict]) -> list[str]:
     return lines
 
 
+def _first(rows: list[dict], **match) -> dict | None:
+    """The first row with the `match`ing values, or None."""
+    return next((r for r in rows if all(r.get(k) == v for k, v in match.items())), None)
+
+
 def laplacian_lines(rows: list[dict]) -> list[str]:
     pay = laplacian_payoff(rows)
+    orders = convergence_orders(rows)
     lines = []
     for dim, group in group_by(pay, "dim").items():
         dis = [p for p in group if p["particles"] in DISORDERED]
@@ -117,10 +123,10 @@ def laplacian_lines(rows: list[dict]) -> list[str]:
         matched = [p for p in dis if p.get("speedup")]
         text = (
             f"Consistent Laplacian, {dim[0]}D, jittered and random particles: "
-            "brookshaw(_normalised) "
-            f"stall at {_range([p['error'] for p in dis], '.1e')} relative error at the finest "
-            f"level (order there {_range([p['order'] for p in dis], '.2f')}); the consistent "
-            f"Laplacian reaches that error"
+            f"brookshaw(_normalised) stall at {_range([p['error'] for p in dis], '.1e')} "
+            f"relative error at the finest level (order there "
+            f"{_range([p['order'] for p in dis], '.2f')}); the consistent Laplacian reaches "
+            "that error"
         )
         if matched:
             text += (
@@ -134,24 +140,8 @@ def laplacian_lines(rows: list[dict]) -> list[str]:
         if same:
             text += f"; at the same n it costs x{statistics.median(same):.2f} (median)"
         lines.append(text + ".")
-        full = next(
-            (
-                p
-                for p in group
-                if p["particles"] == "lattice-full" and p["laplacian"] == "brookshaw_normalised"
-            ),
-            None,
-        )
-        cons = next(
-            (
-                o
-                for o in convergence_orders(rows)
-                if o["dim"] == dim[0]
-                and o["particles"] == "lattice-full"
-                and o["laplacian"] == "consistent"
-            ),
-            None,
-        )
+        full = _first(group, particles="lattice-full", laplacian="brookshaw_normalised")
+        cons = _first(orders, dim=dim[0], particles="lattice-full", laplacian="consistent")
         if full is not None and cons is not None:
             lines.append(
                 f"On a full-support lattice ({dim[0]}D) it does not pay: brookshaw_normalised "

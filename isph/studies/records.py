@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import statistics
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
@@ -23,6 +24,7 @@ __all__ = [
     "markdown_table",
     "observed_orders",
     "pareto_front",
+    "ratio_stats",
     "read_rows",
 ]
 
@@ -151,3 +153,27 @@ def markdown_table(
     for r in rows:
         lines.append("| " + " | ".join(_cell(r.get(c), formats.get(c)) for c in columns) + " |")
     return "\n".join(lines) + "\n"
+
+
+def ratio_stats(pairs: Sequence[dict], timed: Sequence[dict]) -> dict:
+    """Medians and extremes of paired runs' ratios (``error_ratio``,
+    ``iterations_ratio`` over `pairs`; ``time_ratio``, ``solve_ratio`` over the
+    `timed` pairs, those long enough to time)."""
+    out = {
+        "pairs": len(pairs),
+        "error_ratio_median": statistics.median(p["error_ratio"] for p in pairs),
+        "error_ratio_max": max(p["error_ratio"] for p in pairs),
+        "iterations_ratio_median": statistics.median(p["iterations_ratio"] for p in pairs),
+        "timed_pairs": len(timed),
+    }
+    if timed:
+        tr = [p["time_ratio"] for p in timed]
+        out.update(
+            time_ratio_median=statistics.median(tr),
+            time_ratio_min=min(tr),
+            time_ratio_max=max(tr),
+            slower=sum(t > 1.0 for t in tr),
+            solve_ratio_median=statistics.median(p["solve_ratio"] for p in timed),
+            solve_ratio_max=max(p["solve_ratio"] for p in timed),
+        )
+    return out
