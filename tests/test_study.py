@@ -245,7 +245,8 @@ def test_flow_study_auto_tolerance_and_timings(tmp_path_factory, name):
     for r in ok:
         assert r["wall_per_sim_s"] > 0 and r["steps"] > 0 and r["error"] > 0
         parts = r["neighbours_s"] + r["assembly_s"] + r["solve_s"] + r["rest_s"]
-        assert parts + r["tolerance_s"] == pytest.approx(r["wall_s"], rel=0.05)
+        # (abs: a few ms of a quick run fall between the step's clock and its stages')
+        assert parts + r["tolerance_s"] == pytest.approx(r["wall_s"], rel=0.05, abs=0.01)
     by = {(r["nx"], r["laplacian"], r["rtol"]): r for r in ok}
     pairs = [(by[k], by[(*k[:2], "1e-08")]) for k in by if (*k[:2], "1e-08") in by]
     pairs = [(a, t) for a, t in pairs if a["rtol"] == "auto"]
