@@ -208,14 +208,23 @@ def laplacian_payoff(rows: list[dict]) -> list[dict]:
     return out
 
 
-def pareto_fronts(rows: list[dict]) -> list[dict]:
+def pareto_fronts(rows: list[dict], gain: float = 0.95) -> list[dict]:
     """The Pareto front (error against total time) of the resolution sweep for each
-    (dim, particles): which settings are worth their time for that particle set."""
+    (dim, particles): which settings are worth their time for that particle set.
+
+    A front point whose error is not below `gain` x the error of the previous
+    (cheaper) point is left out: it buys less than 5 % (a tie of rtol 1e-8 and
+    auto, say), which the table need not list twice.
+    """
     out = []
     res = [r for r in rows if r["sweep"] == "resolution" and ok(r)]
     for _, group in group_by(res, "dim", "particles").items():
         idx = pareto_front([r["total_s"] for r in group], [r["error"] for r in group])
-        out += [group[i] for i in idx]
+        last = math.inf
+        for i in idx:
+            if group[i]["error"] < gain * last:
+                out.append(group[i])
+                last = group[i]["error"]
     return out
 
 
@@ -226,7 +235,8 @@ def auto_pairs(rows: list[dict], tight: str = "1e-08") -> list[dict]:
     """Runs at rtol=auto beside the same run at `tight`: error, time and iteration ratios.
 
     ``solve_ratio`` compares only what the tolerance changes: preconditioner set-up,
-    solve and (for auto) the tolerance estimate.
+    solve and (for auto) the tolerance estimate; ``stage_ratio`` the same without
+    the estimate, whose share of auto's total time is ``estimate_share``.
     """
     out = []
     for group in group_by(rows, *KEY).values():
@@ -235,8 +245,8 @@ def auto_pairs(rows: list[dict], tight: str = "1e-08") -> list[dict]:
         if a is None or t is None or not (ok(a) and ok(t)):
             continue
 
-        def solve_part(r):
-            return r["preconditioner_s"] + r["solve_s"] + (r.get("tolerance_s") or 0.0)
+        def solve_part(r, estimate=True):
+            return r["preconditioner_s"] + r["solve_s"] + estimate * (r.get("tolerance_s") or 0.0)
 
         out.append(
             {
@@ -254,6 +264,8 @@ def auto_pairs(rows: list[dict], tight: str = "1e-08") -> list[dict]:
                 "total_auto_s": a["total_s"],
                 "time_ratio": a["total_s"] / t["total_s"],
                 "solve_ratio": solve_part(a) / solve_part(t),
+                "stage_ratio": solve_part(a, False) / solve_part(t, False),  # without the estimate
+                "estimate_share": (a.get("tolerance_s") or 0.0) / a["total_s"],
             }
         )
     return out

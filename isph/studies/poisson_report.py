@@ -186,11 +186,15 @@ def auto_lines(rows: list[dict]) -> list[str]:
         f"{s['iterations_ratio_median']:.2f}"
     )
     if s["timed_pairs"]:
+        timed = [p for p in pairs if p["total_s"] >= NOISE_S]
+        stage = statistics.median(p["stage_ratio"] for p in timed)
+        share = statistics.median(p["estimate_share"] for p in timed)
         text += (
             f"; over the {s['timed_pairs']} pairs taking >= {1e3 * NOISE_S:.0f} ms: total time "
             f"x{s['time_ratio_median']:.2f} median (x{s['time_ratio_min']:.2f}-"
-            f"{s['time_ratio_max']:.2f}; {s['slower']} slower), preconditioner + solve + "
-            f"estimate x{s['solve_ratio_median']:.2f}"
+            f"{s['time_ratio_max']:.2f}; {s['slower']} slower); preconditioner + solve "
+            f"x{stage:.2f}, but the estimate (its own neighbour search) takes "
+            f"{100 * share:.0f} % of auto's total, so with it x{s['solve_ratio_median']:.2f}"
         )
     return [text + "."]
 
@@ -302,7 +306,8 @@ def write_poisson_report(rows: list[dict], out: Path) -> list[Path]:
         pareto_fronts(rows),
         ["dim", "particles", "n", "laplacian", "rtol", "error", "iterations", "total_s"],
         "Resolution sweep: the runs no other run on the same particles beats in both error "
-        "and time.",
+        "and time (a point less than 5 % more accurate than the cheaper one before it is "
+        "left out).",
     )
     text += _section(
         "Loosest tolerance within 2 % of the direct solve's error",
