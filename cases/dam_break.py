@@ -1,7 +1,7 @@
 """2D dam break: a water column L wide and 2L high collapsing in a tank 4L wide.
 
 Surge-front position Z = z/L against T = t sqrt(2 g / L), compared with the
-experiment of Koshizuka & Oka (1996) (../shared/reference/dambreak_front.csv).
+experiment of Koshizuka & Oka (1996) (cases/reference/dambreak_front.csv).
 Free surface, gravity, walls, shifting.  ``--nx`` sets the particles across
 the initial column width; the default run covers T up to 3.  Writes
 ``front.csv`` (T, Z), a plot and ``summary.json`` with the RMS front error.
@@ -24,9 +24,7 @@ from isph.scene import FluidBlock, Scene, TimeSettings
 
 L, G, RHO = 1.0, 9.81, 1000.0
 T_SCALE = np.sqrt(L / (2 * G))  # t = T * T_SCALE
-REFERENCE = (
-    Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "dambreak_front.csv"
-)
+REFERENCE = Path(__file__).resolve().parent / "reference" / "dambreak_front.csv"
 
 
 def make_scene(nx: int = 20, t_end_T: float = 3.0) -> Scene:

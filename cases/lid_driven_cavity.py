@@ -23,7 +23,7 @@ from isph.io import write_csv
 from isph.operators import interpolate
 from isph.scene import FluidBlock, OutputSettings, Scene, SolverSettings, TimeSettings
 
-REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
+REFERENCE = Path(__file__).resolve().parent / "reference"  # published tables, sources in README
 GHIA = {100: "ghia_re100.csv", 1000: "ghia_re1000.csv"}
 
 
