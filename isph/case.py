@@ -183,7 +183,8 @@ def run_case(
     paths, ``validation`` = what `validate` returned, ``arguments``) is written to
     ``<out>/summary.json`` and printed.  If the run breaks down or is
     interrupted the summary is still written (status "breakdown" or
-    "interrupted", with the message) and the script exits with the message
+    "interrupted", with the message; after a breakdown with the validation and
+    figures of the last good state) and the script exits with the message
     (:class:`SystemExit`, status 1; 130 for Ctrl-C) instead of a traceback;
     any other error writes the summary (status "failed") and propagates.
     """
@@ -209,7 +210,11 @@ def run_case(
     try:
         driver.run(scene.time.t_end, stops)
     except (SolverBreakdownError, KeyboardInterrupt) as exc:
-        summary = run_summary(sim, driver, **extra)
+        # after a breakdown the state is the last good one: validate it and draw
+        # its figures too, so the run loses nothing it had computed
+        salvaged = isinstance(exc, SolverBreakdownError)
+        errors = _salvage(sim, out_dir, validate, figures) if salvaged else {}
+        summary = run_summary(sim, driver, errors, **extra)
         write_summary(out_dir / "summary.json", summary)
         _report(summary, quiet)
         if isinstance(exc, KeyboardInterrupt):
@@ -226,6 +231,19 @@ def run_case(
         figures(sim, out_dir)
     _report(summary, quiet)
     return summary
+
+
+def _salvage(sim: Simulation, out_dir, validate, figures) -> dict[str, Any]:
+    """Validation and figures of a stopped run's state; a failure of either is warned
+    about, never allowed to hide why the run stopped."""
+    errors: dict[str, Any] = {}
+    try:
+        errors = dict(validate(sim)) if validate is not None else {}
+        if figures is not None:
+            figures(sim, out_dir)
+    except Exception as exc:  # reported: the breakdown is the news
+        print(f"warning: the stopped run's validation or figures failed: {exc}", file=sys.stderr)
+    return errors
 
 
 def _report(summary: Mapping[str, Any], quiet: bool) -> None:

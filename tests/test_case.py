@@ -157,11 +157,23 @@ def test_run_case_reports_a_breakdown(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(isph.simulation, "advance", advance)
     out = tmp_path / "tg"
+    seen = {}
+
+    def validate(sim):
+        seen["t"] = sim.t
+        return {"ke": float(sim.records[-1].kinetic_energy)}
+
+    def figures(sim, directory):
+        (directory / "figure.txt").write_text(f"{sim.t}")
+
     with pytest.raises(SystemExit) as info:
-        run_case(taylor_green(), parse(["--out", str(out), "--quiet"]))
+        run_case(taylor_green(), parse(["--out", str(out), "--quiet"]), validate, figures)
     assert "taylor_green: run stopped at step" in str(info.value.code)
     assert "moved 3 dx" in str(info.value.code)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "breakdown" and "moved 3 dx" in summary["message"]
-    assert summary["validation"] == {} and summary["t"] > 0.1
+    assert summary["t"] > 0.1
+    # the last good state was validated and drawn (what was computed is kept)
+    assert seen["t"] == summary["t"] and float((out / "figure.txt").read_text()) == summary["t"]
+    assert summary["validation"]["ke"] > 0
     assert np.isfinite(summary["wall_time_s"])
