@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import render_field
+from isph.figures import plot_comparison, render_field
 from isph.io import write_csv
 from isph.neighbours import find_neighbours
 from isph.scene import FluidBlock, Scene, TimeSettings
@@ -88,24 +88,14 @@ def validate(sim, log: FrontLog) -> dict:
 
 def figures(sim, out: Path, log: FrontLog) -> None:
     render_field(sim, "speed", out / "field_speed.png")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     rows = np.array(log.rows) if log.rows else np.zeros((0, 2))
     write_csv(out / "front.csv", {"T": rows[:, 0], "Z": rows[:, 1]})
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    ax.plot(rows[:, 0], rows[:, 1], "-", label="isph")
     ref = reference()
-    if ref is not None:
-        ax.plot(ref[:, 0], ref[:, 1], "o", mfc="none", label="Koshizuka & Oka 1996")
-    ax.set(xlabel="T = t sqrt(2g/L)", ylabel="Z = z/L", title="dam-break surge front")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "front.png", dpi=120)
-    plt.close(fig)
+    plot_comparison(
+        out / "front.png", {"isph": (rows[:, 0], rows[:, 1])},
+        {"Koshizuka & Oka 1996": (ref[:, 0], ref[:, 1])} if ref is not None else None,
+        xlabel="T = t sqrt(2g/L)", ylabel="Z = z/L", title="dam-break surge front", dpi=120,
+    )  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> dict:

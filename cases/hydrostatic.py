@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import render_field
+from isph.figures import plot_comparison, render_field
 from isph.io import write_csv
 from isph.scene import FluidBlock, Scene, TimeSettings
 
@@ -66,25 +66,17 @@ def validate(sim, speed: MaxSpeed) -> dict:
 
 def figures(sim, out: Path) -> None:
     render_field(sim, "pressure", out / "field_pressure.png")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     ps = sim.particles
     f = ps.fluid
     y, p = ps.x[f, -1], ps.p[f]
     o = np.argsort(y)
     write_csv(out / "pressure.csv", {"y": y[o], "p": p[o], "p_exact": RHO * G * (H - y[o])})
-    fig, ax = plt.subplots(figsize=(5, 4.5))
-    ax.plot(p / 1e3, y, ".", ms=3, label="isph")
-    ax.plot(RHO * G * (H - np.r_[0, H]) / 1e3, [0, H], "k-", label="rho g (H - y)")
-    ax.set(xlabel="p [kPa]", ylabel="y [m]", title=f"hydrostatic tank, t = {sim.t:.2f} s")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "pressure.png", dpi=120)
-    plt.close(fig)
+    plot_comparison(
+        out / "pressure.png", {"isph": (p / 1e3, y)},
+        {"rho g (H - y)": (RHO * G * (H - np.r_[0, H]) / 1e3, [0, H])},
+        reference_lines=True, computed_markers=True, size=(5, 4.5), dpi=120,
+        xlabel="p [kPa]", ylabel="y [m]", title=f"hydrostatic tank, t = {sim.t:.2f} s",
+    )  # fmt: skip
 
 
 def main(argv: list[str] | None = None, dim: int = 2) -> dict:

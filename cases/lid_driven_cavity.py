@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import render_field
+from isph.figures import plot_panels, render_field
 from isph.io import write_csv
 from isph.operators import interpolate
 from isph.scene import FluidBlock, OutputSettings, Scene, SolverSettings, TimeSettings
@@ -90,29 +90,19 @@ def validate(sim, re: float) -> dict:
 def figures(sim, out: Path, re: float) -> None:
     """centerline_u.csv, centerline_v.csv and their plot against Ghia (PNG)."""
     render_field(sim, "speed", out / "field_speed.png")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     cu, cv = centerlines(sim)
     write_csv(out / "centerline_u.csv", {"y": cu[:, 0], "u": cu[:, 1]})
     write_csv(out / "centerline_v.csv", {"x": cv[:, 0], "v": cv[:, 1]})
     ref = ghia(re)
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4.5))
-    ax[0].plot(cu[:, 1], cu[:, 0], "-", label="isph")
-    ax[1].plot(cv[:, 0], cv[:, 1], "-", label="isph")
-    if ref is not None:
-        ax[0].plot(ref[:, 1], ref[:, 0], "o", mfc="none", label="Ghia et al. 1982")
-        ax[1].plot(ref[:, 2], ref[:, 3], "o", mfc="none", label="Ghia et al. 1982")
-    ax[0].set(xlabel="u", ylabel="y", title=f"u on x = 0.5, Re = {re:g}")
-    ax[1].set(xlabel="x", ylabel="v", title=f"v on y = 0.5, Re = {re:g}")
-    for a in ax:
-        a.grid(alpha=0.3)
-        a.legend()
-    fig.tight_layout()
-    fig.savefig(out / "centerlines.png", dpi=120)
-    plt.close(fig)
+    label = "Ghia et al. 1982"
+    plot_panels(out / "centerlines.png", [
+        {"computed": {"isph": (cu[:, 1], cu[:, 0])},
+         "reference": {label: (ref[:, 1], ref[:, 0])} if ref is not None else None,
+         "xlabel": "u", "ylabel": "y", "title": f"u on x = 0.5, Re = {re:g}"},
+        {"computed": {"isph": (cv[:, 0], cv[:, 1])},
+         "reference": {label: (ref[:, 2], ref[:, 3])} if ref is not None else None,
+         "xlabel": "x", "ylabel": "v", "title": f"v on y = 0.5, Re = {re:g}"},
+    ], dpi=120)  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import render_field
+from isph.figures import plot_comparison, render_field
 from isph.io import write_csv
 from isph.scene import FluidBlock, Scene, TimeSettings
 
@@ -74,30 +74,21 @@ def validate(sim, prof: Profiles) -> dict:
 
 def figures(sim, out: Path, prof: Profiles) -> None:
     render_field(sim, "speed", out / "field_speed.png")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     cols: dict[str, np.ndarray] = {}
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    computed, series_lines = {}, {}
     yy = np.linspace(0, L, 200)
     for t, (y, u) in sorted(prof.rows.items()):
         o = np.argsort(y)
         cols[f"y_t{t:g}"], cols[f"u_t{t:g}"] = y[o], u[o]
         cols[f"u_series_t{t:g}"] = series(y[o], t)
-        ax.plot(u[o] * 1e6, y[o] * 1e3, ".", ms=3)
-        ax.plot(series(yy, t) * 1e6, yy * 1e3, "k-", lw=0.8)
+        computed[f"t = {t:g} s"] = (u[o] * 1e6, y[o] * 1e3)
+        # one legend entry for all series lines (matplotlib hides labels starting with "_")
+        series_lines["series" if not series_lines else f"_t{t:g}"] = (series(yy, t) * 1e6, yy * 1e3)
     write_csv(out / "profiles.csv", cols)
-    ax.set(
-        xlabel="u [um/s]",
-        ylabel="y [mm]",
-        title="start-up Poiseuille flow (dots: isph, lines: series)",
-    )
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "profiles.png", dpi=120)
-    plt.close(fig)
+    plot_comparison(
+        out / "profiles.png", computed, series_lines, reference_lines=True, computed_markers=True,
+        xlabel="u [um/s]", ylabel="y [mm]", title="start-up Poiseuille flow (dots: isph)", dpi=120,
+    )  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> dict:

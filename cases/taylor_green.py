@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import render_field
+from isph.figures import plot_panels, render_field
 from isph.io import write_csv
 from isph.scene import FluidBlock, Scene, TimeSettings
 
@@ -103,26 +103,17 @@ def validate(sim, log: EnergyLog) -> dict:
 
 def figures(sim, out: Path, log: EnergyLog) -> None:
     render_field(sim, "speed", out / "field_speed.png")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     rows = np.array(log.rows)
     write_csv(out / "energy.csv", {"t": rows[:, 0], "ke": rows[:, 1], "ke_exact": rows[:, 2],
                                    "l1_velocity": rows[:, 3]})  # fmt: skip
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    ax[0].semilogy(rows[:, 0], rows[:, 1], label="isph")
-    ax[0].semilogy(rows[:, 0], rows[:, 2], "--", label="exact")
-    ax[0].set(xlabel="t", ylabel="kinetic energy", title="Taylor-Green decay")
-    ax[1].plot(rows[:, 0], rows[:, 3])
-    ax[1].set(xlabel="t", ylabel="L1 velocity error", title="error")
-    for a in ax:
-        a.grid(alpha=0.3)
-    ax[0].legend()
-    fig.tight_layout()
-    fig.savefig(out / "energy.png", dpi=120)
-    plt.close(fig)
+    t = rows[:, 0]
+    plot_panels(out / "energy.png", [
+        {"computed": {"isph": (t, rows[:, 1])}, "reference": {"exact": (t, rows[:, 2])},
+         "reference_lines": True, "logy": True, "xlabel": "t", "ylabel": "kinetic energy",
+         "title": "Taylor-Green decay"},
+        {"computed": {"isph": (t, rows[:, 3])}, "xlabel": "t", "ylabel": "L1 velocity error",
+         "title": "error"},
+    ], size=(10, 4), dpi=120)  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> dict:

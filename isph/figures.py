@@ -25,7 +25,14 @@ from .particles import FLUID, ParticleSet
 
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
-__all__ = ["particle_fields", "plot_comparison", "plot_history", "plot_profile", "render_field"]
+__all__ = [
+    "particle_fields",
+    "plot_comparison",
+    "plot_history",
+    "plot_panels",
+    "plot_profile",
+    "render_field",
+]
 
 Curve = tuple[Sequence[float], Sequence[float]]
 
@@ -175,14 +182,9 @@ def plot_comparison(
     computed: Mapping[str, Curve],
     reference: Mapping[str, Curve] | None = None,
     *,
-    xlabel: str = "",
-    ylabel: str = "",
-    title: str | None = None,
-    logx: bool = False,
-    logy: bool = False,
-    reference_lines: bool = False,
     size: tuple[float, float] = (6.0, 4.5),
     dpi: int = 100,
+    **panel: Any,
 ) -> Any:
     """Lines of computed results against markers of reference data; writes a PNG.
 
@@ -192,25 +194,68 @@ def plot_comparison(
         PNG file (written atomically).
     computed, reference : dict label -> (x, y)
         Curves drawn as lines, reference data as open markers (published
-        points) or, with `reference_lines`, dashed lines (analytic solutions).
-    logx, logy : bool
-        Logarithmic axes (energy decay: ``logy=True``).
+        points) or, with ``reference_lines=True``, dashed lines (analytic
+        solutions).
+    **panel
+        ``xlabel``, ``ylabel``, ``title``, ``logx``, ``logy`` (energy decay:
+        ``logy=True``), ``reference_lines``, ``computed_markers`` (dots for
+        scattered particle values); see :func:`plot_panels`.
 
     Returns
     -------
     matplotlib.figure.Figure
         The figure (its axes hold the plotted data).
     """
+    return plot_panels(path, [{"computed": computed, "reference": reference, **panel}],
+                       size=size, dpi=dpi)  # fmt: skip
+
+
+def plot_panels(
+    path: str | os.PathLike[str],
+    panels: Sequence[Mapping[str, Any]],
+    *,
+    size: tuple[float, float] | None = None,
+    dpi: int = 100,
+) -> Any:
+    """Side-by-side comparison panels in one PNG (written atomically).
+
+    Each panel is a dict: ``computed`` and optional ``reference`` (label ->
+    (x, y)), ``xlabel``, ``ylabel``, ``title``, ``logx``, ``logy``,
+    ``reference_lines`` (dashed black lines instead of open markers) and
+    ``computed_markers`` (dots instead of lines).  `size` defaults to 5 x 4.5
+    inches per panel.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     from .io import atomic_write
 
-    fig = Figure(figsize=size, dpi=dpi)
+    fig = Figure(figsize=size or (5.0 * len(panels), 4.5), dpi=dpi)
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
+    for k, panel in enumerate(panels):
+        _draw(fig.add_subplot(1, len(panels), k + 1), **panel)
+    fig.tight_layout()
+    with atomic_write(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return fig
+
+
+def _draw(
+    ax: Any,
+    computed: Mapping[str, Curve],
+    reference: Mapping[str, Curve] | None = None,
+    *,
+    xlabel: str = "",
+    ylabel: str = "",
+    title: str | None = None,
+    logx: bool = False,
+    logy: bool = False,
+    reference_lines: bool = False,
+    computed_markers: bool = False,
+) -> None:
+    line = {"ls": "", "marker": ".", "ms": 3} if computed_markers else {"ls": "-"}
     for label, (x, y) in computed.items():
-        ax.plot(np.asarray(x, float), np.asarray(y, float), "-", label=label)
+        ax.plot(np.asarray(x, float), np.asarray(y, float), label=label, **line)
     for label, (x, y) in (reference or {}).items():
         style = {"ls": "--", "color": "k"} if reference_lines else {"ls": "", "marker": "o"}
         ax.plot(np.asarray(x, float), np.asarray(y, float), mfc="none", label=label, **style)
@@ -221,10 +266,6 @@ def plot_comparison(
         ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    with atomic_write(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return fig
 
 
 def plot_profile(
