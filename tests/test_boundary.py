@@ -325,3 +325,24 @@ def test_closed_form_shift_equals_second_solve_shift() -> None:
     bs = shifted(gauge, b, lam_closed, c)
     np.testing.assert_allclose(A @ u, bs, rtol=0, atol=1e-9 * np.abs(b).max())
     assert abs(ops.left_null @ bs) <= 1e-12 * np.abs(ops.left_null * b).sum()
+
+
+def test_connected_components_match_scipy() -> None:
+    """The union-find labels split the graph exactly as scipy's csgraph does, and
+    number the components by their smallest member."""
+    from scipy.sparse.csgraph import connected_components as scipy_components
+
+    from isph.poisson.boundary import connected_components
+
+    rng = np.random.default_rng(5)
+    for n, m in [(1, 0), (50, 20), (400, 300), (400, 1200)]:
+        i, j = rng.integers(0, n, m), rng.integers(0, n, m)
+        G = sp.csr_matrix((np.ones(m), (i, j)), shape=(n, n))  # directed edges, any order
+        count, labels = connected_components(G.indptr, G.indices)
+        ref_count, ref = scipy_components(G, directed=False)
+        assert count == ref_count
+        # the same partition: a bijection between the two labellings
+        pairs = set(zip(labels.tolist(), ref.tolist(), strict=True))
+        assert len(pairs) == count
+        first = [int(np.flatnonzero(labels == c)[0]) for c in range(count)]
+        assert first == sorted(first)
