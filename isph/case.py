@@ -34,7 +34,7 @@ __all__ = ["OPTIONS", "CaseParser", "apply_arguments", "case_arguments", "run_ca
 
 #: the common options (argparse dest names) whose defaults a case may set
 OPTIONS = (
-    "case", "nx", "t_end", "out", "method", "preconditioner", "rtol", "laplacian",
+    "case", "nx", "t_end", "cfl", "out", "method", "preconditioner", "rtol", "laplacian",
     "output_every", "checkpoint_every", "resume", "quiet",
 )  # fmt: skip
 
@@ -69,7 +69,8 @@ def _count(text: str) -> int:
 
 #: options whose None default means "the scene's setting"
 _SCENE_OPTIONS = (
-    "t_end", "method", "preconditioner", "rtol", "laplacian", "output_every", "checkpoint_every",
+    "t_end", "cfl", "method", "preconditioner", "rtol", "laplacian", "output_every",
+    "checkpoint_every",
 )  # fmt: skip
 
 
@@ -118,6 +119,7 @@ def case_arguments(description: str, defaults: Mapping[str, Any] | None = None) 
     add = p.add_argument
     add("--nx", type=_count, help="particles across the case's reference length")
     add("--t-end", type=_number("positive"), metavar="T", help="end time")
+    add("--cfl", type=_number("positive"), help="CFL number: dt <= cfl h / max|u|")
     add("--out", metavar="DIR", help="output folder")
     add("--method", choices=SOLVERS.names(), help="Krylov solver of the pressure equation")
     add("--preconditioner", choices=PRECONDITIONERS.names(), help="its preconditioner")
@@ -152,7 +154,7 @@ def apply_arguments(scene: Scene, args: argparse.Namespace) -> Scene:
         solver=dataclasses.replace(
             scene.solver, **given("method", "preconditioner", "rtol", "laplacian")
         ),
-        time=dataclasses.replace(scene.time, **given("t_end")),
+        time=dataclasses.replace(scene.time, **given("t_end", "cfl")),
         output=dataclasses.replace(scene.output, **output),
     ).validate()
 

@@ -85,6 +85,8 @@ def test_apply_arguments_overrides_only_what_is_given():
     assert scene.solver.method == "qmr" and scene.time.t_end == 0.2  # the original is untouched
     with pytest.raises(InputError, match="rtol"):
         apply_arguments(scene, parse(["--rtol", "2"]))
+    slower = apply_arguments(scene, parse(["--cfl", "0.05"]))
+    assert slower.time.cfl == 0.05 and slower.time.t_end == scene.time.t_end
 
 
 def test_run_case_writes_the_summary(tmp_path, capsys):
