@@ -8,6 +8,7 @@ from dataclasses import asdict
 
 import numpy as np
 
+from .errors import SolverBreakdownError
 from .geometry import box_walls, jitter, lattice
 from .particles import DUMMY, FLUID, WALL, ParticleSet
 from .physics import Physics
@@ -146,9 +147,10 @@ class Simulation:
         """Advance by one step (not beyond `until`, default the scene's end time)."""
         until = self.scene.time.t_end if until is None else until
         dt = self.next_dt(until)
-        if dt < self.scene.time.dt_min:
-            raise RuntimeError(
-                f"time step {dt:.3g} fell below scene.time.dt_min at t = {self.t:.6g}"
+        if dt < self.scene.time.dt_min:  # the velocities (or accelerations) blew up
+            raise SolverBreakdownError(
+                f"the time step {dt:.3g} fell below scene.time.dt_min at t = {self.t:.6g}: "
+                "velocities or accelerations have grown without bound"
             )
         t0 = time.perf_counter()
         rec = advance(self.particles, self.scene, self.physics, self.t, dt, self.cache)

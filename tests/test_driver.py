@@ -99,6 +99,21 @@ def test_breakdown_in_the_first_step_checkpoints_the_initial_state(tmp_path, mon
     np.testing.assert_array_equal(arrays["particles.x"], x0)
 
 
+def test_a_collapsing_time_step_is_a_breakdown(tmp_path):
+    """dt below dt_min (a flow that blew up) stops the run like any breakdown:
+    a clear message naming the time, the last good state checkpointed."""
+    scene = taylor_green(t_end=0.1)
+    sim = Simulation(scene)
+    for _ in range(3):
+        sim.step()
+    t_good = sim.t
+    sim.scene.time.dt_min = 10.0  # every dt now counts as collapsed
+    with pytest.raises(SolverBreakdownError, match=r"time step .* fell below scene.time.dt_min"):
+        Driver(sim, RunOutput(tmp_path), progress=False).run()
+    _, meta = load_checkpoint(latest_checkpoint(tmp_path / "checkpoints"))
+    assert meta["t"] == t_good == sim.t
+
+
 def test_unconverged_steps_are_retried_with_the_fallback(tmp_path):
     scene = poiseuille(t_end=0.03)
     scene.solver.maxiter = 2  # qmr + jacobi cannot converge in 2 iterations
