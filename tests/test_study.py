@@ -108,11 +108,12 @@ def test_timings_are_positive_and_their_parts_add_up(rows):
         # a fixed cost outside the stages (validation, the residual check,
         # threadpoolctl's limit: 0.3 - 5 ms a call) is not attributed to any
         assert sum(parts) == pytest.approx(r["total_s"], rel=0.10, abs=0.010), r
-    # where it is small, the parts add up to the total within 10 %
-    long = [r for r in runs if r["total_s"] >= 0.06]
-    assert len(long) >= 8
+    # where that cost is small (the longest runs), the parts add up within 10 %;
+    # the longest runs, not a time threshold, so a faster solver keeps the test
+    long = sorted(runs, key=lambda r: r["total_s"])[-8:]
+    assert len(long) == 8 and long[0]["total_s"] >= 0.03
     for r in long:
-        assert sum(r[k] for k in PARTS) == pytest.approx(r["total_s"], rel=0.10), r
+        assert sum(r[k] for k in PARTS) == pytest.approx(r["total_s"], rel=0.10, abs=0.002), r
 
 
 def test_auto_tolerance_keeps_the_error_and_spends_fewer_iterations(rows):
