@@ -111,3 +111,41 @@ def test_blow_up_is_reported() -> None:
     sim.particles.v[np.flatnonzero(sim.particles.kind == FLUID)[3]] = np.nan
     with pytest.raises(SolverBreakdownError, match=r"non-finite v before the step at t = "):
         sim.step()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known (issue 3): the approximate projection u - G L^-1 D u amplifies some "
+    "wall/corner modes by about 1e-4 per step whatever dt is; the Re = 1000 cavity blows up",
+)
+def test_projection_step_does_not_amplify():
+    """At dt -> 0 (viscosity and convection negligible) one step is the projection
+    alone, which must not be expansive: every eigenvalue of its Jacobian (finite
+    differences over the fluid velocities) has modulus <= 1."""
+    import dataclasses
+
+    scene = cavity.make_scene(10, 1000.0, 1e9)
+    scene = dataclasses.replace(
+        scene,
+        time=dataclasses.replace(scene.time, dt_max=1e-9, dt_min=1e-15, scheme="euler"),
+        solver=dataclasses.replace(scene.solver, rtol=1e-12),
+    )
+    sim = Simulation(scene)
+    sim.step()
+    f = np.flatnonzero(sim.particles.fluid)
+    state = sim.state()
+
+    def step_from(v):
+        sim.restore(*state)
+        sim.particles.v[f] = v.reshape(-1, 2)
+        sim.step()
+        return sim.particles.v[f].ravel().copy()
+
+    v0 = sim.particles.v[f].ravel().copy()
+    base, eps = step_from(v0), 1e-3
+    J = np.empty((v0.size, v0.size))
+    for k in range(v0.size):
+        e = v0.copy()
+        e[k] += eps
+        J[:, k] = (step_from(e) - base) / eps
+    assert np.abs(np.linalg.eigvals(J)).max() <= 1.0 + 1e-6
