@@ -11,19 +11,15 @@ Eulerian default.
 from __future__ import annotations
 
 import argparse
-import importlib
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
+from .case import load_case
 from .config import one_blas_thread
 from .simulation import Simulation
 
 __all__ = ["add_arguments", "run"]
-
-CASES_DIR = Path(__file__).resolve().parents[1] / "cases"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,9 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _scenes(nx: int) -> dict:
-    sys.path.insert(0, str(CASES_DIR))
-    cavity = importlib.import_module("lid_driven_cavity")
-    tg = importlib.import_module("taylor_green")
+    cavity, tg = load_case("lid_driven_cavity"), load_case("taylor_green")
     return {
         "cavity (eulerian)": cavity.make_scene(nx, 100.0, 1e9),
         "cavity (lagrangian)": cavity.make_scene(nx, 100.0, 1e9, frame="lagrangian"),

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import sys
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
@@ -30,7 +31,26 @@ from .poisson import LAPLACIANS, PRECONDITIONERS, SOLVERS
 from .scene import Scene
 from .simulation import Simulation
 
-__all__ = ["OPTIONS", "CaseParser", "apply_arguments", "case_arguments", "run_case"]
+__all__ = [
+    "CASES_DIR",
+    "OPTIONS",
+    "CaseParser",
+    "apply_arguments",
+    "case_arguments",
+    "load_case",
+    "run_case",
+]
+
+#: the repository's case scripts (studies and benchmarks build their scenes)
+CASES_DIR = Path(__file__).resolve().parents[1] / "cases"
+
+
+def load_case(name: str, cases_dir: Path = CASES_DIR):
+    """Import a case script of ``cases/`` as a module."""
+    if str(cases_dir) not in sys.path:
+        sys.path.insert(0, str(cases_dir))
+    return importlib.import_module(name)
+
 
 #: the common options (argparse dest names) whose defaults a case may set
 OPTIONS = (

@@ -17,9 +17,7 @@ takes is added to the run's wall time.
 
 from __future__ import annotations
 
-import importlib
 import math
-import sys
 import time
 import warnings
 from dataclasses import dataclass, replace
@@ -27,13 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..case import load_case
 from ..simulation import Simulation
 from .records import RunTable, add_orders
 from .tolerance import auto_rtol
 
-__all__ = ["CASES", "FlowRun", "flow_runs", "load_case", "run_flow", "run_flow_study"]
+__all__ = ["CASES", "FlowRun", "flow_runs", "run_flow", "run_flow_study"]
 
-CASES_DIR = Path(__file__).resolve().parents[2] / "cases"
 RE = 100.0
 
 #: solver settings compared: label -> (method, preconditioner, rtol)
@@ -91,13 +89,6 @@ class FlowRun:
     laplacian: str
     preset: str
     t_end: float
-
-
-def load_case(name: str, cases_dir: Path = CASES_DIR):
-    """Import a case script of ``cases/`` as a module."""
-    if str(cases_dir) not in sys.path:
-        sys.path.insert(0, str(cases_dir))
-    return importlib.import_module(name)
 
 
 #: steps between two updates of the automatic tolerance (the pressure's length
