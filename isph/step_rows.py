@@ -38,7 +38,6 @@ class ActiveSet:
     fluid: np.ndarray  # (n_a,) bool
     wall: np.ndarray  # (n_a,) bool
     bc: BoundaryConditions  # row kinds, normals, Robin distances (values filled per step)
-    reach: float
 
 
 def near(nl: NeighbourList, mask: np.ndarray, radius: float) -> np.ndarray:
@@ -72,7 +71,7 @@ def active_set(
         normals[surf] = surface[1][idx][surf]
         distance[surf] = surface[2][idx][surf]
     bc = BoundaryConditions(rows, np.zeros(nl.n), normals, distance)
-    return ActiveSet(nl, idx, kind == FLUID, kind == WALL, bc, reach)
+    return ActiveSet(nl, idx, kind == FLUID, kind == WALL, bc)
 
 
 def _tangent_to_walls(nl, normals, surface, ps, active, dx) -> None:
