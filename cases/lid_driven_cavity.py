@@ -21,7 +21,7 @@ from isph.case import case_arguments, run_case
 from isph.figures import plot_panels, render_field
 from isph.io import write_csv
 from isph.operators import interpolate
-from isph.scene import FluidBlock, OutputSettings, Scene, SolverSettings, TimeSettings
+from isph.scene import FluidBlock, OutputSettings, Scene, TimeSettings
 
 REFERENCE = Path(__file__).resolve().parent / "reference"  # published tables, sources in README
 GHIA = {100: "ghia_re100.csv", 1000: "ghia_re1000.csv"}
@@ -48,7 +48,6 @@ def make_scene(
         walls=("x-", "x+", "y-", "y+"),
         effects=effects,
         time=TimeSettings(t_end=t_end, cfl=0.1),
-        solver=SolverSettings(preconditioner="ilu"),
         output=OutputSettings(every=0.5),
     )
 

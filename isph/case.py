@@ -27,7 +27,8 @@ from typing import Any
 from .driver import Driver, format_summary, run_summary, write_summary
 from .errors import InputError, SolverBreakdownError
 from .output import RunOutput, resume
-from .poisson import LAPLACIANS, PRECONDITIONERS, SOLVERS
+from .poisson import PRECONDITIONERS, SOLVERS
+from .projection import PAIR_WEIGHTS
 from .scene import Scene
 from .simulation import Simulation
 
@@ -54,7 +55,7 @@ def load_case(name: str, cases_dir: Path = CASES_DIR):
 
 #: the common options (argparse dest names) whose defaults a case may set
 OPTIONS = (
-    "case", "nx", "t_end", "cfl", "out", "method", "preconditioner", "rtol", "laplacian",
+    "case", "nx", "t_end", "cfl", "out", "method", "preconditioner", "rtol", "weights",
     "output_every", "checkpoint_every", "resume", "quiet",
 )  # fmt: skip
 
@@ -89,7 +90,7 @@ def _count(text: str) -> int:
 
 #: options whose None default means "the scene's setting"
 _SCENE_OPTIONS = (
-    "t_end", "cfl", "method", "preconditioner", "rtol", "laplacian", "output_every",
+    "t_end", "cfl", "method", "preconditioner", "rtol", "weights", "output_every",
     "checkpoint_every",
 )  # fmt: skip
 
@@ -144,7 +145,7 @@ def case_arguments(description: str, defaults: Mapping[str, Any] | None = None) 
     add("--method", choices=SOLVERS.names(), help="Krylov solver of the pressure equation")
     add("--preconditioner", choices=PRECONDITIONERS.names(), help="its preconditioner")
     add("--rtol", type=_number("positive"), help="relative residual the solve must reach")
-    add("--laplacian", choices=LAPLACIANS.names(), help="SPH Laplacian")
+    add("--weights", choices=PAIR_WEIGHTS.names(), help="pair weights of the projection")
     add("--output-every", type=_number(">= 0"), metavar="T",
         help="simulated time between frames, 0: no frames")  # fmt: skip
     add("--checkpoint-every", type=_number(">= 0"), metavar="T",
@@ -171,9 +172,8 @@ def apply_arguments(scene: Scene, args: argparse.Namespace) -> Scene:
     }  # fmt: skip
     return dataclasses.replace(
         scene,
-        solver=dataclasses.replace(
-            scene.solver, **given("method", "preconditioner", "rtol", "laplacian")
-        ),
+        solver=dataclasses.replace(scene.solver, **given("method", "preconditioner", "rtol")),
+        projection=dataclasses.replace(scene.projection, **given("weights")),
         time=dataclasses.replace(scene.time, **given("t_end", "cfl")),
         output=dataclasses.replace(scene.output, **output),
     ).validate()

@@ -344,7 +344,7 @@ def format_summary(s: Mapping[str, Any]) -> str:
         f"{s.get('us_per_particle_step', 0):.3g} us/particle-step",
         "  time split  " + "  ".join(f"{k} {100 * v / total:.0f}%" for k, v in split.items()),
         f"  solver      {sol.get('method')} + {sol.get('preconditioner')} "
-        f"({sol.get('laplacian')}, rtol {sol.get('rtol')}): iterations mean "
+        f"({sol.get('weights')} weights, rtol {sol.get('rtol')}): iterations mean "
         f"{sol.get('iterations_mean', 0):.1f}, max {sol.get('iterations_max')}; "
         f"{sol.get('unconverged_steps', 0)} unconverged, "
         f"{len(s.get('retried_steps', []))} retried with the fallback",

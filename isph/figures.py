@@ -87,7 +87,7 @@ def render_field(
     source : path of a .vtu frame, ParticleSet, Simulation, or (points, fields)
     field : str
         A point-data name; a vector field is shown by its magnitude.  Fluid
-        particles are coloured, wall/dummy particles drawn grey unless
+        particles are coloured, wall particles drawn grey unless
         `fluid_only` (default: walls shown in 2D, hidden in 3D, where they
         would hide the fluid).
     path : str or os.PathLike, optional

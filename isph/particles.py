@@ -5,14 +5,11 @@ Particle kinds:
 ``FLUID``
     Moves with the flow; carries velocity, pressure, mass.
 ``WALL``
-    Boundary particles on a wall surface: they carry the wall velocity
-    (no-slip values for the viscous term), take part in the pressure Poisson
-    equation with a Neumann row (outward normal of the fluid domain), and
-    move only if their wall does.
-``DUMMY``
-    Lattice layers beyond the walls, used only where a kernel sum needs a
-    full support (the concentration of particle shifting and the free-surface
-    indicator); never in the operators of the flow.
+    The layers of particles behind a wall face (dummy particles, Adami et al.
+    2012): they carry the wall's velocity (the data of the divergence
+    constraint; mirrored in the viscous term), complete the kernel support of
+    the fluid next to the wall, get their pressure extrapolated from the fluid
+    (:mod:`isph.projection.pressure_space`) and move only if their wall does.
 """
 
 from __future__ import annotations
@@ -23,10 +20,10 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["DUMMY", "FLUID", "KIND_NAMES", "WALL", "ParticleSet"]
+__all__ = ["FLUID", "KIND_NAMES", "WALL", "ParticleSet"]
 
-FLUID, WALL, DUMMY = 0, 1, 2
-KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy"}
+FLUID, WALL = 0, 1
+KIND_NAMES = {FLUID: "fluid", WALL: "wall"}
 
 
 @dataclass
@@ -40,11 +37,11 @@ class ParticleSet:
     p, rho, m : ndarray (n,)
         Pressure, density, mass (V = m / rho).
     kind : ndarray (n,) int8
-        FLUID, WALL or DUMMY.
+        FLUID or WALL.
     normal : ndarray (n, d)
-        Outward normal of the fluid domain at WALL particles (zero elsewhere).
+        Outward normal of the fluid domain at a wall particle's wall (zero on fluid).
     wall : ndarray (n,) int8
-        Index of the wall (side) a WALL/DUMMY particle belongs to, -1 for fluid.
+        Index of the wall (side) a WALL particle belongs to, -1 for fluid.
     """
 
     x: np.ndarray

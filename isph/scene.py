@@ -19,9 +19,16 @@ import numpy as np
 from .errors import InputError
 from .geometry import SIDES
 from .kernels import KERNELS
-from .poisson import LAPLACIANS, PRECONDITIONERS, SOLVERS
+from .poisson import PRECONDITIONERS, SOLVERS
 
-__all__ = ["FluidBlock", "OutputSettings", "Scene", "SolverSettings", "TimeSettings"]
+__all__ = [
+    "FluidBlock",
+    "OutputSettings",
+    "ProjectionSettings",
+    "Scene",
+    "SolverSettings",
+    "TimeSettings",
+]
 
 
 @dataclass
@@ -51,17 +58,33 @@ class TimeSettings:
 
 @dataclass
 class SolverSettings:
-    """The pressure Poisson solve."""
+    """The linear solve of the pressure system K dp = b (a registered method and
+    preconditioner; the preconditioner is rebuilt every `reuse_steps` steps, or
+    when the pressure unknowns change)."""
 
-    laplacian: str = "consistent"
     method: str = "qmr"
-    preconditioner: str = "jacobi"
+    preconditioner: str = "amg"
     rtol: float = 1e-8
     maxiter: int | None = None
-    projection: str = "incremental"
+    reuse_steps: int = 10
 
 
-PROJECTIONS = ("incremental", "standard")
+@dataclass
+class ProjectionSettings:
+    """The projection (:mod:`isph.projection`).
+
+    ``form``: "incremental" (p^n carried, only the increment solved; Goda 1979) or
+    "standard" (Chorin's projection of u*).  ``weights``: the pair weights
+    (:data:`isph.projection.weights.PAIR_WEIGHTS`).  ``stabilisation``: eps of
+    K = Q + eps S, damping the pressure modes Q does not see.
+    """
+
+    form: str = "incremental"
+    weights: str = "bonet0"
+    stabilisation: float = 1e-2
+
+
+PROJECTION_FORMS = ("incremental", "standard")
 
 
 @dataclass
@@ -113,6 +136,7 @@ class Scene:
     rho0: float = 1.0
     time: TimeSettings = field(default_factory=TimeSettings)
     solver: SolverSettings = field(default_factory=SolverSettings)
+    projection: ProjectionSettings = field(default_factory=ProjectionSettings)
     output: OutputSettings = field(default_factory=OutputSettings)
     initial_velocity: Callable[[np.ndarray], np.ndarray] | None = None
     initial_pressure: Callable[[np.ndarray], np.ndarray] | None = None
@@ -134,6 +158,7 @@ class Scene:
     def validate(self) -> Scene:
         """Check every field; raise :class:`InputError` naming the first bad one."""
         from .physics import PHYSICS
+        from .projection.weights import PAIR_WEIGHTS
 
         if self.dim not in (2, 3):
             raise InputError(f"scene.dim must be 2 or 3; got {self.dim!r}")
@@ -177,18 +202,27 @@ class Scene:
             raise InputError(f"scene.time.scheme must be 'ab2' or 'euler'; got {t.scheme!r}")
         _positive("scene.time.dt_min", t.dt_min)
         s = self.solver
-        LAPLACIANS.get(s.laplacian)
         SOLVERS.get(s.method)
         PRECONDITIONERS.get(s.preconditioner)
         if not (0 < s.rtol < 1):
             raise InputError(f"scene.solver.rtol must be in (0, 1); got {s.rtol!r}")
-        if s.projection not in PROJECTIONS:
-            raise InputError(
-                f"scene.solver.projection must be one of {', '.join(PROJECTIONS)}; "
-                f"got {s.projection!r}"
-            )
         if s.maxiter is not None and s.maxiter < 1:
             raise InputError(f"scene.solver.maxiter must be >= 1; got {s.maxiter!r}")
+        if not (isinstance(s.reuse_steps, int) and s.reuse_steps >= 1):
+            raise InputError(
+                f"scene.solver.reuse_steps must be an integer >= 1; got {s.reuse_steps!r}"
+            )
+        pr = self.projection
+        if pr.form not in PROJECTION_FORMS:
+            raise InputError(
+                f"scene.projection.form must be one of {', '.join(PROJECTION_FORMS)}; "
+                f"got {pr.form!r}"
+            )
+        PAIR_WEIGHTS.get(pr.weights)
+        if not (isinstance(pr.stabilisation, int | float) and 0 <= pr.stabilisation < 1):
+            raise InputError(
+                f"scene.projection.stabilisation must be in [0, 1); got {pr.stabilisation!r}"
+            )
         if self.output.every < 0 or self.output.checkpoint_every < 0:
             raise InputError("scene.output.every and checkpoint_every must be >= 0")
         return self
@@ -211,6 +245,7 @@ class Scene:
         for key, sub in (
             ("time", TimeSettings),
             ("solver", SolverSettings),
+            ("projection", ProjectionSettings),
             ("output", OutputSettings),
         ):
             if key in d:

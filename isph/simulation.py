@@ -9,40 +9,36 @@ from dataclasses import asdict
 import numpy as np
 
 from .errors import SolverBreakdownError
-from .geometry import box_walls, jitter, lattice
-from .particles import DUMMY, FLUID, WALL, ParticleSet
+from .geometry import SIDES, box_walls, jitter, lattice, side_axis
+from .particles import FLUID, WALL, ParticleSet
 from .physics import Physics
-from .projection import StepRecord, advance, time_step
+from .projection import StepRecord, StepState, advance, time_step
 from .scene import Scene
 
 __all__ = ["Simulation", "build_particles"]
 
-#: effects whose kernel sums need a full support beyond the walls (dummy layers)
-NEEDS_DUMMIES = ("shifting", "free_surface")
-
 
 def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
-    """Fluid blocks on the cell-centred lattice, wall-surface particles, dummy layers.
+    """Fluid blocks on the cell-centred lattice and the wall particles behind each wall.
 
-    Dummy layers are generated only when a named effect needs them.
+    Wall particles continue the lattice ``scene.wall_layers`` spacings beyond
+    every wall face; each belongs to one wall (corner blocks to the first side
+    of :data:`~isph.geometry.SIDES` they lie beyond) and carries that wall's
+    outward normal.
     """
     dx, d = scene.dx, scene.dim
     fluid = np.concatenate([lattice(b.lo, b.hi, dx) for b in scene.fluid])
     blocks = [(fluid, FLUID, None, -1)]
+    owner = np.zeros(0, dtype=int)
     if scene.walls:
-        surface, normals, owner, dummy, d_owner = box_walls(
-            scene.lo, scene.hi, dx, scene.walls, scene.wall_layers
-        )
-        blocks.append((surface, WALL, normals, -1))
-        if any(name in physics for name in NEEDS_DUMMIES):
-            blocks.append((dummy, DUMMY, None, -1))
+        _, _, _, dummy, owner = box_walls(scene.lo, scene.hi, dx, scene.walls, scene.wall_layers)
+        normals = np.zeros_like(dummy)
+        for k, side in enumerate(SIDES[: 2 * d]):
+            a, sgn = side_axis(side)
+            normals[owner == k, a] = sgn
+        blocks.append((dummy, WALL, normals, -1))
     ps = ParticleSet.assemble(d, blocks, scene.rho0, dx**d)
-    if scene.walls:
-        nw = surface.shape[0]
-        start = fluid.shape[0]
-        ps.wall[start : start + nw] = owner
-        if ps.kind[start + nw :].size:
-            ps.wall[start + nw :] = d_owner
+    ps.wall[fluid.shape[0] :] = owner
     if scene.jitter > 0:
         f = ps.fluid
         ps.x[f] = jitter(ps.x[f], dx, scene.jitter, seed=1)
@@ -54,46 +50,6 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
     if scene.initial_pressure is not None:
         ps.p[ps.fluid] = np.asarray(scene.initial_pressure(ps.x[ps.fluid]), dtype=float)
     return ps
-
-
-#: cache entries derived from the positions alone (rebuilt identically after a restart)
-TRANSIENT = ("geometry",)
-
-
-def _solver_cache_state(entry: dict, arrays: dict) -> dict:
-    """The preconditioner cache as JSON meta plus the CSR arrays of its source matrix.
-
-    The factorisation itself is rebuilt from that matrix on restore, so a resumed
-    run preconditions exactly as the uninterrupted one.
-    """
-    # "_" keys (the fixed system's gauge and pinned matrices) are rebuilt on restore
-    meta = {k: v for k, v in entry.items() if k != "preconditioner" and not k.startswith("_")}
-    pc = entry.get("preconditioner")
-    if pc is not None and pc.get("matrix") is not None:
-        M = pc["matrix"]
-        for part in ("data", "indices", "indptr"):
-            arrays[f"cache.solver.matrix.{part}"] = np.array(getattr(M, part))
-        meta["preconditioner"] = {"name": pc["name"], "shape": list(pc["shape"]), "age": pc["age"]}
-    return meta
-
-
-def _solver_cache_restore(meta: dict, arrays: dict) -> dict:
-    import scipy.sparse as sp
-
-    entry = {k: v for k, v in meta.items() if k != "preconditioner"}
-    pc = meta.get("preconditioner")
-    if isinstance(pc, dict) and "object" in pc:  # in-memory snapshot: keep as is
-        entry["preconditioner"] = pc
-    elif pc is not None and "cache.solver.matrix.data" in arrays:
-        shape = tuple(pc["shape"])
-        M = sp.csr_matrix(
-            tuple(
-                np.array(arrays[f"cache.solver.matrix.{p}"]) for p in ("data", "indices", "indptr")
-            ),
-            shape=shape,
-        )
-        entry["preconditioner"] = {**pc, "shape": shape, "object": None, "matrix": M}
-    return entry
 
 
 def set_wall_velocities(ps: ParticleSet, physics: Physics, t: float) -> None:
@@ -122,7 +78,7 @@ class Simulation:
         self.t = 0.0
         self.steps = 0
         self.records: list[StepRecord] = []
-        self.cache: dict = {}
+        self.step_state = StepState()
         self.wall_time = 0.0
         self.observers: list[Callable[[Simulation, StepRecord], None]] = []
         set_wall_velocities(self.particles, self.physics, self.t)
@@ -153,7 +109,7 @@ class Simulation:
                 "velocities or accelerations have grown without bound"
             )
         t0 = time.perf_counter()
-        rec = advance(self.particles, self.scene, self.physics, self.t, dt, self.cache)
+        rec = advance(self.particles, self.scene, self.physics, self.t, dt, self.step_state)
         self.wall_time += time.perf_counter() - t0
         self.t = rec.t if abs(rec.t - until) > 1e-12 * max(1.0, abs(until)) else until
         rec.t = self.t
@@ -195,7 +151,8 @@ class Simulation:
             "us_per_particle_step": 1e6 * self.wall_time / max(self.steps * int(ps.fluid.sum()), 1),
             "time_split_s": split,
             "solver": {
-                "laplacian": self.scene.solver.laplacian,
+                "weights": self.scene.projection.weights,
+                "form": self.scene.projection.form,
                 "method": self.scene.solver.method,
                 "preconditioner": self.scene.solver.preconditioner,
                 "rtol": self.scene.solver.rtol,
@@ -224,25 +181,17 @@ class Simulation:
         """Everything a restart needs, as (arrays, meta); arrays are copies.
 
         ``arrays``: ``particles.<name>`` (every :meth:`ParticleSet.arrays` entry,
-        extras included), ``cache.<key>`` (array warm starts) and, with
-        `records`, the step records as columns ``records.<field>`` and
+        extras included), ``state.<name>`` (:meth:`StepState.state_dict`) and,
+        with `records`, the step records as columns ``records.<field>`` and
         ``records.timings.<key>``.  ``meta`` (JSON-able): ``t``, ``steps``,
         ``step`` (= steps), ``dt`` (of the last step, or None), ``records`` (how
-        many), ``wall_time``, ``cache`` (non-array cache entries) and ``scene``
+        many), ``wall_time``, ``state`` (the step state's meta) and ``scene``
         (:meth:`Scene.to_dict`).  Without `records` the state stands for the first
         ``meta["records"]`` records of this run (a cheap in-memory snapshot).
         """
         arrays = {f"particles.{k}": np.array(v) for k, v in self.particles.arrays().items()}
-        meta_cache = {}
-        for key, value in self.cache.items():
-            if key in TRANSIENT:
-                continue
-            if isinstance(value, np.ndarray):
-                arrays[f"cache.{key}"] = value.copy()
-            elif key == "solver":
-                meta_cache[key] = _solver_cache_state(value, arrays)
-            else:
-                meta_cache[key] = value
+        step_arrays, step_meta = self.step_state.state_dict()
+        arrays.update({f"state.{k}": v for k, v in step_arrays.items()})
         if records and self.records:
             arrays.update(self._record_columns(self.records))
         meta = {
@@ -252,7 +201,7 @@ class Simulation:
             "dt": self.records[-1].dt if self.records else None,
             "records": len(self.records),
             "wall_time": self.wall_time,
-            "cache": meta_cache,
+            "state": step_meta,
             "scene": self.scene.to_dict(),
         }
         return arrays, meta
@@ -260,9 +209,9 @@ class Simulation:
     def restore(self, arrays: dict[str, np.ndarray], meta: dict) -> Simulation:
         """Return to a state from :meth:`state` (or a checkpoint of it); returns self.
 
-        The particle set and cache are replaced by copies of the arrays.  Record
-        columns, if present, replace the records; otherwise the records are cut
-        back to the first ``meta["records"]`` (the rollback of a failed step).
+        The particle set and step state are replaced by copies of the arrays.
+        Record columns, if present, replace the records; otherwise the records are
+        cut back to the first ``meta["records"]`` (the rollback of a failed step).
         """
         prefix = "particles."
         self.particles = ParticleSet.from_arrays(
@@ -271,13 +220,13 @@ class Simulation:
         self.t = float(meta["t"])
         self.steps = int(meta["steps"])
         self.wall_time = float(meta.get("wall_time", self.wall_time))
-        self.cache = dict(meta.get("cache") or {})
-        if "solver" in self.cache:
-            self.cache["solver"] = _solver_cache_restore(self.cache["solver"], arrays)
-        self.cache.update(
-            {k[6:]: np.array(v) for k, v in arrays.items() if k.startswith("cache.") and
-             not k.startswith("cache.solver.")}
-        )  # fmt: skip
+        geometry = self.step_state.geometry  # positions are restored too: still valid
+        self.step_state = StepState()
+        self.step_state.load_state_dict(
+            {k[6:]: v for k, v in arrays.items() if k.startswith("state.")}, meta.get("state") or {}
+        )
+        if geometry is not None and self.physics.hooks["fixed_frame"]:
+            self.step_state.geometry = geometry
         if any(k.startswith("records.") for k in arrays):
             self.records = self._records_from_columns(arrays)
         else:

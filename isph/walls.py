@@ -5,10 +5,10 @@ Lagrangian fluid particle that a first-order step carries across a wall line
 (a fast layer under a lid running into the far wall, a particle pulled into
 a corner singularity).  Walls in isph are faces of the domain box, so the
 remedy is exact and cheap: after each advection (to the pressure positions
-x* and to x^{n+1}) a fluid coordinate is held at least ``min_gap`` from every
-wall face (the face position read from that wall's particles, so moving
-walls are followed), and a particle held back loses its velocity into the
-wall.  The initial gap is dx/2; the default ``min_gap`` is dx/4.
+x^{n+1}) a fluid coordinate is held at least ``min_gap`` from every wall face
+(the face lies half a spacing inside the wall's innermost particle layer, so
+moving walls are followed), and a particle held back loses its velocity into
+the wall.  The initial gap is dx/2; the default ``min_gap`` is dx/4.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from .particles import WALL, ParticleSet
 __all__ = ["keep_inside"]
 
 
-def keep_inside(ps: ParticleSet, walls: tuple[str, ...], min_gap: float) -> int:
+def keep_inside(ps: ParticleSet, walls: tuple[str, ...], dx: float, min_gap: float) -> int:
     """Clamp fluid particles to `min_gap` inside the wall faces (in place).
 
     Returns the number of particles moved.
@@ -34,7 +34,7 @@ def keep_inside(ps: ParticleSet, walls: tuple[str, ...], min_gap: float) -> int:
         if not on.any():
             continue
         a, sgn = side_axis(side)
-        face = float(np.median(ps.x[on, a]))
+        face = float(ps.x[on, a].max() if sgn < 0 else ps.x[on, a].min()) - sgn * 0.5 * dx
         limit = face - sgn * min_gap
         out = fluid & (sgn * (ps.x[:, a] - limit) > 0)
         if out.any():

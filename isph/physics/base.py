@@ -19,7 +19,8 @@ HOOKS = (
     "periodic_axes",  # -> which axes wrap (neighbour search, advection)
     "wall_velocity",  # (ctx) -> wall velocities and accelerations at t + dt
     "surface",  # (ctx) -> free-surface rows of the pressure equation
-    "acceleration",  # (ctx) -> non-pressure accelerations (predictor, wall BC)
+    "body_force",  # () -> a uniform body force (gravity), for the wall pressures
+    "acceleration",  # (ctx) -> non-pressure accelerations of every particle (predictor)
     "dt_limit",  # (scene, particles) -> the largest stable time step of the term
     "shift",  # (ctx) -> particle shifts after the projection
     "fixed_frame",  # (attribute) the particles do not move (Eulerian frame)
@@ -46,9 +47,6 @@ class Term:
     NAME: ClassVar[str] = ""
     PARAMS: ClassVar[dict[str, Param]] = {}
     HOOKS: ClassVar[tuple[str, ...]] = ()
-    #: whether the term's acceleration enters the wall pressure condition
-    #: dp/dn = rho n . (a - a_wall) (body forces do; see Viscosity for why it does not)
-    AT_WALLS: ClassVar[bool] = True
 
     def __init__(self, scene: Scene, **params: Any) -> None:
         self.scene = scene

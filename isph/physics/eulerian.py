@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 
-from ..operators import apply_weights
 from .base import Term, register
 
 
@@ -15,14 +14,12 @@ class Eulerian(Term):
 
     Eulerian ISPH (Lind & Stansby 2016, J. Comput. Phys. 326:290): the
     particles are a fixed meshless grid, the material derivative gets its
-    convective part from the scheme's gradient,
+    convective part from the pair weights' gradient,
 
         Du/Dt = du/dt + (u . grad) u,
 
-    and no particle ever moves (no advection, no shifting needed).  Suits
-    enclosed flows with singular corners (a lid-driven cavity), where the
-    Lagrangian particles near the corners are swept into or out of them.
-    The explicit update is stable for dt <= 2 nu / |u|^2 (advection-diffusion)
+    and no particle ever moves (no advection, no shifting needed).  The
+    explicit update is stable for dt <= 2 nu / |u|^2 (advection-diffusion)
     besides the CFL limit.
     """
 
@@ -31,11 +28,9 @@ class Eulerian(Term):
     HOOKS = ("acceleration", "fixed_frame", "dt_limit")
 
     def acceleration(self, ctx) -> np.ndarray:
-        grad_u = apply_weights(ctx.nl, ctx.grad, ctx.u)  # (n, d, d): d u_b / d x_a
-        out = -np.einsum("ia,iab->ib", ctx.u, grad_u)
-        out[~ctx.fluid_rows] = 0.0  # walls: no convection in their pressure condition
+        out = -np.einsum("ia,iab->ib", ctx.u, ctx.velocity_gradient())
+        out[~ctx.fluid] = 0.0
         return out
-
 
     def dt_limit(self, scene, ps) -> float:
         """Forward Euler on central advection-diffusion: dt <= nu / |u|^2 (half of 2 nu/|u|^2)."""

@@ -18,16 +18,12 @@ class FreeSurface(Term):
 
         div r_i = -sum_j V_j (x_i - x_j) . grad_i W_ij < threshold
 
-    (the sum runs over fluid and dummy wall particles, so walls are not
-    mistaken for surfaces; isolated particles are surface particles).  Its
-    outward normal is n = -grad C / |grad C|.  The pressure row imposes p = 0
-    a distance delta = ``delta`` dx beyond the particle (the particle stands
-    for a volume reaching half a spacing further out), to second order:
-
-        p_i + delta n_i . grad p_i = 0,
-
-    which keeps a hydrostatic column exact where p_i = 0 at the particle
-    itself would shift the surface by dx/2.
+    (the sum runs over fluid and wall particles, so walls are not mistaken for
+    surfaces; isolated particles are surface particles).  Its outward normal is
+    n = -grad C / |grad C|.  A surface particle carries p = 0 and is not a
+    pressure unknown (:mod:`isph.projection.pressure_space`).  ``delta`` is the
+    distance, in dx, from the particle to where p = 0 is meant to hold
+    (reported with the normals).
     """
 
     NAME = "free_surface"

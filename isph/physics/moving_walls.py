@@ -33,10 +33,12 @@ class MovingWalls(Term):
     """Wall particles of the named sides take the velocity U_side(t).
 
     ``velocity`` maps a side ("y+") to a constant vector or to a function of
-    time.  The wall acceleration (U(t + dt) - U(t)) / dt enters the wall
-    pressure condition dp/dn = rho n . (g + nu Lap u - a_wall).  With
-    ``move=True`` the wall particles are advected with U (a piston); a lid
-    sliding along itself keeps its particles in place (default).
+    time.  The wall particles of that side (the layers behind it) carry U: it
+    is the no-slip value of the viscous term and the wall data of the
+    divergence constraint; the wall acceleration (U(t + dt) - U(t)) / dt enters
+    the wall pressures (Adami's shift).  With ``move=True`` the wall particles
+    are advected with U (a piston); a lid sliding along itself keeps its
+    particles in place (default).
     """
 
     NAME = "moving_walls"

@@ -65,7 +65,7 @@ class Shifting(Term):
         return dr
 
     def _xu(self, ctx) -> np.ndarray:
-        nl = ctx.full_nl
+        nl = ctx.nl
         r = nl.r
         inv3 = np.where(r > 0, 1.0 / np.maximum(r, 1e-300) ** 3, 0.0)
         push = apply_weights(nl, nl.dx * inv3[:, None], np.ones(nl.n))  # sum_j r_ij / r^3

@@ -1,0 +1,36 @@
+"""The projection step of incompressible SPH: adjoint pair operators and an exact projection.
+
+Data flow: pair weights (:mod:`.weights`) -> the pressure space (:mod:`.pressure_space`)
+-> the projection operators (:mod:`.galerkin`, closed domains in :mod:`.gauge`) -> one
+step (:mod:`.step`), with its step-to-step memory in :mod:`.state`.
+"""
+
+from .galerkin import Projection, build_projection
+from .state import PreconditionerCache, StepState
+from .step import (
+    MIN_WALL_GAP,
+    StepContext,
+    StepOperators,
+    StepRecord,
+    advance,
+    step_operators,
+    time_step,
+    wrap,
+)
+from .weights import PAIR_WEIGHTS
+
+__all__ = [
+    "MIN_WALL_GAP",
+    "PAIR_WEIGHTS",
+    "PreconditionerCache",
+    "Projection",
+    "StepContext",
+    "StepOperators",
+    "StepRecord",
+    "StepState",
+    "advance",
+    "build_projection",
+    "step_operators",
+    "time_step",
+    "wrap",
+]

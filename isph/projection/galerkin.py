@@ -1,0 +1,254 @@
+"""The exact (Galerkin) projection built from antisymmetric pair weights.
+
+With the pair weights F of :mod:`isph.projection.weights`, fluid velocities
+u_F (the unknowns of the projection), boundary velocities u_B (data: the wall
+velocity at t^{n+1}) and the pressure space p_all = R p_I + r of
+:mod:`isph.projection.pressure_space`:
+
+    C   = R^T (V D)[:, F]         the divergence tested on the pressure space
+    c_B = R^T (V D)[:, B] u_B     its wall-velocity part
+    G p = -V_F^-1 C^T p_I + g_r   the symmetric gradient of R p_I + r at the fluid
+    Q   = C V_F^-1 C^T            symmetric positive semi-definite
+
+G = -V^-1 D^T V is the adjoint of the difference divergence, so with K = Q + eps S
+(S a V-symmetric compact Laplacian, positive semi-definite)
+
+    M = I - V_F^-1 C^T K^-1 C
+
+is V-self-adjoint with its spectrum in [0, 1] for any particle positions: the
+dt -> 0 step cannot amplify (``../shared/projection.md`` of the project notes;
+the adjoint-pair construction follows the SISPH discretisation of Muta,
+Ramachandran & Negi 2020, J. Comput. Phys. 415:109521, made exact).
+
+Velocity vectors are stored interleaved, component a of fluid particle f at
+``d f + a``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+
+from ..neighbours import NeighbourList
+from ..operators import kernel_gradient_factor
+from ..poisson.laplacian import ETA2
+from .pressure_space import PressureSpace
+
+__all__ = [
+    "Projection",
+    "build_projection",
+    "compact_laplacian",
+    "difference_gradient",
+    "symmetric_gradient",
+]
+
+
+@dataclass
+class Projection:
+    """The operators of one step's projection.
+
+    Attributes
+    ----------
+    fluid : ndarray of int
+        Particle indices of the fluid (the velocity unknowns), n_F.
+    space : PressureSpace
+    C0 : csr_matrix (n, d n_F)
+        (V D)[:, F] over every row (fluid and boundary).
+    C : csr_matrix (n_I, d n_F)
+        R^T C0.
+    K : csr_matrix (n_I, n_I)
+        Q + eps S.
+    volume : ndarray (n_F,)
+    c_b, g_r : boundary data, set by :meth:`set_boundary_data`
+        c_B (n_I,) and the gradient of the affine pressure part r (n_F, d).
+    """
+
+    fluid: np.ndarray
+    space: PressureSpace
+    C0: sp.csr_matrix
+    C: sp.csr_matrix
+    K: sp.csr_matrix
+    volume: np.ndarray
+    c_b: np.ndarray | None = None
+    g_r: np.ndarray | None = None
+
+    @property
+    def dim(self) -> int:
+        return self.C.shape[1] // self.fluid.size if self.fluid.size else 0
+
+    def boundary_divergence(self, nl: NeighbourList, F: np.ndarray, ub: np.ndarray) -> np.ndarray:
+        """R^T (V D)[:, B] u_B for boundary velocities u_B (rows of `ub` off the fluid)."""
+        f_col = np.full(nl.n, -1, dtype=np.int64)
+        f_col[self.fluid] = np.arange(self.fluid.size)
+        c0 = _boundary_rows(nl.indptr, nl.indices, F, f_col, np.ascontiguousarray(ub, float))
+        return self.space.R.T @ c0
+
+    def set_boundary_data(
+        self, nl: NeighbourList, F: np.ndarray, ub: np.ndarray, r: np.ndarray
+    ) -> None:
+        """c_B from the wall velocities `ub` (n, d) and g_r from the affine part `r` (n,)."""
+        self.c_b = self.boundary_divergence(nl, F, ub)
+        v2 = np.repeat(self.volume, self.dim)
+        self.g_r = -(self.C0.T @ r / v2).reshape(-1, self.dim)
+
+    def divergence(self, u: np.ndarray) -> np.ndarray:
+        """C u_F + c_B for fluid velocities u (n_F, d): the tested divergence (n_I,)."""
+        return self.C @ u.ravel() + self.c_b
+
+    def gradient(self, p: np.ndarray, *, affine: bool = True) -> np.ndarray:
+        """G p on the fluid (n_F, d) from the unknowns p_I (`affine`: with g_r)."""
+        g = -(self.C.T @ p).reshape(-1, self.dim) / self.volume[:, None]
+        return g + self.g_r if affine else g
+
+    def correct(self, u: np.ndarray, dp: np.ndarray, dt: float, rho: float) -> np.ndarray:
+        """u - (dt / rho) G dp (linear part: the increment has no affine part)."""
+        return u - dt / rho * self.gradient(dp, affine=False)
+
+
+def build_projection(
+    nl: NeighbourList,
+    F: np.ndarray,
+    space: PressureSpace,
+    fluid: np.ndarray,
+    volume: np.ndarray,
+    stabilisation: float,
+    S: sp.csr_matrix | None,
+) -> Projection:
+    """Assemble C0, C and K = Q + eps S (S: :func:`compact_laplacian`)."""
+    d = nl.dim
+    f_idx = np.flatnonzero(fluid)
+    f_col = np.full(nl.n, -1, dtype=np.int64)
+    f_col[f_idx] = np.arange(f_idx.size)
+    indptr, indices, data = _fluid_rows(nl.indptr, nl.indices, F, f_col)
+    C0 = sp.csr_matrix((data, indices, indptr), shape=(nl.n, d * f_idx.size))
+    C = (space.R.T.tocsr() @ C0).tocsr()
+    v2 = np.repeat(volume[f_idx], d)
+    Cs = C @ sp.diags(1.0 / np.sqrt(v2))
+    K = (Cs @ Cs.T).tocsr()
+    if S is not None and stabilisation:
+        K = (K + stabilisation * S).tocsr()
+    K.sort_indices()
+    return Projection(f_idx, space, C0, C, K, volume[f_idx])
+
+
+@njit(cache=True)
+def _fluid_rows(indptr, indices, F, f_col):
+    """(V D) of every row on the fluid-velocity columns (CSR).
+
+    (V D u)_i = sum_j F_ij . (u_j - u_i): columns d f_col[j] + a for fluid j and,
+    on a fluid row, the diagonal -sum_j F_ij.
+    """
+    n = indptr.shape[0] - 1
+    d = F.shape[1]
+    count = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        c = 0
+        for p in range(indptr[i], indptr[i + 1]):
+            if f_col[indices[p]] >= 0:
+                c += d
+        count[i + 1] = c
+    out_ptr = np.cumsum(count)
+    out_idx = np.empty(out_ptr[-1], dtype=np.int32)
+    out_val = np.zeros(out_ptr[-1])
+    s = np.zeros(d)
+    for i in range(n):
+        k = out_ptr[i]
+        diag = -1
+        s[:] = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            for a in range(d):
+                s[a] += F[p, a]
+            if f_col[j] >= 0:
+                if j == i:
+                    diag = k
+                for a in range(d):
+                    out_idx[k + a] = d * f_col[j] + a
+                    out_val[k + a] = F[p, a]
+                k += d
+        if diag >= 0:
+            for a in range(d):
+                out_val[diag + a] = -s[a]
+    return out_ptr, out_idx, out_val
+
+
+@njit(cache=True)
+def _boundary_rows(indptr, indices, F, f_col, ub):
+    """The boundary-velocity part of (V D u)_i for every row i."""
+    n = indptr.shape[0] - 1
+    d = F.shape[1]
+    c0 = np.zeros(n)
+    for i in range(n):
+        own = f_col[i] < 0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            for a in range(d):
+                if f_col[j] < 0:
+                    c0[i] += F[p, a] * ub[j, a]
+                if own:
+                    c0[i] -= F[p, a] * ub[i, a]
+    return c0
+
+
+def compact_laplacian(
+    nl: NeighbourList, volume: np.ndarray, kernel: str, unknown: np.ndarray, fluid: np.ndarray
+) -> sp.csr_matrix:
+    """S on the unknowns: (S p)_i = sum_j c_ij (p_i - p_j) over fluid neighbours,
+
+    c_ij = -2 V_i V_j (1/(h r)) dW/dR r^2 / (r^2 + 0.01 h^2) >= 0 (Brookshaw 1985),
+    p = 0 on free-surface particles (their pairs add to the diagonal), no pairs
+    with boundary particles (a Neumann wall).  Symmetric positive semi-definite.
+    """
+    kgf = kernel_gradient_factor(nl, kernel)
+    h2 = (nl.pair_h() ** 2) * ETA2
+    row = nl.rows()
+    c = -2.0 * volume[row] * volume[nl.indices] * kgf * nl.r**2 / (nl.r**2 + h2)
+    c[~(fluid[row] & fluid[nl.indices])] = 0.0
+    diag = np.bincount(row, weights=c, minlength=nl.n)
+    idx = np.flatnonzero(unknown)
+    col = np.full(nl.n, -1, dtype=np.int64)
+    col[idx] = np.arange(idx.size)
+    keep = unknown[row] & unknown[nl.indices]
+    data = np.where(row == nl.indices, diag[row], -c)[keep]
+    S = sp.csr_matrix((data, (col[row[keep]], col[nl.indices[keep]])), shape=(idx.size,) * 2)
+    return S
+
+
+def symmetric_gradient(nl: NeighbourList, F: np.ndarray, p: np.ndarray, volume: np.ndarray):
+    """(G p)_i = (1/V_i) sum_j (p_i + p_j) F_ij of every particle, (n, d)."""
+    out = np.zeros((nl.n, nl.dim))
+    _symmetric_gradient(nl.indptr, nl.indices, F, p, out)
+    return out / volume[:, None]
+
+
+@njit(cache=True)
+def _symmetric_gradient(indptr, indices, F, p, out):
+    for i in range(indptr.shape[0] - 1):
+        for q in range(indptr[i], indptr[i + 1]):
+            s = p[i] + p[indices[q]]
+            for a in range(F.shape[1]):
+                out[i, a] += s * F[q, a]
+
+
+def difference_gradient(nl: NeighbourList, F: np.ndarray, u: np.ndarray, volume: np.ndarray):
+    """(grad u)_i = (1/V_i) sum_j F_ij (x) (u_j - u_i): (n, d) for a scalar u, (n, d, k)
+    for a field with k components (entry [i, a, b] = d u_b / d x_a)."""
+    uu = np.ascontiguousarray(u, dtype=np.float64).reshape(nl.n, -1)
+    out = np.zeros((nl.n, nl.dim, uu.shape[1]))
+    _difference_gradient(nl.indptr, nl.indices, F, uu, out)
+    out /= volume[:, None, None]
+    return out.reshape((nl.n, nl.dim, *np.shape(u)[1:]))
+
+
+@njit(cache=True)
+def _difference_gradient(indptr, indices, F, u, out):
+    for i in range(indptr.shape[0] - 1):
+        for q in range(indptr[i], indptr[i + 1]):
+            j = indices[q]
+            for b in range(u.shape[1]):
+                du = u[j, b] - u[i, b]
+                for a in range(F.shape[1]):
+                    out[i, a, b] += F[q, a] * du

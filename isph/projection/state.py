@@ -1,0 +1,142 @@
+"""What a run carries from one step to the next, as typed objects with state dicts.
+
+A checkpoint is built from :meth:`StepState.state_dict` alone, so an entry cannot be
+left out of it by accident: every field is either saved or declared transient
+(rebuilt identically from the particle positions).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..poisson import PRECONDITIONERS
+
+__all__ = ["PreconditionerCache", "StepState"]
+
+
+@dataclass
+class PreconditionerCache:
+    """A preconditioner kept over steps: rebuilt after `max_age` uses, when the
+    unknowns change, or for another preconditioner name.
+
+    The factorisation is not saved; its source matrix is, and a restored cache
+    rebuilds the same preconditioner from it, so a resumed run preconditions
+    exactly as the uninterrupted one.
+    """
+
+    max_age: int = 10
+    name: str | None = None
+    age: int = 0
+    key: np.ndarray | None = None  # the unknowns' particle indices
+    matrix: sp.csr_matrix | None = None
+    preconditioner: Any = None
+
+    def get(self, A: sp.csr_matrix, name: str, key: np.ndarray) -> tuple[Any, bool]:
+        """(preconditioner for A, whether it was built now)."""
+        fresh = (
+            self.matrix is None
+            or self.name != name
+            or self.age >= self.max_age
+            or self.key is None
+            or self.key.shape != key.shape
+            or not np.array_equal(self.key, key)
+        )
+        if fresh:
+            self.name, self.age, self.key, self.matrix = name, 0, key.copy(), A.copy()
+            self.preconditioner = PRECONDITIONERS.get(name)(A)
+            return self.preconditioner, True
+        self.age += 1
+        if self.preconditioner is None:  # restored: rebuild the same one
+            self.preconditioner = PRECONDITIONERS.get(name)(self.matrix)
+            return self.preconditioner, True
+        return self.preconditioner, False
+
+    def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        if self.matrix is None:
+            return {}, {}
+        M = self.matrix
+        arrays = {"data": M.data.copy(), "indices": M.indices.copy(), "indptr": M.indptr.copy(),
+                  "key": self.key.copy()}  # fmt: skip
+        return arrays, {"name": self.name, "age": self.age, "shape": list(M.shape)}
+
+    def load_state_dict(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        self.preconditioner = None
+        if not meta:
+            self.name, self.age, self.key, self.matrix = None, 0, None, None
+            return
+        self.name, self.age = meta["name"], int(meta["age"])
+        self.key = np.array(arrays["key"])
+        self.matrix = sp.csr_matrix(
+            (np.array(arrays["data"]), np.array(arrays["indices"]), np.array(arrays["indptr"])),
+            shape=tuple(meta["shape"]),
+        )
+
+
+@dataclass
+class StepState:
+    """Step-to-step memory of the projection step.
+
+    Attributes
+    ----------
+    increment : ndarray (n,) or None
+        The last pressure increment of every particle (warm start of the next solve).
+    acceleration, acceleration_dt
+        The last explicit accelerations (n, d) and their dt (Adams-Bashforth 2).
+    preconditioner : PreconditionerCache
+    geometry : object
+        Transient: a fixed frame's neighbours and operators (never saved; rebuilt
+        identically from the positions).
+    """
+
+    increment: np.ndarray | None = None
+    acceleration: np.ndarray | None = None
+    acceleration_dt: float | None = None
+    preconditioner: PreconditionerCache = field(default_factory=PreconditionerCache)
+    zero_sums: Any = None  # weights.ZeroSumSolver, made by the step (imports run one way)
+    geometry: Any = None
+
+    def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """(arrays, JSON-able meta) of everything but the transient geometry."""
+        arrays: dict[str, np.ndarray] = {}
+        for name in ("increment", "acceleration"):
+            value = getattr(self, name)
+            if value is not None:
+                arrays[name] = value.copy()
+        pc_arrays, pc_meta = self.preconditioner.state_dict()
+        arrays.update({f"preconditioner.{k}": v for k, v in pc_arrays.items()})
+        meta = {"acceleration_dt": self.acceleration_dt, "preconditioner": pc_meta,
+                "max_age": self.preconditioner.max_age}  # fmt: skip
+        if self.zero_sums is not None:
+            zs_arrays, meta["zero_sums"] = self.zero_sums.state_dict()
+            arrays.update({f"zero_sums.{k}": v for k, v in zs_arrays.items()})
+        return arrays, meta
+
+    def load_state_dict(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        self.increment = _array(arrays.get("increment"))
+        self.acceleration = _array(arrays.get("acceleration"))
+        self.acceleration_dt = meta.get("acceleration_dt")
+        pre = "preconditioner."
+        self.preconditioner = PreconditionerCache(max_age=int(meta.get("max_age", 10)))
+        self.preconditioner.load_state_dict(
+            {k[len(pre) :]: v for k, v in arrays.items() if k.startswith(pre)},
+            meta.get("preconditioner") or {},
+        )
+        self.zero_sums = None
+        if "zero_sums" in meta:
+            from .weights import ZeroSumSolver
+
+            self.zero_sums = ZeroSumSolver()
+            pre = "zero_sums."
+            self.zero_sums.load_state_dict(
+                {k[len(pre) :]: v for k, v in arrays.items() if k.startswith(pre)},
+                meta["zero_sums"],
+            )
+        self.geometry = None
+
+
+def _array(value: np.ndarray | None) -> np.ndarray | None:
+    return None if value is None else np.array(value)

@@ -1,0 +1,406 @@
+"""One step of incompressible SPH with the exact (Galerkin) projection.
+
+Per step, with the operators built at the positions x^n:
+
+1. neighbours of every particle (fluid and wall), wall velocities at t^{n+1}
+   (moving walls) and the free surface, if the scene names those effects;
+2. pair weights F (:mod:`~isph.projection.weights`), the pressure space
+   p_all = R p_I + r (:mod:`~isph.projection.pressure_space`) and the projection
+   C, c_B, K = Q + eps S (:mod:`~isph.projection.galerkin`);
+3. predictor u* = u^n + dt a(u^n), a the sum of the named non-pressure terms
+   (Adams-Bashforth 2 by default);
+4. projection, incremental (Goda 1979) by default,
+
+       u_hat = u* - (dt/rho) G p^n
+       K dp  = -(rho/dt) (C u_hat + c_B)
+       u^{n+1} = u_hat - (dt/rho) G dp,   p^{n+1} = p^n + dp
+
+   (``projection.form = "standard"``: p^n = 0, Chorin's projection).  K is
+   symmetric positive definite once a closed domain's constant is pinned; it goes
+   through the solver registry (QMR by default: its sign-symmetric form costs
+   what CG costs);
+5. shifting (if named), carrying u and p along to first order;
+6. advection x^{n+1} = x^n + dt u^{n+1} + dx_shift, periodic wrap; fluid
+   particles stay at least ``MIN_WALL_GAP`` dx from wall faces.
+
+At dt -> 0 the step is u -> M u with M = I - V^-1 C^T K^-1 C, V-self-adjoint
+with spectrum in [0, 1] for any positions: it cannot amplify.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import SolverBreakdownError
+from ..kernels import get_kernel
+from ..neighbours import NeighbourList, find_neighbours
+from ..operators import kernel_gradient_factor, kernel_sums
+from ..particles import FLUID, WALL, ParticleSet
+from ..physics import Physics
+from ..poisson import ConvergenceWarning, solve
+from ..scene import Scene
+from ..walls import keep_inside
+from .galerkin import Projection, build_projection, compact_laplacian, difference_gradient
+from .gauge import compatible_boundary_flux, floating_groups, pin
+from .pressure_space import PressureSpace, pressure_space
+from .state import StepState
+from .weights import MIN_NEIGHBOURS, ZeroSumSolver, first_moments, pair_weights
+
+__all__ = [
+    "MIN_WALL_GAP",
+    "StepContext",
+    "StepOperators",
+    "StepRecord",
+    "advance",
+    "step_operators",
+    "time_step",
+    "wrap",
+]
+
+#: closest approach of a fluid particle to a wall face, in dx (the initial gap is 1/2)
+MIN_WALL_GAP = 0.25
+
+
+@dataclass
+class StepRecord:
+    """What one step did and cost."""
+
+    t: float
+    dt: float
+    iterations: int
+    residual: float
+    converged: bool
+    max_div: float
+    kinetic_energy: float
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class StepContext:
+    """What the physics terms of one step see (every array over all particles).
+
+    ``u`` holds the velocities at t^n (wall particles: the wall velocity at t^n);
+    the particle set's wall velocities are already those of t^{n+1}.
+    """
+
+    scene: Scene
+    particles: ParticleSet
+    t: float
+    dt: float
+    nl: NeighbourList
+    wall_acceleration: np.ndarray
+    wall_displacement: np.ndarray
+    u: np.ndarray
+    kgf: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    surface_mask: np.ndarray | None = None
+    surface_normals: np.ndarray | None = None
+    _sums: tuple[np.ndarray, np.ndarray] | None = None
+    _grad_u: np.ndarray | None = None
+    _moments: np.ndarray | None = None
+
+    @property
+    def dim(self) -> int:
+        return self.particles.dim
+
+    @property
+    def fluid(self) -> np.ndarray:
+        return self.particles.kind == FLUID
+
+    @property
+    def wall(self) -> np.ndarray:
+        return self.particles.kind == WALL
+
+    def kernel_gradient(self) -> np.ndarray:
+        """F_ij = (1/(h r)) dW/dR of every neighbour pair (cached)."""
+        if self.kgf is None:
+            self.kgf = kernel_gradient_factor(self.nl, self.scene.kernel)
+        return self.kgf
+
+    def kernel_sums(self) -> tuple[np.ndarray, np.ndarray]:
+        """(grad C, div r) of every particle over fluid and wall particles (cached)."""
+        if self._sums is None:
+            ps = self.particles
+            self._sums = kernel_sums(self.nl, ps.volume, self.scene.kernel)
+        return self._sums
+
+    def velocity_gradient(self) -> np.ndarray:
+        """(n, d, d), [i, a, b] = d u_b / d x_a at t^n from the pair weights (cached)."""
+        if self._grad_u is None:
+            self._grad_u = difference_gradient(self.nl, self.weights, self.u, self.particles.volume)
+        return self._grad_u
+
+    def first_moments(self) -> np.ndarray:
+        """(n, d, d) first moments M1 of the pair weights (:func:`~.weights.first_moments`);
+        the identity off the fluid and on particles with fewer than ``MIN_NEIGHBOURS``."""
+        if self._moments is None:
+            m = first_moments(self.nl, self.weights, self.particles.volume)
+            few = ~self.fluid | (self.nl.counts() < MIN_NEIGHBOURS[self.dim])
+            m[few] = np.eye(self.dim)
+            self._moments = m
+        return self._moments
+
+    def near_surface(self) -> np.ndarray:
+        """Particles with a free-surface particle inside their support."""
+        mask = self.surface_mask.astype(float)
+        return _neighbour_sum(self.nl, mask) > 0
+
+
+def _neighbour_sum(nl: NeighbourList, values: np.ndarray) -> np.ndarray:
+    from ..operators import apply_weights
+
+    return apply_weights(nl, np.ones(nl.nnz), values)
+
+
+def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
+    """dt = min(cfl h / max|u|, the terms' limits (viscous, body force), dt_max).
+
+    max|u| runs over fluid and wall particles (a moving lid sets the pace).
+    """
+    speed = float(np.sqrt((ps.v**2).sum(axis=1).max())) if ps.n else 0.0
+    dt = scene.time.dt_max
+    if speed > 0:
+        dt = min(dt, scene.time.cfl * scene.h / speed)
+    for term in physics.hooks["dt_limit"]:
+        dt = min(dt, term.dt_limit(scene, ps))
+    if not np.isfinite(dt):
+        raise SolverBreakdownError(
+            "no time-step limit: the fluid is at rest and no term limits dt; set scene.time.dt_max"
+        )
+    return dt
+
+
+@dataclass
+class StepOperators:
+    """The position-dependent operators of a step (kept by fixed frames)."""
+
+    nl: NeighbourList
+    kgf: np.ndarray
+    weights: np.ndarray
+    space: PressureSpace
+    projection: Projection
+    groups: list[np.ndarray]
+
+
+def advance(
+    ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, state: StepState
+) -> StepRecord:
+    """Advance the particles by one step (in place); see the module docstring."""
+    timings = {"neighbours": 0.0, "operators": 0.0, "assembly": 0.0, "solve": 0.0}
+    t_start = time.perf_counter()
+    bad = ps.check_finite()
+    if bad is not None:
+        raise SolverBreakdownError(f"non-finite {bad} before the step at t = {t:.6g}")
+    periodic = _periodic(physics, scene)
+    fluid = ps.kind == FLUID
+    rho = scene.rho0
+    lagrangian = not physics.hooks["fixed_frame"]
+
+    u_old = ps.v.copy()
+    ctx, geo, r = _prepare(ps, scene, physics, t, dt, state, periodic, timings)
+    proj, space = geo.projection, geo.space
+    ub = ps.v.copy()  # wall velocities at t^{n+1}
+
+    # --- predictor -----------------------------------------------------------------------
+    f_idx = proj.fluid
+    accel = np.zeros_like(ps.v)
+    for term in physics.hooks["acceleration"]:
+        accel += term.acceleration(ctx)
+    if scene.time.scheme == "ab2":
+        accel = _adams_bashforth(accel, fluid, dt, state)
+    u_star = u_old[f_idx] + dt * accel[f_idx]
+
+    # --- projection ---------------------------------------------------------------------------
+    form = scene.projection.form
+    p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
+    u_hat = u_star - dt / rho * proj.gradient(p_old)
+    b = -(rho / dt) * proj.divergence(u_hat)
+    res = _solve(proj, b, geo.groups, space, scene, state, timings)
+    dp = res.x
+    u_new = proj.correct(u_hat, dp, dt, rho)
+    p_unknown = p_old + dp
+    for group in geo.groups:  # a closed domain's pressure has zero mean
+        v = space.volume_of(group, ps.volume)
+        p_unknown[group] -= (v * p_unknown[group]).sum() / v.sum()
+    state.increment = np.zeros(ps.n)
+    state.increment[space.unknowns] = dp
+    div_after = proj.divergence(u_new) / ps.volume[space.unknowns]
+    p_all = space.extend(p_unknown, r)
+    ps.extra["divergence"] = np.zeros(ps.n)
+    ps.extra["divergence"][space.unknowns] = div_after
+    ps.p[:] = p_all
+    ps.v[f_idx] = u_new
+
+    # --- shifting, advection -------------------------------------------------------------
+    shift = np.zeros_like(ps.x)
+    for term in physics.hooks["shift"]:
+        shift += term.shift(ctx)
+    if physics.hooks["shift"]:
+        v_all = np.where(fluid[:, None], ps.v, ub)
+        grad_u = difference_gradient(geo.nl, geo.weights, v_all, ps.volume)
+        grad_p = difference_gradient(geo.nl, geo.weights, p_all, ps.volume)
+        ps.v[f_idx] += np.einsum("ia,iab->ib", shift[f_idx], grad_u[f_idx])
+        ps.p[f_idx] += np.einsum("ia,ia->i", shift[f_idx], grad_p[f_idx])
+    moves = dt * ps.v[f_idx] + shift[f_idx]
+    if lagrangian:
+        ps.x[f_idx] += moves
+    ps.x += ctx.wall_displacement
+    keep_inside(ps, scene.walls, scene.dx, MIN_WALL_GAP * scene.dx)
+    if periodic is not None:
+        wrap(ps.x, scene, periodic)
+    _check_step(ps, scene, t, moves if lagrangian else np.zeros((0, ps.dim)))
+    vf = ps.v[fluid]
+    timings["rest"] = time.perf_counter() - t_start - sum(timings.values())
+    return StepRecord(
+        t=t + dt,
+        dt=dt,
+        iterations=res.iterations,
+        residual=res.residual_norm,
+        converged=res.converged,
+        max_div=float(np.abs(div_after).max()) if div_after.size else 0.0,
+        kinetic_energy=float(0.5 * (ps.m[fluid] * (vf**2).sum(axis=1)).sum()),
+        timings=timings,
+    )
+
+
+def step_operators(
+    ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, state: StepState
+) -> tuple[StepContext, StepOperators, np.ndarray]:
+    """The context, operators and affine pressure part of a step from (t, dt) at the
+    present positions, as :func:`advance` builds them (sets the walls' velocities at
+    t + dt and the free surface).  For diagnostics and tests of the projection."""
+    timings = {"neighbours": 0.0, "operators": 0.0, "assembly": 0.0, "solve": 0.0}
+    return _prepare(ps, scene, physics, t, dt, state, _periodic(physics, scene), timings)
+
+
+def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
+    fluid, wall = ps.kind == FLUID, ps.kind == WALL
+    t0 = time.perf_counter()
+    static = physics.hooks["fixed_frame"] and not physics.hooks["surface"]
+    kept = state.geometry if static else None
+    nl = kept.nl if kept is not None else _neighbours(ps, scene, periodic)
+    timings["neighbours"] = time.perf_counter() - t0
+    ctx = StepContext(scene, ps, t, dt, nl, np.zeros_like(ps.v), np.zeros_like(ps.v), ps.v.copy())
+    for term in physics.hooks["wall_velocity"]:
+        term.wall_velocity(ctx)
+    for term in physics.hooks["surface"]:
+        ctx.surface_mask, ctx.surface_normals, _ = term.surface(ctx)
+        ps.extra["free_surface"] = ctx.surface_mask.astype(np.int8)
+    unknown = fluid if ctx.surface_mask is None else fluid & ~ctx.surface_mask
+    t0 = time.perf_counter()
+    if kept is None:
+        geo = _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timings)
+        if static:
+            state.geometry = geo
+    else:
+        geo = kept
+        timings["operators"] = time.perf_counter() - t0
+    ctx.kgf, ctx.weights = geo.kgf, geo.weights
+    t0 = time.perf_counter()
+    body = np.zeros(ps.dim)
+    for term in physics.hooks["body_force"]:
+        body = body + term.body_force()
+    acc_b = np.where(wall[:, None], body[None, :] - ctx.wall_acceleration, 0.0)
+    r = geo.space.affine(acc_b, scene.rho0)
+    geo.projection.set_boundary_data(nl, geo.weights, ps.v, r)
+    for group in geo.groups:
+        compatible_boundary_flux(geo.projection, nl, geo.weights, group)
+    timings["assembly"] += time.perf_counter() - t0
+    return ctx, geo, r
+
+
+def _neighbours(ps: ParticleSet, scene: Scene, periodic) -> NeighbourList:
+    return find_neighbours(
+        ps.x, scene.h, support=get_kernel(scene.kernel).support, periodic=periodic,
+        box=(scene.lo, scene.hi) if periodic is not None else None,
+    )  # fmt: skip
+
+
+def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timings):
+    t0 = time.perf_counter()
+    nl = ctx.nl
+    kgf = ctx.kernel_gradient()
+    V = ps.volume
+    if state.zero_sums is None:
+        state.zero_sums = ZeroSumSolver()
+    weights = pair_weights(scene.projection.weights, nl, kgf, V, fluid, unknown, state.zero_sums)
+    space = pressure_space(
+        ps.x, nl, fluid, unknown, wall, h=scene.h, support=get_kernel(scene.kernel).support,
+        periodic=periodic, box=(scene.lo, scene.hi) if periodic is not None else None,
+    )  # fmt: skip
+    t1 = time.perf_counter()
+    eps = scene.projection.stabilisation
+    S = compact_laplacian(nl, V, scene.kernel, unknown, fluid) if eps > 0 else None
+    proj = build_projection(nl, weights, space, fluid, V, eps, S)
+    groups = floating_groups(proj.K)
+    timings["operators"] = t1 - t0
+    timings["assembly"] = time.perf_counter() - t1
+    return StepOperators(nl, kgf, weights, space, proj, groups)
+
+
+def _solve(proj: Projection, b, groups, space, scene, state: StepState, timings):
+    """K dp = b through the solver registry, the closed groups pinned (one solve)."""
+    s = scene.solver
+    t0 = time.perf_counter()
+    K, b = pin(proj.K, b, groups)
+    reuse = state.preconditioner
+    reuse.max_age = s.reuse_steps
+    M, _ = reuse.get(K, s.preconditioner, space.unknowns)
+    x0 = None
+    if state.increment is not None and state.increment.shape[0] == space.n_particles:
+        x0 = state.increment[space.unknowns]
+    t1 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        res = solve(K, b, method=s.method, preconditioner=M, x0=x0, rtol=s.rtol,
+                    maxiter=s.maxiter)  # fmt: skip
+    timings["assembly"] += t1 - t0
+    timings["solve"] = time.perf_counter() - t1
+    return res
+
+
+def _check_step(ps: ParticleSet, scene: Scene, t: float, moves: np.ndarray) -> None:
+    bad = ps.check_finite()
+    if bad is not None:
+        raise SolverBreakdownError(f"non-finite {bad} after the step at t = {t:.6g}")
+    jump = float(np.linalg.norm(moves, axis=1).max()) if moves.size else 0.0
+    if jump > scene.h:
+        raise SolverBreakdownError(
+            f"a fluid particle moved {jump / scene.dx:.3g} dx in the step at t = {t:.6g} "
+            "(more than h): the run has blown up"
+        )
+
+
+def _adams_bashforth(accel, fluid, dt, state: StepState) -> np.ndarray:
+    """Second-order Adams-Bashforth extrapolation of the fluid accelerations.
+
+    a* = a^n + (dt / (2 dt_old)) (a^n - a^{n-1}) (variable-step AB2).  Forward
+    Euler on the explicit convective and viscous terms carries a numerical
+    viscosity -|u|^2 dt / 2; AB2 removes it to third order.  The first step is Euler.
+    """
+    old, dt_old = state.acceleration, state.acceleration_dt
+    state.acceleration, state.acceleration_dt = accel.copy(), dt
+    if old is None or old.shape != accel.shape:
+        return accel
+    out = accel.copy()
+    out[fluid] += dt / (2.0 * dt_old) * (accel[fluid] - old[fluid])
+    return out
+
+
+def _periodic(physics: Physics, scene: Scene) -> np.ndarray | None:
+    mask = physics.periodic_axes(scene.dim)
+    return mask if mask.any() else None
+
+
+def wrap(x: np.ndarray, scene: Scene, periodic: np.ndarray) -> None:
+    """Wrap positions into the domain box along the periodic axes (in place)."""
+    lo, hi = scene.lo, scene.hi
+    for a in np.flatnonzero(periodic):
+        length = hi[a] - lo[a]
+        x[:, a] = lo[a] + np.mod(x[:, a] - lo[a], length)
+        x[x[:, a] >= hi[a], a] = lo[a]  # round-off of mod at the top face
+
