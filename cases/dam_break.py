@@ -43,7 +43,13 @@ def make_scene(nx: int = 20, t_end_T: float = 3.0) -> Scene:
             "shifting": {"A": 2.0, "max_shift": 0.25},
         },
         time=TimeSettings(t_end=t_end_T * T_SCALE, cfl=0.15, force=0.05),
+        initial_pressure=column_at_rest,
     )
+
+
+def column_at_rest(x: np.ndarray) -> np.ndarray:
+    """rho g (2L - y): the column stands in equilibrium before the gate goes."""
+    return RHO * G * (2 * L - x[:, 1])
 
 
 def front(sim) -> float:
@@ -79,9 +85,11 @@ def validate(sim, log: FrontLog) -> dict:
     rows = np.array(log.rows)
     inside = ref[:, 0] <= rows[-1, 0] + 1e-9
     z = np.interp(ref[inside, 0], rows[:, 0], rows[:, 1])
+    rel = (z - ref[inside, 1]) / ref[inside, 1]
     return {
         "front_rms_error": float(np.sqrt(np.mean((z - ref[inside, 1]) ** 2))),
         "front_max_error": float(np.abs(z - ref[inside, 1]).max()),
+        "front_relative_rms_error": float(np.sqrt(np.mean(rel**2))),
         "T_end": float(rows[-1, 0]),
     }
 

@@ -36,7 +36,13 @@ def make_scene(nx: int = 20, t_end: float = 10.0, dim: int = 2) -> Scene:
         walls=walls,
         effects={"gravity": {"g": g}, "viscosity": {"nu": 1e-2}, "free_surface": {}},
         time=TimeSettings(t_end=t_end),
+        initial_pressure=hydrostatic_pressure,
     )
+
+
+def hydrostatic_pressure(x: np.ndarray) -> np.ndarray:
+    """rho g (H - y): the tank starts at rest in equilibrium."""
+    return RHO * G * (H - x[:, -1])
 
 
 class MaxSpeed:

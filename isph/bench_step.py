@@ -17,6 +17,7 @@ import numpy as np
 
 from .case import load_case
 from .config import one_blas_thread
+from .projection import STAGES
 from .simulation import Simulation
 
 __all__ = ["add_arguments", "run"]
@@ -42,7 +43,7 @@ def bench_scene(scene, steps: int, warmup: int) -> dict:
     sim = Simulation(scene)
     for _ in range(warmup):
         sim.step()
-    wall, parts = [], {k: [] for k in ("neighbours", "assembly", "solve", "rest")}
+    wall, parts = [], {k: [] for k in STAGES}
     iterations = []
     for _ in range(steps):
         t0 = time.perf_counter()
@@ -85,5 +86,5 @@ def run(args: argparse.Namespace) -> int:
                     f"{s['solve']:7.1f} {s['rest']:7.1f} {r['iterations']:6.0f}",
                     flush=True,
                 )
-    print("(times in ms per step, medians; split = neighbours / assembly / solve / rest)")
+    print(f"(times in ms per step, medians; split = {' / '.join(STAGES)})")
     return 0

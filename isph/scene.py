@@ -12,7 +12,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -75,13 +75,26 @@ class ProjectionSettings:
 
     ``form``: "incremental" (p^n carried, only the increment solved; Goda 1979) or
     "standard" (Chorin's projection of u*).  ``weights``: the pair weights
-    (:data:`isph.projection.weights.PAIR_WEIGHTS`).  ``stabilisation``: eps of
-    K = Q + eps S, damping the pressure modes Q does not see.
+    (:data:`isph.projection.weights.PAIR_WEIGHTS`).  ``stabilisation``: theta of
+    K = (1 - theta) Q + theta S, in [0, 1/2] (:mod:`isph.projection.galerkin`), or
+    "auto": ``CLOSED_THETA`` without a free surface (it leaves particle-scale
+    divergence noise alone, which the exact projection dissipates) and
+    ``SURFACE_THETA`` with one (a larger theta let a dam-break front particle
+    pinned in the far corner blow up; see ``docs/projection.md``).
     """
 
     form: str = "incremental"
     weights: str = "bonet0"
-    stabilisation: float = 1e-2
+    stabilisation: float | str = "auto"
+
+    CLOSED_THETA: ClassVar[float] = 0.4
+    SURFACE_THETA: ClassVar[float] = 0.01
+
+    def theta(self, free_surface: bool) -> float:
+        """The blend theta of K for a scene with or without a free surface."""
+        if self.stabilisation == "auto":
+            return self.SURFACE_THETA if free_surface else self.CLOSED_THETA
+        return float(self.stabilisation)
 
 
 PROJECTION_FORMS = ("incremental", "standard")
@@ -219,9 +232,12 @@ class Scene:
                 f"got {pr.form!r}"
             )
         PAIR_WEIGHTS.get(pr.weights)
-        if not (isinstance(pr.stabilisation, int | float) and 0 <= pr.stabilisation < 1):
+        if pr.stabilisation != "auto" and not (
+            isinstance(pr.stabilisation, int | float) and 0 <= pr.stabilisation <= 0.5
+        ):
             raise InputError(
-                f"scene.projection.stabilisation must be in [0, 1); got {pr.stabilisation!r}"
+                "scene.projection.stabilisation must be 'auto' or in [0, 1/2] (beyond 1/2 "
+                f"the step may amplify); got {pr.stabilisation!r}"
             )
         if self.output.every < 0 or self.output.checkpoint_every < 0:
             raise InputError("scene.output.every and checkpoint_every must be >= 0")

@@ -12,7 +12,7 @@ from .errors import SolverBreakdownError
 from .geometry import SIDES, box_walls, jitter, lattice, side_axis
 from .particles import FLUID, WALL, ParticleSet
 from .physics import Physics
-from .projection import StepRecord, StepState, advance, time_step
+from .projection import STAGES, StepRecord, StepState, advance, time_step
 from .scene import Scene
 
 __all__ = ["Simulation", "build_particles"]
@@ -135,7 +135,7 @@ class Simulation:
     def summary(self) -> dict:
         """Totals of the run: particles, steps, wall time, time split, solver statistics."""
         ps = self.particles
-        split = {k: 0.0 for k in ("neighbours", "assembly", "solve", "rest")}
+        split = dict.fromkeys(STAGES, 0.0)
         for r in self.records:
             for k in split:
                 split[k] += r.timings.get(k, 0.0)

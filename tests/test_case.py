@@ -14,6 +14,7 @@ import isph.simulation
 from isph.case import apply_arguments, case_arguments, run_case
 from isph.errors import InputError, SolverBreakdownError
 from isph.io import read_pvd
+from isph.projection import STAGES
 
 
 def parse(argv, **defaults):
@@ -35,13 +36,13 @@ def test_options_and_their_defaults():
     assert parse(["--resume", "there", "--out", "elsewhere"]).out == "there"
     args = parse(
         "--nx 8 --t-end 0.5 --out o --method gmres --preconditioner ilu --rtol 1e-6 "
-        "--laplacian brookshaw --output-every 0 --checkpoint-every 0.1 --quiet".split()
+        "--weights bonet --output-every 0 --checkpoint-every 0.1 --quiet".split()
     )
     assert (args.nx, args.t_end, args.out, args.method, args.preconditioner) == (
         8, 0.5, "o", "gmres", "ilu",
     )  # fmt: skip
-    assert (args.rtol, args.laplacian, args.output_every, args.checkpoint_every, args.quiet) == (
-        1e-6, "brookshaw", 0.0, 0.1, True,
+    assert (args.rtol, args.weights, args.output_every, args.checkpoint_every, args.quiet) == (
+        1e-6, "bonet", 0.0, 0.1, True,
     )  # fmt: skip
 
 
@@ -105,7 +106,7 @@ def test_run_case_writes_the_summary(tmp_path, capsys):
     assert summary["active_effects"] == ["viscosity", "periodic"]
     assert math.isclose(summary["ms_per_step"], 1e3 * summary["wall_time_s"] / summary["steps"])
     split = summary["time_split_s"]
-    assert set(split) == {"neighbours", "assembly", "solve", "rest"} and sum(split.values()) > 0
+    assert set(split) == set(STAGES) and sum(split.values()) > 0
     assert summary["solver"]["method"] == "qmr" and summary["solver"]["iterations_max"] > 0
     assert summary["output"]["frames"] == 5 and summary["arguments"]["output_every"] == 0.05
     assert drawn == [(0.2, out)]

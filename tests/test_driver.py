@@ -146,7 +146,7 @@ def test_a_solve_that_fails_with_the_fallback_too_stops_the_run(tmp_path):
     with pytest.raises(SolverBreakdownError) as info:
         driver.run()
     msg = str(info.value)
-    assert re.search(r"step 1 \(from t = 0\).*did not converge.*qmr \+ jacobi, maxiter 2", msg)
+    assert re.search(r"step 1 \(from t = 0\).*did not converge.*qmr \+ amg, maxiter 2", msg)
     assert "nor with the fallback" in msg and "gmres + jacobi, maxiter 1" in msg
     assert sim.steps == 0 and sim.records == []
     assert load_checkpoint(latest_checkpoint(tmp_path / "checkpoints"))[1]["steps"] == 0

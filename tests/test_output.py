@@ -15,7 +15,7 @@ from isph.errors import InputError
 from isph.io import list_checkpoints, load_checkpoint, read_frame, read_pvd
 from isph.kernels import get_kernel
 from isph.output import SERIES, RunOutput, frame_fields, load_simulation, resume
-from isph.simulation import TRANSIENT, Simulation
+from isph.simulation import Simulation
 
 FIELDS = {"velocity", "speed", "pressure", "density", "mass", "volume", "kind", "wall", "normal",
           "neighbours", "divergence"}  # fmt: skip
@@ -166,17 +166,12 @@ def test_restart_is_bit_for_bit(tmp_path, name):
     assert sim.steps == straight.steps and sim.t == straight.t
     for k, v in straight.particles.arrays().items():
         np.testing.assert_array_equal(sim.particles.arrays()[k], v, err_msg=k)
-    for key, v in straight.cache.items():
-        if key == "solver":  # the reused preconditioner: same source matrix and age
-            pa, pb = v.get("preconditioner"), sim.cache[key].get("preconditioner")
-            assert (pa is None) == (pb is None)
-            if pa is not None:
-                assert (pa["name"], tuple(pa["shape"]), pa["age"]) == (
-                    pb["name"], tuple(pb["shape"]), pb["age"],
-                )  # fmt: skip
-                assert (pa["matrix"] != pb["matrix"]).nnz == 0
-        elif key not in TRANSIENT:
-            np.testing.assert_array_equal(sim.cache[key], v)
+    # the step state (warm starts, reused preconditioners and their source matrices)
+    arrays_a, meta_a = straight.step_state.state_dict()
+    arrays_b, meta_b = sim.step_state.state_dict()
+    assert meta_a == meta_b and arrays_a.keys() == arrays_b.keys()
+    for key, v in arrays_a.items():
+        np.testing.assert_array_equal(arrays_b[key], v, err_msg=key)
     for a, b in zip(straight.records, sim.records, strict=True):
         assert (a.t, a.dt, a.iterations, a.residual, a.converged, a.max_div) == (
             b.t, b.dt, b.iterations, b.residual, b.converged, b.max_div,
@@ -205,7 +200,10 @@ def test_checkpoints_hold_the_full_state_and_keep_the_last_two(tmp_path):
     np.testing.assert_array_equal(arrays["records.iterations"], [r.iterations for r in sim.records])
     np.testing.assert_array_equal(arrays["records.timings.solve"],
                                   [r.timings["solve"] for r in sim.records])  # fmt: skip
-    np.testing.assert_array_equal(arrays["cache.gauge"], sim.cache["gauge"])
+    state_arrays, state_meta = sim.step_state.state_dict()
+    assert meta["state"] == state_meta
+    for k, v in state_arrays.items():
+        np.testing.assert_array_equal(arrays[f"state.{k}"], v, err_msg=k)
     back = load_simulation(found[-1][1], poiseuille())
     assert back.history().keys() == sim.history().keys()
     for k, v in sim.history().items():

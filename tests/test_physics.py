@@ -90,10 +90,29 @@ def test_unnamed_terms_are_never_called(name: str, monkeypatch) -> None:
                 )
 
 
-def test_dummy_layers_only_when_an_effect_needs_them() -> None:
-    assert Simulation(SCENES["lid_driven_cavity"]).particles.counts()["dummy"] == 0
-    assert Simulation(SCENES["lid_driven_cavity_lagrangian"]).particles.counts()["dummy"] > 0
-    assert Simulation(SCENES["hydrostatic"]).particles.counts()["dummy"] > 0
+@pytest.mark.parametrize("name", SCENES)
+def test_wall_particles_are_the_layers_behind_the_walls(name: str) -> None:
+    """Every wall face has scene.wall_layers lattice layers behind it, each particle
+    carrying its wall's index and outward normal; a scene without walls has none."""
+    from isph.geometry import SIDES, side_axis
+    from isph.particles import WALL
+
+    scene = SCENES[name]
+    ps = Simulation(scene).particles
+    wall = ps.kind == WALL
+    assert wall.any() == bool(scene.walls)
+    for k, side in enumerate(SIDES[: 2 * scene.dim]):
+        on = wall & (ps.wall == k)
+        assert on.any() == (side in scene.walls)
+        if not on.any():
+            continue
+        a, sgn = side_axis(side)
+        face = scene.hi[a] if sgn > 0 else scene.lo[a]
+        depth = sgn * (ps.x[on, a] - face)  # beyond the face
+        assert depth.min() > 0 and depth.max() < scene.wall_layers * scene.dx
+        layers = np.unique(np.round(depth / scene.dx - 0.5, 6))
+        assert np.array_equal(layers, np.arange(scene.wall_layers))
+        assert np.all(ps.normal[on, a] == sgn)
 
 
 def test_every_term_declares_known_hooks_and_a_documented_formula() -> None:

@@ -83,8 +83,8 @@ def test_out_of_range_values_name_the_field(change: dict, field: str) -> None:
 def test_unknown_solver_names_list_valid_ones() -> None:
     with pytest.raises(UnknownNameError, match="qmr"):
         Scene.from_dict(base(solver={"method": "sor"}))
-    with pytest.raises(UnknownNameError, match="consistent"):
-        Scene.from_dict(base(solver={"laplacian": "fancy"}))
+    with pytest.raises(UnknownNameError, match="bonet0"):
+        Scene.from_dict(base(projection={"weights": "fancy"}))
 
 
 def test_python_scene_validates() -> None:

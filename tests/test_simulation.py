@@ -14,6 +14,7 @@ import pytest
 
 from isph.errors import SolverBreakdownError
 from isph.particles import FLUID
+from isph.projection import STAGES
 from isph.simulation import Simulation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "cases"))
@@ -60,14 +61,16 @@ def test_poiseuille_early_times_against_series() -> None:
         assert err[key] < 0.01, (key, err[key])
 
 
-def test_taylor_green_short_decay() -> None:
-    sim = Simulation(taylor_green.make_scene(32, 100.0, 0.5))
+@pytest.mark.slow
+def test_taylor_green_at_nx_50() -> None:
+    """The stable-projection issue's target: nx 50, Re 100, t = 2 (about 20 s)."""
+    sim = Simulation(taylor_green.make_scene(50, 100.0, 2.0))
     log = taylor_green.EnergyLog(100.0)
     sim.observers.append(log)
     sim.run()
     err = taylor_green.validate(sim, log)
-    assert err["decay_rate_error"] < 0.03  # measured 1.5 % at this resolution
-    assert err["l1_velocity"] < 0.012  # measured 0.0062
+    assert err["decay_rate_error"] < 0.02  # measured 0.61 %
+    assert err["l1_velocity"] < 0.01  # measured 0.0055
 
 
 @pytest.mark.slow
@@ -101,7 +104,7 @@ def test_records_hold_the_step_diagnostics() -> None:
     assert np.all(h["iterations"] >= 0) and np.all(h["converged"])
     assert np.all(h["max_div"] >= 0) and np.all(h["kinetic_energy"] > 0)
     for r in sim.records:
-        assert set(r.timings) == {"neighbours", "assembly", "solve", "rest"}
+        assert set(r.timings) == set(STAGES)
         assert all(v >= 0 for v in r.timings.values())
 
 
@@ -113,11 +116,6 @@ def test_blow_up_is_reported() -> None:
         sim.step()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known (issue 3): the approximate projection u - G L^-1 D u amplifies some "
-    "wall/corner modes by about 1e-4 per step whatever dt is; the Re = 1000 cavity blows up",
-)
 def test_projection_step_does_not_amplify():
     """At dt -> 0 (viscosity and convection negligible) one step is the projection
     alone, which must not be expansive: every eigenvalue of its Jacobian (finite

@@ -17,6 +17,7 @@ import pytest
 from isph.cli import main as isph_main
 from isph.poisson import solve_poisson
 from isph.poisson.gallery import box_problem
+from isph.projection import STAGES
 from isph.studies.poisson_findings import laplacian_payoff, preconditioner_ranking
 from isph.studies.records import observed_orders, pareto_front, read_rows
 from isph.studies.tolerance import RTOL_CEILING, RTOL_FLOOR, length_scale
@@ -245,7 +246,7 @@ def test_flow_study_auto_tolerance_and_timings(tmp_path_factory, name):
     assert {r["laplacian"] for r in ok} >= {"consistent"}
     for r in ok:
         assert r["wall_per_sim_s"] > 0 and r["steps"] > 0 and r["error"] > 0
-        parts = r["neighbours_s"] + r["assembly_s"] + r["solve_s"] + r["rest_s"]
+        parts = sum(r[f"{k}_s"] for k in STAGES)
         # (abs: a few ms of a quick run fall between the step's clock and its stages')
         assert parts + r["tolerance_s"] == pytest.approx(r["wall_s"], rel=0.05, abs=0.01)
     by = {(r["nx"], r["laplacian"], r["rtol"]): r for r in ok}
@@ -257,4 +258,4 @@ def test_flow_study_auto_tolerance_and_timings(tmp_path_factory, name):
         assert auto["rtol_value"] > tight["rtol_value"]
         assert auto["iterations_mean"] < tight["iterations_mean"]
     text = (out / "results.md").read_text()
-    assert "## Conclusions" in text and "qmr+jacobi auto against qmr+jacobi 1e-8" in text
+    assert "## Conclusions" in text and "qmr+amg auto against qmr+amg 1e-8" in text

@@ -2,12 +2,31 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from ..operators import apply_weights
 from .base import Param, Term, register
 
 #: Lee et al. (2008) thresholds on div r (about d inside the fluid, d/2 at a surface)
 DEFAULT_THRESHOLD = {2: 1.5, 3: 2.4}
+
+
+@dataclass
+class Surface:
+    """The free-surface particles of a step.
+
+    ``normals``: outward normals -grad C / |grad C| (what shifting keeps tangential
+    to); ``level_normals``: the same made tangent to the walls in their support,
+    the direction of the surface level (:func:`~isph.projection.pressure_space.
+    surface_pressure`); ``distance``: delta, from the particle to p = 0.
+    """
+
+    mask: np.ndarray
+    normals: np.ndarray
+    distance: np.ndarray
+    level_normals: np.ndarray
 
 
 class FreeSurface(Term):
@@ -43,8 +62,8 @@ class FreeSurface(Term):
         t = self.params["threshold"]
         return DEFAULT_THRESHOLD[self.scene.dim] if t == "auto" else float(t)
 
-    def surface(self, ctx) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(mask, normals, distances) over the full particle set (fluid particles only)."""
+    def surface(self, ctx) -> Surface:
+        """The surface particles over the full particle set (fluid particles only)."""
         grad_c, div_r = ctx.kernel_sums()
         ps = ctx.particles
         mask = ps.fluid & (div_r < self.threshold())
@@ -55,7 +74,29 @@ class FreeSurface(Term):
         # an isolated particle has no direction: any unit vector (its row is then p = 0)
         normals[mask & ~ok, -1] = 1.0
         distance = np.where(ok, float(self.params["delta"]) * self.scene.dx, 0.0)
-        return mask, normals, distance
+        level = normals.copy()
+        _tangent_to_walls(ctx, level, mask)
+        return Surface(mask, normals, distance, level)
+
+
+def _tangent_to_walls(ctx, normals: np.ndarray, surface: np.ndarray) -> None:
+    """A free surface meets a wall at right angles: drop the wall-normal part of the
+    surface normal where wall particles are in the support (they reach above the
+    fluid and tilt grad C there).  In place.  Only for the surface level: as the
+    direction of tangential shifting it let a dam-break toe run into the floor."""
+    ps, nl = ctx.particles, ctx.nl
+    wall_normal = apply_weights(nl, np.ones(nl.nnz), ps.normal * ctx.wall[:, None])
+    size = np.linalg.norm(wall_normal, axis=1)
+    beside = surface & (size > 0)
+    if not beside.any():
+        return
+    nw = wall_normal[beside] / size[beside, None]
+    n = normals[beside] - np.einsum("ia,ia->i", normals[beside], nw)[:, None] * nw
+    length = np.linalg.norm(n, axis=1)
+    ok = length > 1e-6
+    n[ok] /= length[ok, None]
+    n[~ok] = normals[beside][~ok]
+    normals[beside] = n
 
 
 register(FreeSurface)

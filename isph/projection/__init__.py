@@ -9,6 +9,7 @@ from .galerkin import Projection, build_projection
 from .state import PreconditionerCache, StepState
 from .step import (
     MIN_WALL_GAP,
+    STAGES,
     StepContext,
     StepOperators,
     StepRecord,
@@ -22,6 +23,7 @@ from .weights import PAIR_WEIGHTS
 __all__ = [
     "MIN_WALL_GAP",
     "PAIR_WEIGHTS",
+    "STAGES",
     "PreconditionerCache",
     "Projection",
     "StepContext",

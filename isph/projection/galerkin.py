@@ -10,15 +10,27 @@ velocity at t^{n+1}) and the pressure space p_all = R p_I + r of
     G p = -V_F^-1 C^T p_I + g_r   the symmetric gradient of R p_I + r at the fluid
     Q   = C V_F^-1 C^T            symmetric positive semi-definite
 
-G = -V^-1 D^T V is the adjoint of the difference divergence, so with K = Q + eps S
+G = -V^-1 D^T V is the adjoint of the difference divergence, so with
+
+    K = (1 - theta) Q + theta S,   0 <= theta <= 1/2,
+
 (S a V-symmetric compact Laplacian, positive semi-definite)
 
     M = I - V_F^-1 C^T K^-1 C
 
-is V-self-adjoint with its spectrum in [0, 1] for any particle positions: the
-dt -> 0 step cannot amplify (``../shared/projection.md`` of the project notes;
-the adjoint-pair construction follows the SISPH discretisation of Muta,
-Ramachandran & Negi 2020, J. Comput. Phys. 415:109521, made exact).
+is V-self-adjoint and K >= (1 - theta) Q puts its spectrum in
+[-theta / (1 - theta), 1] within [-1, 1], for any particle positions: the
+dt -> 0 step cannot amplify.  theta = 0 is the exact projection (spectrum
+{0, 1}).  Why blend: Q, the product D G of two first-derivative stencils, is
+nearly blind to particle-scale (checkerboard) pressure modes, so on disordered
+particles the exact projection answers the particle-scale divergence error of
+a smooth velocity with large pressure corrections and dissipates it
+(Taylor-Green, nx 50: L1 error 0.034 with Q + 0.01 S, 0.0073 with theta = 1/2);
+S is stiff on those modes and matches Q on smooth ones, so the blend projects
+smooth divergence fully and leaves particle noise alone, as an approximate
+projection with a compact Laplacian does, but provably without amplifying.
+The adjoint-pair construction follows the SISPH discretisation of Muta,
+Ramachandran & Negi (2020), J. Comput. Phys. 415:109521, made exact.
 
 Velocity vectors are stored interleaved, component a of fluid particle f at
 ``d f + a``.
@@ -36,6 +48,7 @@ from ..neighbours import NeighbourList
 from ..operators import kernel_gradient_factor
 from ..poisson.laplacian import ETA2
 from .pressure_space import PressureSpace
+from .weights import row_sums
 
 __all__ = [
     "Projection",
@@ -87,12 +100,29 @@ class Projection:
         return self.space.R.T @ c0
 
     def set_boundary_data(
-        self, nl: NeighbourList, F: np.ndarray, ub: np.ndarray, r: np.ndarray
+        self,
+        nl: NeighbourList,
+        F: np.ndarray,
+        ub: np.ndarray,
+        r: np.ndarray,
+        data_rows: np.ndarray | None = None,
     ) -> None:
-        """c_B from the wall velocities `ub` (n, d) and g_r from the affine part `r` (n,)."""
+        """c_B from the wall velocities `ub` (n, d) and g_r from the affine part `r` (n,).
+
+        On `data_rows` (bool (n,), fluid particles whose own pressure is data: a
+        free surface) the gradient of r takes the difference form
+        (1/V_i) sum_j (r_j - r_i) F_ij, the symmetric form less 2 r_i sum_j F_ij / V_i:
+        a Robin surface value r_i != 0 then exerts no force through the row sum of
+        a truncated support, which no zero-sum correction can remove there (the
+        support has no partners beyond the surface).  Data do not enter M.
+        """
         self.c_b = self.boundary_divergence(nl, F, ub)
         v2 = np.repeat(self.volume, self.dim)
         self.g_r = -(self.C0.T @ r / v2).reshape(-1, self.dim)
+        if data_rows is not None and data_rows.any():
+            on = data_rows[self.fluid]
+            i = self.fluid[on]
+            self.g_r[on] -= 2.0 * r[i, None] * row_sums(nl, F)[i] / self.volume[on, None]
 
     def divergence(self, u: np.ndarray) -> np.ndarray:
         """C u_F + c_B for fluid velocities u (n_F, d): the tested divergence (n_I,)."""
@@ -117,7 +147,7 @@ def build_projection(
     stabilisation: float,
     S: sp.csr_matrix | None,
 ) -> Projection:
-    """Assemble C0, C and K = Q + eps S (S: :func:`compact_laplacian`)."""
+    """Assemble C0, C and K = (1 - theta) Q + theta S (S: :func:`compact_laplacian`)."""
     d = nl.dim
     f_idx = np.flatnonzero(fluid)
     f_col = np.full(nl.n, -1, dtype=np.int64)
@@ -129,7 +159,7 @@ def build_projection(
     Cs = C @ sp.diags(1.0 / np.sqrt(v2))
     K = (Cs @ Cs.T).tocsr()
     if S is not None and stabilisation:
-        K = (K + stabilisation * S).tocsr()
+        K = ((1.0 - stabilisation) * K + stabilisation * S).tocsr()
     K.sort_indices()
     return Projection(f_idx, space, C0, C, K, volume[f_idx])
 

@@ -38,20 +38,21 @@ import numpy as np
 from ..errors import SolverBreakdownError
 from ..kernels import get_kernel
 from ..neighbours import NeighbourList, find_neighbours
-from ..operators import kernel_gradient_factor, kernel_sums
+from ..operators import apply_weights, kernel_gradient_factor, kernel_sums, least_squares_weights
 from ..particles import FLUID, WALL, ParticleSet
 from ..physics import Physics
 from ..poisson import ConvergenceWarning, solve
 from ..scene import Scene
-from ..walls import keep_inside
+from ..walls import ghost_velocities, keep_inside, mirror_offsets
 from .galerkin import Projection, build_projection, compact_laplacian, difference_gradient
 from .gauge import compatible_boundary_flux, floating_groups, pin
-from .pressure_space import PressureSpace, pressure_space
+from .pressure_space import PressureSpace, pressure_space, surface_pressure
 from .state import StepState
 from .weights import MIN_NEIGHBOURS, ZeroSumSolver, first_moments, pair_weights
 
 __all__ = [
     "MIN_WALL_GAP",
+    "STAGES",
     "StepContext",
     "StepOperators",
     "StepRecord",
@@ -60,6 +61,11 @@ __all__ = [
     "time_step",
     "wrap",
 ]
+
+#: the stages of a step's time split (StepRecord.timings): the neighbour search; the pair
+#: weights and wall fits; the projection operators, their boundary data and the solve's
+#: set-up (preconditioner); the Krylov iterations; everything else
+STAGES = ("neighbours", "operators", "assembly", "solve", "rest")
 
 #: closest approach of a fluid particle to a wall face, in dx (the initial gap is 1/2)
 MIN_WALL_GAP = 0.25
@@ -97,11 +103,13 @@ class StepContext:
     u: np.ndarray
     kgf: np.ndarray | None = None
     weights: np.ndarray | None = None
+    space: PressureSpace | None = None
     surface_mask: np.ndarray | None = None
     surface_normals: np.ndarray | None = None
     _sums: tuple[np.ndarray, np.ndarray] | None = None
     _grad_u: np.ndarray | None = None
     _moments: np.ndarray | None = None
+    _ls: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def dim(self) -> int:
@@ -133,6 +141,22 @@ class StepContext:
         if self._grad_u is None:
             self._grad_u = difference_gradient(self.nl, self.weights, self.u, self.particles.volume)
         return self._grad_u
+
+    def least_squares(self) -> tuple[np.ndarray, np.ndarray]:
+        """(weights (nnz, d + 1), degenerate (n,)) of the least-squares quadratic fit on
+        the fluid rows (:func:`isph.operators.least_squares_weights`; gradient columns,
+        then the Laplacian), cached; a degenerate row (spray) has zero weights."""
+        if self._ls is None:
+            bad = np.zeros(self.particles.n, dtype=np.bool_)
+            w = least_squares_weights(self.nl, self.particles.volume, self.scene.kernel,
+                                      rows=self.fluid, degenerate=bad)  # fmt: skip
+            self._ls = (w, bad)
+        return self._ls
+
+    def mirrored(self, u: np.ndarray) -> np.ndarray:
+        """`u` (n, d) with the wall particles' no-slip ghost velocities, the wall
+        velocity being u's own wall entries (:func:`isph.walls.ghost_velocities`)."""
+        return ghost_velocities(u, self.space.ghost, self.space.wall_weight, self.wall)
 
     def first_moments(self) -> np.ndarray:
         """(n, d, d) first moments M1 of the pair weights (:func:`~.weights.first_moments`);
@@ -190,7 +214,7 @@ def advance(
     ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, state: StepState
 ) -> StepRecord:
     """Advance the particles by one step (in place); see the module docstring."""
-    timings = {"neighbours": 0.0, "operators": 0.0, "assembly": 0.0, "solve": 0.0}
+    timings = dict.fromkeys(STAGES[:-1], 0.0)
     t_start = time.perf_counter()
     bad = ps.check_finite()
     if bad is not None:
@@ -240,11 +264,7 @@ def advance(
     for term in physics.hooks["shift"]:
         shift += term.shift(ctx)
     if physics.hooks["shift"]:
-        v_all = np.where(fluid[:, None], ps.v, ub)
-        grad_u = difference_gradient(geo.nl, geo.weights, v_all, ps.volume)
-        grad_p = difference_gradient(geo.nl, geo.weights, p_all, ps.volume)
-        ps.v[f_idx] += np.einsum("ia,iab->ib", shift[f_idx], grad_u[f_idx])
-        ps.p[f_idx] += np.einsum("ia,ia->i", shift[f_idx], grad_p[f_idx])
+        _carry_fields(ps, scene, ctx, shift, np.where(fluid[:, None], ps.v, ub), p_all)
     moves = dt * ps.v[f_idx] + shift[f_idx]
     if lagrangian:
         ps.x[f_idx] += moves
@@ -273,7 +293,7 @@ def step_operators(
     """The context, operators and affine pressure part of a step from (t, dt) at the
     present positions, as :func:`advance` builds them (sets the walls' velocities at
     t + dt and the free surface).  For diagnostics and tests of the projection."""
-    timings = {"neighbours": 0.0, "operators": 0.0, "assembly": 0.0, "solve": 0.0}
+    timings = dict.fromkeys(STAGES[:-1], 0.0)
     return _prepare(ps, scene, physics, t, dt, state, _periodic(physics, scene), timings)
 
 
@@ -287,9 +307,11 @@ def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
     ctx = StepContext(scene, ps, t, dt, nl, np.zeros_like(ps.v), np.zeros_like(ps.v), ps.v.copy())
     for term in physics.hooks["wall_velocity"]:
         term.wall_velocity(ctx)
+    surface = None
     for term in physics.hooks["surface"]:
-        ctx.surface_mask, ctx.surface_normals, _ = term.surface(ctx)
-        ps.extra["free_surface"] = ctx.surface_mask.astype(np.int8)
+        surface = term.surface(ctx)
+        ctx.surface_mask, ctx.surface_normals = surface.mask, surface.normals
+        ps.extra["free_surface"] = surface.mask.astype(np.int8)
     unknown = fluid if ctx.surface_mask is None else fluid & ~ctx.surface_mask
     t0 = time.perf_counter()
     if kept is None:
@@ -299,14 +321,18 @@ def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
     else:
         geo = kept
         timings["operators"] = time.perf_counter() - t0
-    ctx.kgf, ctx.weights = geo.kgf, geo.weights
+    ctx.kgf, ctx.weights, ctx.space = geo.kgf, geo.weights, geo.space
     t0 = time.perf_counter()
     body = np.zeros(ps.dim)
     for term in physics.hooks["body_force"]:
         body = body + term.body_force()
     acc_b = np.where(wall[:, None], body[None, :] - ctx.wall_acceleration, 0.0)
-    r = geo.space.affine(acc_b, scene.rho0)
-    geo.projection.set_boundary_data(nl, geo.weights, ps.v, r)
+    p_surface = None
+    if surface is not None:
+        level = surface_pressure(surface.level_normals, surface.distance, scene.rho0, body)
+        p_surface = np.where(surface.mask, level, 0.0)
+    r = geo.space.affine(acc_b, scene.rho0, p_surface)
+    geo.projection.set_boundary_data(nl, geo.weights, ps.v, r, ctx.surface_mask)
     for group in geo.groups:
         compatible_boundary_flux(geo.projection, nl, geo.weights, group)
     timings["assembly"] += time.perf_counter() - t0
@@ -328,12 +354,10 @@ def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timin
     if state.zero_sums is None:
         state.zero_sums = ZeroSumSolver()
     weights = pair_weights(scene.projection.weights, nl, kgf, V, fluid, unknown, state.zero_sums)
-    space = pressure_space(
-        ps.x, nl, fluid, unknown, wall, h=scene.h, support=get_kernel(scene.kernel).support,
-        periodic=periodic, box=(scene.lo, scene.hi) if periodic is not None else None,
-    )  # fmt: skip
+    space = pressure_space(nl, fluid, unknown, wall, h=scene.h,
+                           mirror_offsets=mirror_offsets(ps, scene.walls, scene.dx))  # fmt: skip
     t1 = time.perf_counter()
-    eps = scene.projection.stabilisation
+    eps = scene.projection.theta(ctx.surface_mask is not None)
     S = compact_laplacian(nl, V, scene.kernel, unknown, fluid) if eps > 0 else None
     proj = build_projection(nl, weights, space, fluid, V, eps, S)
     groups = floating_groups(proj.K)
@@ -361,6 +385,25 @@ def _solve(proj: Projection, b, groups, space, scene, state: StepState, timings)
     timings["assembly"] += t1 - t0
     timings["solve"] = time.perf_counter() - t1
     return res
+
+
+def _carry_fields(ps, scene, ctx, shift, v_all, p_all) -> None:
+    """Velocity and pressure carried along with the shift dr to first order,
+    phi(x + dr) = phi + dr . grad phi (in place).
+
+    The gradient is the least-squares quadratic fit (second order; wall
+    particles carry their ghost velocity, the smooth extension): the pair
+    weights' first-order gradient here dissipated a Taylor-Green vortex three
+    times faster than viscosity alone (nx 30: 0.5 % of the energy a step)."""
+    fluid, nl = ps.kind == FLUID, ctx.nl
+    w, bad = ctx.least_squares()
+    w = w[:, : ps.dim]
+    v = ctx.mirrored(v_all)
+    grad_u = apply_weights(nl, w, v)  # (n, d, d): d u_b / d x_a
+    grad_p = apply_weights(nl, w, p_all)
+    ok = fluid & ~bad
+    ps.v[ok] += np.einsum("ia,iab->ib", shift[ok], grad_u[ok])
+    ps.p[ok] += np.einsum("ia,ia->i", shift[ok], grad_p[ok])
 
 
 def _check_step(ps: ParticleSet, scene: Scene, t: float, moves: np.ndarray) -> None:

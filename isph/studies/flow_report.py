@@ -21,7 +21,7 @@ TITLES = {
     "cavity": ("lid-driven cavity, Re 100", "RMS error vs Ghia et al. (1982)"),
     "taylor-green": ("Taylor-Green vortex, Re 100", "L1 velocity error vs analytic, t end"),
 }
-BASE = "qmr+jacobi 1e-8"
+BASE = "qmr+amg 1e-8"
 NOISE_S = 1.0  # time ratios only of runs whose reference takes at least 1 s of wall time
 FMT = {
     "error": ".3e",
@@ -244,7 +244,7 @@ def _plots(case: str, good: list[dict], out: Path) -> list[Path]:
             xlabel="wall time per simulated second [s]",
             ylabel=err_label,
             title=title,
-            open_marker=lambda r: r["laplacian"] == "brookshaw",
+            open_marker=lambda r: r["laplacian"] == "morris",
         ),
         plot_convergence(
             good,

@@ -1,6 +1,6 @@
 """``isph study cavity`` and ``isph study taylor-green``: flow error against wall time.
 
-Resolution x Laplacian x solver settings on two cases with reference data:
+Resolution x viscous Laplacian x solver settings on two cases with reference data:
 
 * lid-driven cavity, Re = 100: RMS error of the centreline velocities against
   Ghia et al. (1982) at their 17 points, ``sqrt((rms_u^2 + rms_v^2) / 2)``;
@@ -9,8 +9,11 @@ Resolution x Laplacian x solver settings on two cases with reference data:
 
 The cost is the wall time per simulated second.  The case scripts in
 ``cases/`` build the scenes and measure the errors; the study only replaces
-the scene's solver settings.  ``rtol = "auto"`` updates the scene's tolerance
-after every step from the latest pressure field
+the scene's solver settings and the viscous term's Laplacian (the row's
+``laplacian``: ``consistent``, the least-squares Laplacian, or ``morris``; the
+pressure system is the projection's own, :mod:`isph.projection`).
+``rtol = "auto"`` updates the scene's tolerance after every step from the latest
+pressure field
 (:func:`isph.studies.tolerance.auto_rtol` with ``solution=p``); the time it
 takes is added to the run's wall time.
 """
@@ -36,15 +39,16 @@ RE = 100.0
 
 #: solver settings compared: label -> (method, preconditioner, rtol)
 PRESETS = {
+    "qmr+amg 1e-8": ("qmr", "amg", 1e-8),  # the scenes' default
+    "qmr+amg auto": ("qmr", "amg", "auto"),
+    "qmr+amg 1e-4": ("qmr", "amg", 1e-4),
     "qmr+jacobi 1e-8": ("qmr", "jacobi", 1e-8),
-    "qmr+jacobi auto": ("qmr", "jacobi", "auto"),
-    "qmr+jacobi 1e-4": ("qmr", "jacobi", 1e-4),
     "bicgstab+amg 1e-8": ("bicgstab", "amg", 1e-8),
-    # the cavity's own setting (fixed particles: the factorisation is reused across steps)
     "qmr+ilu 1e-8": ("qmr", "ilu", 1e-8),
-    "qmr+ilu auto": ("qmr", "ilu", "auto"),
 }
-FLOW_PRESETS = ("qmr+jacobi 1e-8", "qmr+jacobi auto", "qmr+jacobi 1e-4", "bicgstab+amg 1e-8")
+FLOW_PRESETS = ("qmr+amg 1e-8", "qmr+amg auto", "qmr+amg 1e-4", "qmr+jacobi 1e-8")
+#: the viscous term's Laplacians compared (``viscosity.operator``)
+VISCOUS = ("consistent", "morris")
 
 
 @dataclass(frozen=True)
@@ -62,19 +66,17 @@ CASES = {
         {"quick": (12, 16), "medium": (16, 20, 24), "full": (16, 24, 32)},
         {"quick": 0.5, "medium": 6.0, "full": 10.0},
         {
-            "quick": ("qmr+jacobi 1e-8", "qmr+jacobi auto"),
+            "quick": ("qmr+amg 1e-8", "qmr+amg auto"),
             "medium": tuple(PRESETS),
             "full": tuple(PRESETS),
         },
     ),
-    # (full: nx 96 is 2 minutes of wall per preset; ILU is left out: the particles move,
-    # so its factorisation is rebuilt every 10 steps)
     "taylor-green": CaseSpec(
         "taylor_green",
         {"quick": (12, 16, 24), "medium": (16, 24, 32, 48), "full": (16, 24, 32, 48, 64, 96)},
         {"quick": 0.2, "medium": 1.0, "full": 1.0},
         {
-            "quick": ("qmr+jacobi 1e-8", "qmr+jacobi auto"),
+            "quick": ("qmr+amg 1e-8", "qmr+amg auto"),
             "medium": FLOW_PRESETS,
             "full": FLOW_PRESETS,
         },
@@ -116,7 +118,7 @@ class AutoToleranceObserver:
             ps.x[fluid],
             h=scene.h,
             solution=ps.p[fluid],
-            laplacian=scene.solver.laplacian,
+            laplacian="consistent",
             kernel=scene.kernel,
             periodic=periodic if any(periodic) else None,
             box=box,
@@ -149,11 +151,13 @@ def run_flow(run: FlowRun) -> dict:
     module = load_case(spec.module)
     method, preconditioner, rtol = PRESETS[run.preset]
     scene = module.make_scene(run.nx, RE, run.t_end)
+    viscosity = {**scene.effects["viscosity"], "operator": run.laplacian}
+    effects = {**scene.effects, "viscosity": viscosity}
     scene = replace(
         scene,
+        effects=effects,
         solver=replace(
             scene.solver,
-            laplacian=run.laplacian,
             method=method,
             preconditioner=preconditioner,
             rtol=1e-8 if rtol == "auto" else rtol,
@@ -197,6 +201,7 @@ def run_flow(run: FlowRun) -> dict:
         wall_s=wall,
         wall_per_sim_s=wall / max(sim.t, 1e-300),
         neighbours_s=split["neighbours"],
+        operators_s=split["operators"],
         assembly_s=split["assembly"],
         solve_s=split["solve"],
         rest_s=split["rest"],
@@ -218,7 +223,7 @@ def flow_runs(case: str, mode: str = "full") -> list[FlowRun]:
     spec = CASES[case]
     return [
         FlowRun(case, nx, lap, preset, spec.t_end[mode])
-        for lap in ("consistent", "brookshaw")
+        for lap in VISCOUS
         for preset in spec.presets[mode]
         for nx in spec.levels[mode]
     ]
@@ -226,7 +231,7 @@ def flow_runs(case: str, mode: str = "full") -> list[FlowRun]:
 
 def warm_up(case: str) -> None:
     """A few steps of every setting at a small size: compile (numba) before timing."""
-    for lap in ("consistent", "brookshaw"):
+    for lap in VISCOUS:
         for preset in dict.fromkeys(p for presets in CASES[case].presets.values() for p in presets):
             run_flow(FlowRun(case, 12, lap, preset, 0.02))
 

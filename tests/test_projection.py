@@ -1,0 +1,258 @@
+"""The projection step on assembled matrices: it cannot amplify, and what it is exact for.
+
+At dt -> 0 a step is u -> M u, M = I - V^-1 C^T K^-1 C over the fluid velocities.
+The tests build C and K the way the step does (:func:`isph.projection.step_operators`)
+for small scenes, lattice and jittered, and check M densely.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from isph.projection import StepState, step_operators
+from isph.projection.gauge import pin
+from isph.projection.weights import row_sums, zero_row_sums
+from isph.scene import FluidBlock, Scene, TimeSettings
+from isph.simulation import Simulation
+from isph.walls import keep_inside
+
+G = 9.81
+
+
+def cavity(nx: int = 8, dim: int = 2, **kw) -> Scene:
+    lo, hi = (0.0,) * dim, (1.0,) * dim
+    walls = ("x-", "x+", "y-", "y+", "z-", "z+")[: 2 * dim]
+    lid = "y+" if dim == 2 else "z+"
+    return Scene(
+        name="cavity", dim=dim, dx=1.0 / nx, domain=(lo, hi), fluid=[FluidBlock(lo, hi)],
+        walls=walls, time=TimeSettings(t_end=1.0),
+        effects={"viscosity": {"nu": 0.01},
+                 "moving_walls": {"velocity": {lid: (1.0,) + (0.0,) * (dim - 1)}}},
+        **kw,
+    )  # fmt: skip
+
+
+def tank(nx: int = 8) -> Scene:
+    return Scene(
+        name="tank", dim=2, dx=1.0 / nx, domain=((0.0, 0.0), (1.0, 1.0)),
+        fluid=[FluidBlock((0.0, 0.0), (1.0, 0.5))], walls=("x-", "x+", "y-"),
+        effects={"gravity": {"g": (0.0, -G)}, "free_surface": {}}, rho0=1000.0,
+        time=TimeSettings(t_end=1.0),
+    )  # fmt: skip
+
+
+def periodic_box(nx: int = 8) -> Scene:
+    return Scene(
+        name="box", dim=2, dx=1.0 / nx, domain=((0.0, 0.0), (1.0, 1.0)),
+        fluid=[FluidBlock((0.0, 0.0), (1.0, 1.0))],
+        effects={"periodic": {"axes": ["x", "y"]}}, time=TimeSettings(t_end=1.0),
+    )  # fmt: skip
+
+
+def shaken(sim: Simulation, amplitude: float, seed: int = 3) -> Simulation:
+    """Displace the fluid by up to +-amplitude dx per axis (kept dx/4 off the walls)."""
+    ps, scene = sim.particles, sim.scene
+    rng = np.random.default_rng(seed)
+    f = ps.fluid
+    ps.x[f] += rng.uniform(-amplitude, amplitude, ps.x[f].shape) * scene.dx
+    keep_inside(ps, scene.walls, scene.dx, 0.25 * scene.dx)
+    for a in np.flatnonzero(sim.physics.periodic_axes(scene.dim)):
+        ps.x[f, a] = scene.lo[a] + np.mod(ps.x[f, a] - scene.lo[a], scene.hi[a] - scene.lo[a])
+    return sim
+
+
+def operators(sim: Simulation):
+    return step_operators(sim.particles, sim.scene, sim.physics, sim.t, 1e-3, StepState())
+
+
+def step_matrix(sim: Simulation) -> tuple[np.ndarray, np.ndarray]:
+    """(M, V) with M = I - V^-1 C^T K^-1 C densely (closed groups pinned)."""
+    _, ops, _ = operators(sim)
+    proj = ops.projection
+    K, _ = pin(proj.K, np.zeros(proj.K.shape[0]), ops.groups)
+    C = proj.C.toarray()
+    v = np.repeat(proj.volume, proj.dim)
+    M = np.eye(v.size) - (C.T / v[:, None]) @ np.linalg.solve(K.toarray(), C)
+    return M, v
+
+
+CASES = {
+    "cavity lattice": lambda: Simulation(cavity()),
+    "cavity jitter 0.1": lambda: shaken(Simulation(cavity()), 0.1),
+    "cavity jitter 0.25": lambda: shaken(Simulation(cavity()), 0.25),
+    "cavity jitter 0.5": lambda: shaken(Simulation(cavity()), 0.5),
+    "eulerian cavity jitter 0.25": lambda: shaken(
+        Simulation(dataclasses.replace(cavity(), effects={**cavity().effects, "eulerian": {}})),
+        0.25,
+    ),
+    "tank with a free surface": lambda: Simulation(tank()),
+    "tank jitter 0.25": lambda: shaken(Simulation(tank()), 0.25),
+    "periodic box jitter 0.25": lambda: shaken(Simulation(periodic_box()), 0.25),
+    "3D box": lambda: Simulation(cavity(4, dim=3)),
+    "3D box jitter 0.25": lambda: shaken(Simulation(cavity(4, dim=3)), 0.25),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("theta", [0.0, 0.01, 0.4, 0.5])
+def test_the_step_cannot_amplify(name, theta):
+    sim = CASES[name]()
+    sim.scene.projection.stabilisation = theta
+    M, v = step_matrix(sim)
+    w = np.sqrt(v)
+    assert np.linalg.norm(w[:, None] * M / w[None, :], 2) <= 1 + 1e-12
+    eig = np.linalg.eigvals(M)
+    assert np.abs(eig).max() <= 1 + 1e-12
+    assert eig.real.min() >= -theta / (1 - theta) - 1e-9  # K >= (1 - theta) Q
+    if theta == 0:  # then it is a projection: M^2 = M
+        assert np.abs(M @ M - M).max() < 1e-9
+
+
+CLOSED = ["cavity lattice", "cavity jitter 0.25", "periodic box jitter 0.25", "3D box jitter 0.25"]
+
+
+@pytest.mark.parametrize("name", CLOSED)
+def test_gradient_of_a_constant_vanishes_on_every_fluid_particle(name):
+    sim = CASES[name]()
+    _, ops, _ = operators(sim)
+    proj = ops.projection
+    assert proj.fluid.size == sim.particles.fluid.sum()
+    g = proj.gradient(np.ones(proj.space.unknowns.size), affine=False)
+    scale = 1.0 / sim.scene.dx  # the gradient of a field of slope 1 per dx
+    assert np.abs(g).max() < 1e-9 * scale
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_gradient_of_a_linear_pressure_is_exact_on_a_lattice(dim):
+    sim = Simulation(cavity(6 if dim == 2 else 4, dim=dim))
+    _, ops, _ = operators(sim)
+    x = sim.particles.x
+    slope = np.arange(1.0, dim + 1.0)
+    p = x @ slope
+    g = ops.projection.gradient(p[ops.space.unknowns], affine=False)
+    # the wall particles' extrapolation is linear too, so this holds up to the walls
+    np.testing.assert_allclose(g, np.broadcast_to(slope, g.shape), atol=1e-10)
+
+
+def test_hydrostatic_pressure_is_reproduced_with_its_surface_level():
+    """Tank: a linear pressure vanishing half a spacing above the top particles, the
+    wall pressures extrapolated, balances the (well-balanced) gravity exactly."""
+    sim = shaken(Simulation(tank()), 0.0)
+    ctx, ops, r = operators(sim)
+    ps, scene = sim.particles, sim.scene
+    top = ps.x[ps.fluid, 1].max() + 0.5 * scene.dx
+    p = scene.rho0 * G * (top - ps.x[:, 1])
+    p_all = ops.space.extend(p[ops.space.unknowns], r)
+    near = np.abs(ops.space.R).sum(axis=1).A1 > 0
+    np.testing.assert_allclose(p_all[ps.fluid | near], p[ps.fluid | near], atol=1e-9 * p.max())
+    force = ops.projection.gradient(p[ops.space.unknowns]) / scene.rho0
+    gravity = np.einsum("iab,b->ia", ctx.first_moments()[ps.fluid], (0.0, -G))
+    np.testing.assert_allclose(force, gravity, atol=1e-9 * G)
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.4])
+def test_the_divergence_constraint_holds_after_a_step(theta):
+    """C u^{n+1} + c_B = (dt/rho) (Q - K) dp: zero to the solver tolerance with theta = 0."""
+    scene = cavity(10)
+    scene.projection.stabilisation = theta
+    scene.solver.rtol = 1e-12
+    sim = shaken(Simulation(scene), 0.2)
+    sim.step()  # a flow and a pressure to start from
+    dt = sim.next_dt(1.0)
+    _, ops, _ = step_operators(sim.particles, scene, sim.physics, sim.t, dt, StepState())
+    proj = ops.projection
+    sim.step()
+    u = sim.particles.v[proj.fluid]
+    dp = sim.step_state.increment[proj.space.unknowns]
+    Cs = proj.C / np.sqrt(np.repeat(proj.volume, proj.dim))
+    Q = Cs @ Cs.T
+    defect = proj.divergence(u) + dt / scene.rho0 * ((proj.K - Q) @ dp)
+    assert np.abs(defect).max() < 1e-8 * np.abs(proj.c_b).max()
+    if theta > 0:  # the stabilisation leaves a defect of its own
+        assert np.abs(proj.divergence(u)).max() > 10 * np.abs(defect).max()
+
+
+@pytest.mark.parametrize(("form", "theta"), [("standard", "auto"), ("incremental", 0.0)])
+def test_inviscid_closed_box_never_gains_kinetic_energy(form, theta):
+    """Lagrangian, no viscosity, no gravity, no shifting: 200 steps of a vortex in a box.
+
+    Guaranteed where u^{n+1} = M u* (the standard form, and the incremental form
+    with theta = 0, where M G p^n = 0); the incremental form with theta > 0 also
+    carries (dt/rho) G K^-1 theta (S - Q) p^n, a decaying memory of the last
+    pressure that can return energy (measured: up to 0.6 % in a step, theta = 0.4).
+    """
+    k = math.pi
+
+    def vortex(x):
+        return np.c_[np.sin(k * x[:, 0]) * np.cos(k * x[:, 1]),
+                     -np.cos(k * x[:, 0]) * np.sin(k * x[:, 1])]  # fmt: skip
+
+    scene = Scene(
+        name="box", dim=2, dx=1 / 12, domain=((0.0, 0.0), (1.0, 1.0)),
+        fluid=[FluidBlock((0.0, 0.0), (1.0, 1.0))], walls=("x-", "x+", "y-", "y+"),
+        initial_velocity=vortex, time=TimeSettings(t_end=1e3, cfl=0.2),
+    )  # fmt: skip
+    scene.projection.form = form
+    scene.projection.stabilisation = theta
+    sim = Simulation(scene)
+    energy = [sim.step().kinetic_energy for _ in range(200)]
+    assert np.all(np.diff(energy) <= 1e-12 * energy[0])
+
+
+def test_tank_at_rest_stays_at_rest():
+    """100 sqrt(H/g) of a tank at rest in hydrostatic equilibrium (2D, nx 8)."""
+    scene = tank(8)
+    H = 0.5
+    scene.initial_pressure = lambda x: scene.rho0 * G * (H - x[:, 1])
+    scene.time.t_end = 100 * math.sqrt(H / G)
+    scene.effects["viscosity"] = {"nu": 1e-3}
+    sim = Simulation(scene)
+    fastest = 0.0
+    while sim.t < scene.time.t_end:
+        sim.step()
+        fastest = max(fastest, float(np.abs(sim.particles.v[sim.particles.fluid]).max()))
+    assert fastest < 1e-3 * math.sqrt(G * H)
+
+
+def test_zero_row_sums_iterative_matches_direct_and_pins_closed_groups():
+    from isph.operators import kernel_gradient_factor
+    from isph.projection.weights import (
+        ZeroSumSolver,
+        bonet_lok_matrices,
+        bonet_pair_weights,
+        kernel_pair_weights,
+    )
+
+    sim = shaken(Simulation(periodic_box(10)), 0.25)  # a closed group: L_g singular
+    ps = sim.particles
+    _, ops, _ = operators(sim)
+    nl = ops.nl
+    kgf = kernel_gradient_factor(nl)
+    fluid = ps.fluid
+    B, _ = bonet_lok_matrices(nl, kgf, ps.volume, fluid)
+    F0 = bonet_pair_weights(nl, kernel_pair_weights(nl, kgf, ps.volume, fluid), B, fluid)
+    before = np.abs(row_sums(nl, F0)).max()
+    F1, F2 = F0.copy(), F0.copy()
+    zero_row_sums(nl, F1, fluid)
+    zero_row_sums(nl, F2, fluid, ZeroSumSolver())
+    assert before > 1e-3 * np.abs(F0).max()  # there was something to correct
+    assert np.abs(row_sums(nl, F1)).max() < 1e-13 * before
+    assert np.abs(row_sums(nl, F2)).max() < 1e-10 * before
+    np.testing.assert_allclose(F2, F1, atol=1e-9 * np.abs(F0).max())
+    # antisymmetric still: F_ij = -F_ji
+    rows = nl.rows()
+    order = np.lexsort((nl.indices, rows))
+    back = np.lexsort((rows, nl.indices))
+    np.testing.assert_allclose(F1[order], -F1[back], atol=1e-15)
+
+
+def test_wall_data_is_made_compatible_in_a_closed_cavity():
+    sim = shaken(Simulation(cavity(10)), 0.2)
+    _, ops, _ = operators(sim)
+    (group,) = ops.groups
+    proj = ops.projection
+    assert abs(proj.c_b[group].sum()) < 1e-13 * np.abs(proj.c_b).sum()
