@@ -16,7 +16,7 @@ import numpy as np
 from isph.case import case_arguments, run_case
 from isph.figures import plot_comparison, render_field
 from isph.io import write_csv
-from isph.scene import FluidBlock, Scene, TimeSettings
+from isph.scene import FluidBlock, OutputSettings, Scene, TimeSettings
 
 G, H, WIDTH, RHO = 9.81, 1.0, 1.0, 1000.0
 
@@ -36,6 +36,7 @@ def make_scene(nx: int = 20, t_end: float = 10.0, dim: int = 2) -> Scene:
         walls=walls,
         effects={"gravity": {"g": g}, "viscosity": {"nu": 1e-2}, "free_surface": {}},
         time=TimeSettings(t_end=t_end),
+        output=OutputSettings(every=1.0),
         initial_pressure=hydrostatic_pressure,
     )
 

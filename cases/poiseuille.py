@@ -17,7 +17,7 @@ import numpy as np
 from isph.case import case_arguments, run_case
 from isph.figures import plot_comparison, render_field
 from isph.io import write_csv
-from isph.scene import FluidBlock, Scene, TimeSettings
+from isph.scene import FluidBlock, OutputSettings, Scene, TimeSettings
 
 L, NU, F = 1e-3, 1e-6, 2e-4
 U_MAX = F * L**2 / (8 * NU)
@@ -46,6 +46,7 @@ def make_scene(nx: int = 20, t_end: float = 1.0) -> Scene:
         walls=("y-", "y+"),
         effects={"viscosity": {"nu": NU}, "gravity": {"g": (F, 0.0)}, "periodic": {"axes": ["x"]}},
         time=TimeSettings(t_end=t_end),
+        output=OutputSettings(every=0.05),
     )
 
 

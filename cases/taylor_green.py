@@ -20,7 +20,7 @@ import numpy as np
 from isph.case import case_arguments, run_case
 from isph.figures import plot_panels, render_field
 from isph.io import write_csv
-from isph.scene import FluidBlock, Scene, TimeSettings
+from isph.scene import FluidBlock, OutputSettings, Scene, TimeSettings
 
 PERTURBATION = 0.1  # jitter amplitude in dx (uniform in +-0.05 dx)
 
@@ -61,6 +61,7 @@ def make_scene(nx: int = 50, re: float = 100.0, t_end: float = 2.0) -> Scene:
             "shifting": {"A": 6.0, "max_shift": 0.25, "speed": "local"},
         },
         time=TimeSettings(t_end=t_end),
+        output=OutputSettings(every=0.1),
         initial_velocity=velocity,
         initial_pressure=pressure,
         jitter=PERTURBATION,

@@ -90,6 +90,20 @@ class ParticleSet:
         extra = {k[6:]: np.asarray(v) for k, v in arrays.items() if k.startswith("extra.")}
         return cls(**{k: np.array(arrays[k]) for k in names}, extra=extra)
 
+    def take(self, idx: np.ndarray) -> ParticleSet:
+        """A new set of the particles `idx` (copies, extras included, in that order)."""
+        arrays = {k: np.array(v[idx]) for k, v in self.arrays().items()}
+        return ParticleSet.from_arrays(arrays)
+
+    def put(self, idx: np.ndarray, part: ParticleSet) -> None:
+        """Write the state of `part` (x, v, p and the extras) back to the particles `idx`;
+        extras `part` holds and this set does not get zero elsewhere."""
+        self.x[idx], self.v[idx], self.p[idx] = part.x, part.v, part.p
+        for k, v in part.extra.items():
+            if k not in self.extra or self.extra[k].shape[1:] != v.shape[1:]:
+                self.extra[k] = np.zeros((self.n, *v.shape[1:]), dtype=v.dtype)
+            self.extra[k][idx] = v
+
     def check_finite(self) -> str | None:
         """Name of the first state array holding NaN/inf, or None."""
         for name in ("x", "v", "p"):

@@ -76,9 +76,12 @@ def test_taylor_green_at_nx_50() -> None:
 @pytest.mark.slow
 def test_coarse_cavity_against_ghia() -> None:
     sim = Simulation(cavity.make_scene(16, 100.0, 4.0))
-    sim.run()
-    err = cavity.validate(sim, 100.0)
-    assert err["rms_u_vs_ghia"] < 0.03 and err["rms_v_vs_ghia"] < 0.03  # measured 0.020, 0.019
+    window = cavity.CenterlineWindow(100.0, 3.0)
+    sim.observers.append(window)
+    sim.run(stops=window.times(4.0))
+    err = cavity.validate(sim, window)
+    assert err["samples"] == 5 and err["window"] == [3.0, 4.0]
+    assert err["rms_u_vs_ghia"] < 0.03 and err["rms_v_vs_ghia"] < 0.03  # measured 0.019, 0.024
 
 
 def test_conservation_and_finiteness() -> None:

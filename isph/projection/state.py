@@ -7,6 +7,7 @@ left out of it by accident: every field is either saved or declared transient
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -98,6 +99,37 @@ class StepState:
     preconditioner: PreconditionerCache = field(default_factory=PreconditionerCache)
     zero_sums: Any = None  # weights.ZeroSumSolver, made by the step (imports run one way)
     geometry: Any = None
+
+    def restricted(self, idx: np.ndarray) -> StepState:
+        """The state of the particles `idx` (the active part of a step): per-particle
+        arrays sliced, the reused solver objects and the geometry shared."""
+        zs = self.zero_sums
+        if zs is not None:
+            zs = dataclasses.replace(zs, last=None if zs.last is None else zs.last[idx])
+        return StepState(
+            increment=None if self.increment is None else self.increment[idx],
+            acceleration=None if self.acceleration is None else self.acceleration[idx],
+            acceleration_dt=self.acceleration_dt,
+            preconditioner=self.preconditioner,
+            zero_sums=zs,
+            geometry=self.geometry,
+        )
+
+    def absorb(self, part: StepState, idx: np.ndarray, n: int) -> None:
+        """Take over the state a restricted step left (zero off `idx`)."""
+
+        def full(a: np.ndarray | None) -> np.ndarray | None:
+            if a is None:
+                return None
+            out = np.zeros((n, *a.shape[1:]))
+            out[idx] = a
+            return out
+
+        self.increment, self.acceleration = full(part.increment), full(part.acceleration)
+        self.acceleration_dt, self.preconditioner = part.acceleration_dt, part.preconditioner
+        self.zero_sums, self.geometry = part.zero_sums, part.geometry
+        if self.zero_sums is not None and self.zero_sums.last is not None:
+            self.zero_sums.last = full(self.zero_sums.last)
 
     def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """(arrays, JSON-able meta) of everything but the transient geometry."""

@@ -56,7 +56,9 @@ __all__ = [
     "StepContext",
     "StepOperators",
     "StepRecord",
+    "active_particles",
     "advance",
+    "ghost_field",
     "step_operators",
     "time_step",
     "wrap",
@@ -213,9 +215,69 @@ class StepOperators:
 def advance(
     ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, state: StepState
 ) -> StepRecord:
-    """Advance the particles by one step (in place); see the module docstring."""
-    timings = dict.fromkeys(STAGES[:-1], 0.0)
+    """Advance the particles by one step (in place); see the module docstring.
+
+    Only the fluid and the wall particles within reach of it take part (a tank's
+    walls above the water, or far from it in 3D, are most of its particles); the
+    others follow their wall's motion.
+    """
     t_start = time.perf_counter()
+    active = active_particles(ps, scene, physics)
+    if active.all():
+        return _timed(_advance(ps, scene, physics, t, dt, state), t_start)
+    idx = np.flatnonzero(active)
+    part = ps.take(idx)
+    part_state = state.restricted(idx)
+    rec = _advance(part, scene, physics, t, dt, part_state)
+    ps.put(idx, part)
+    state.absorb(part_state, idx, ps.n)
+    idle = ~active
+    walls = StepContext(scene, ps, t, dt, None, np.zeros_like(ps.v), np.zeros_like(ps.v), ps.v)
+    for term in physics.hooks["wall_velocity"]:  # idle walls move with their wall
+        term.wall_velocity(walls)
+    ps.x[idle] += walls.wall_displacement[idle]
+    return _timed(rec, t_start)
+
+
+def _timed(rec: StepRecord, t_start: float) -> StepRecord:
+    """The step's "rest": its whole time less the other stages."""
+    rec.timings["rest"] = 0.0
+    rec.timings["rest"] = time.perf_counter() - t_start - sum(rec.timings.values())
+    return rec
+
+
+def active_particles(ps: ParticleSet, scene: Scene, physics: Physics) -> np.ndarray:
+    """The fluid and every wall particle with fluid in a neighbouring cell of edge
+    kappa h (a superset of the walls in reach of the fluid's kernel supports)."""
+    fluid = ps.kind == FLUID
+    if fluid.all():
+        return fluid
+    size = get_kernel(scene.kernel).support * scene.h
+    cells = np.floor((ps.x - scene.lo) / size).astype(np.int64)
+    periodic = physics.periodic_axes(scene.dim)
+    counts = np.maximum(np.ceil((scene.hi - scene.lo) / size).astype(np.int64), 1)
+    span = cells.max(axis=0) - cells.min(axis=0) + 3
+    base = cells.min(axis=0) - 1
+
+    def key(c: np.ndarray) -> np.ndarray:
+        c = np.where(periodic, np.mod(c, counts), c) - np.where(periodic, 0, base)
+        k = np.zeros(c.shape[0], dtype=np.int64)
+        for a in range(c.shape[1]):
+            k = k * (span[a] + counts[a]) + c[:, a]
+        return k
+
+    near = [key(cells[fluid] + np.array(o)) for o in np.ndindex(*(3,) * scene.dim)]
+    occupied = np.unique(np.concatenate(near) if near else np.zeros(0, np.int64))
+    out = fluid.copy()
+    wall = ~fluid
+    out[wall] = np.isin(key(cells[wall] + 1), occupied)
+    return out
+
+
+def _advance(
+    ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, state: StepState
+) -> StepRecord:
+    timings = dict.fromkeys(STAGES[:-1], 0.0)
     bad = ps.check_finite()
     if bad is not None:
         raise SolverBreakdownError(f"non-finite {bad} before the step at t = {t:.6g}")
@@ -274,7 +336,6 @@ def advance(
         wrap(ps.x, scene, periodic)
     _check_step(ps, scene, t, moves if lagrangian else np.zeros((0, ps.dim)))
     vf = ps.v[fluid]
-    timings["rest"] = time.perf_counter() - t_start - sum(timings.values())
     return StepRecord(
         t=t + dt,
         dt=dt,
@@ -337,6 +398,17 @@ def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
         compatible_boundary_flux(geo.projection, nl, geo.weights, group)
     timings["assembly"] += time.perf_counter() - t0
     return ctx, geo, r
+
+
+def ghost_field(ps: ParticleSet, scene: Scene, physics: Physics) -> np.ndarray:
+    """The velocity of every particle, wall particles carrying their no-slip ghost
+    velocities (:func:`isph.walls.ghost_velocities`) at the present positions: the
+    smooth field through the wall faces that probes and centrelines interpolate."""
+    nl = _neighbours(ps, scene, _periodic(physics, scene))
+    fluid, wall = ps.kind == FLUID, ps.kind == WALL
+    space = pressure_space(nl, fluid, fluid, wall, h=scene.h,
+                           mirror_offsets=mirror_offsets(ps, scene.walls, scene.dx))  # fmt: skip
+    return ghost_velocities(ps.v, space.ghost, space.wall_weight, wall)
 
 
 def _neighbours(ps: ParticleSet, scene: Scene, periodic) -> NeighbourList:

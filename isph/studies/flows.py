@@ -134,7 +134,7 @@ class AutoToleranceObserver:
 
 def _errors(case: str, module, sim: Simulation, log) -> dict:
     if case == "cavity":
-        v = module.validate(sim, RE)
+        v = module.validate(sim, log)
         err = math.sqrt(0.5 * (v["rms_u_vs_ghia"] ** 2 + v["rms_v_vs_ghia"] ** 2))
         return {
             "error": err,
@@ -164,9 +164,13 @@ def run_flow(run: FlowRun) -> dict:
         ),
     )
     sim = Simulation(scene)
-    log = module.EnergyLog(RE) if run.case == "taylor-green" else None
-    if log is not None:
-        sim.observers.append(log)
+    if run.case == "taylor-green":
+        log, stops = module.EnergyLog(RE), []
+    else:  # the cavity's centrelines averaged over the last third of the run
+        every = module.SAMPLE_EVERY
+        log = module.CenterlineWindow(RE, every * math.ceil(2 * run.t_end / 3 / every - 1e-9))
+        stops = log.times(run.t_end)
+    sim.observers.append(log)
     auto = AutoToleranceObserver(sim) if rtol == "auto" else None
     if auto is not None:
         sim.observers.append(auto)
@@ -185,7 +189,7 @@ def run_flow(run: FlowRun) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            sim.run()
+            sim.run(stops=stops)
         except (RuntimeError, ValueError, FloatingPointError) as e:
             status, message = "breakdown", f"{type(e).__name__}: {e}"
     s = sim.summary()
