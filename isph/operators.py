@@ -40,7 +40,7 @@ import numpy as np
 from numba import njit, prange
 
 from .config import threads_for
-from .errors import NeighbourError
+from .errors import NeighbourError, particle_list
 from .kernels import Kernel, get_kernel, kernel_value
 from .neighbours import NeighbourList, find_neighbours
 from .validation import as_field
@@ -460,17 +460,19 @@ def _cholesky_solve(M, E):
 def _report_degenerate(
     status: np.ndarray, nl: NeighbourList, what: str, degenerate: np.ndarray | None
 ) -> None:
-    """Flag degenerate rows in `degenerate`, or raise naming the first one."""
+    """Flag degenerate rows in `degenerate`, or raise naming them."""
     if degenerate is not None:
         degenerate |= status.astype(bool)
         return
     bad = np.flatnonzero(status)
     if bad.size:
-        i = int(bad[0])
+        counts = nl.counts()[bad[:3]]
+        have = ", ".join(str(int(c)) for c in counts) + (", ..." if bad.size > 3 else "")
         raise NeighbourError(
-            f"points: particle {i} has {int(nl.counts()[i])} neighbours in its support, "
-            f"too few or too aligned for {what} ({bad.size} such particles); "
-            "increase h or check the particle set"
+            f"points: {what} cannot be built at {particle_list(bad)}: too few or too "
+            f"aligned neighbours in the support (neighbour counts {have}); increase h or "
+            "check the particle set",
+            bad,
         )
 
 

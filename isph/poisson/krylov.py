@@ -25,12 +25,18 @@ from .preconditioners import Preconditioner, as_square_csr, is_sign_symmetric
 MAX_RESTARTS = 3
 #: breakdown reasons; a method returning ``info = -k`` broke down for ``BREAKDOWNS[k - 1]``
 BREAKDOWNS = (
-    "a recurrence scalar vanished or overflowed (rho, delta, epsilon, beta or <p, Ap> = 0)",
+    "a recurrence scalar vanished (to round-off) or overflowed (rho, delta, epsilon, beta "
+    "or <p, Ap> = 0)",
     "omega = 0 (BiCGSTAB stabilisation step failed)",
     "the iterate became non-finite; the run's finite starting iterate is returned",
     "the Hessenberg matrix is singular (GMRES)",
+    "the residual stagnated: at its rate over the stagnation window the tolerance would "
+    "not be reached within maxiter",
 )
 _CONVERGED, _MAXITER = 0, 1
+#: ``info`` of a solve stopped by the stagnation test (not restarted: the same
+#: iterate would stagnate again; a fallback solver is the remedy)
+STAGNATED = -5
 
 
 def default_maxiter(n: int) -> int:
@@ -91,6 +97,34 @@ def _csr_matvec_signed_dot(indptr, indices, data, x, out, s):  # pragma: no cove
 
 def _dot(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.dot(x, y))
+
+
+@njit(cache=True)
+def _dot_norms(x, y):  # pragma: no cover - numba
+    """(x . y, x . x, y . y) in one pass: a Lanczos scalar and the norms that scale it."""
+    xy = xx = yy = 0.0
+    for i in range(x.size):
+        xy += x[i] * y[i]
+        xx += x[i] * x[i]
+        yy += y[i] * y[i]
+    return xy, xx, yy
+
+
+def _vanishing(x: np.ndarray, y: np.ndarray) -> tuple[float, bool]:
+    """(x . y, breakdown?): the scalar, and whether it is zero, non-finite, or smaller
+    than its own round-off, |x . y| <= 4 sqrt(n) eps ||x|| ||y||.
+
+    A computed <x, y> below that bound cannot be told from 0 (a near breakdown):
+    dividing by it gives iterates of arbitrary size (BiCG's residual reached 1e39,
+    and QMR ran to maxiter at residual 1, on a system with b^T A b = 0; see
+    ``docs/stress.md``).
+    """
+    xy, xx, yy = _dot_norms(x, y)
+    tiny = 4.0 * math.sqrt(x.size) * _EPS * math.sqrt(xx) * math.sqrt(yy)
+    return xy, (_bad(xy) or abs(xy) <= tiny)
+
+
+_EPS = float(np.finfo(np.float64).eps)
 
 
 def norm(x: np.ndarray) -> float:
@@ -163,12 +197,21 @@ def _sign_symmetry(A: sp.csr_array, M: object) -> np.ndarray | None:
 
 
 class _Monitor:
-    """Counts iterations, records the residual history, calls the callback, decides stop."""
+    """Counts iterations, records the residual history, calls the callback, decides stop.
 
-    def __init__(self, x, scale, tol, maxiter, callback) -> None:
+    With a stagnation `window` w, the solve stops (``STAGNATED``) when the best
+    residual of the last w iterations, at the rate it fell over them, would not
+    reach the tolerance within maxiter: rate = log(best_k / best_{k-w}) / w,
+    stop if best_k >= best_{k-w} or k + log(tol / best_k) / rate > maxiter.  It
+    stops only solves that this extrapolation says will fail anyway.
+    """
+
+    def __init__(self, x, scale, tol, maxiter, callback, window=None) -> None:
         self.x, self.scale, self.tol, self.maxiter = x, scale, tol, maxiter
         self.callback = callback
+        self.window = window
         self.history: list[float] = []
+        self.best: list[float] = []  # running minimum of the absolute residual
 
     @property
     def iterations(self) -> int:
@@ -192,11 +235,30 @@ class _Monitor:
             return _CONVERGED
         if self.iterations >= self.maxiter:
             return _MAXITER
+        if self.window is not None and self._stagnated(rnorm):
+            return STAGNATED
         return None
 
+    def _stagnated(self, rnorm: float) -> bool:
+        best = self.best
+        best.append(min(rnorm, best[-1]) if best else rnorm)
+        w = self.window
+        if len(best) <= w:
+            return False
+        now, before = best[-1], best[-1 - w]
+        if now >= before:
+            return True
+        rate = math.log(now / before) / w
+        return self.iterations + math.log(self.tol / now) / rate > self.maxiter
 
-def run(steps, A, b, x0, rtol, atol, maxiter, M, callback, transpose=False, **options):
-    """Shared driver: set-up, true-residual checks, restarts, finite-iterate guard."""
+
+def run(
+    steps, A, b, x0, rtol, atol, maxiter, M, callback, transpose=False, stagnation=None, **options
+):
+    """Shared driver: set-up, true-residual checks, restarts, finite-iterate guard.
+
+    `stagnation`: the window of the stagnation test (see :class:`_Monitor`), None: off.
+    """
     A = as_square_csr(A)
     n = A.shape[0]
     b = np.ascontiguousarray(b, dtype=np.float64).ravel()
@@ -213,17 +275,24 @@ def run(steps, A, b, x0, rtol, atol, maxiter, M, callback, transpose=False, **op
     apply, apply_t = _preconditioner(M)
     bnorm = norm(b)
     tol = max(rtol * bnorm, atol)
-    mon = _Monitor(x, bnorm if bnorm > 0 else 1.0, tol, maxiter, callback)
-    status, runs = None, 0
+    mon = _Monitor(x, bnorm if bnorm > 0 else 1.0, tol, maxiter, callback, stagnation)
+    status, runs, best, best_rnorm = None, 0, None, math.inf
     while True:
         r = b - A @ x
         rnorm = norm(r)
-        mon.start(rnorm)
         if rnorm <= tol:
+            mon.start(rnorm)
             return x, 0, np.array(mon.history)
-        if mon.iterations >= maxiter or runs > MAX_RESTARTS:
+        if rnorm < best_rnorm:
+            best, best_rnorm = x.copy(), rnorm
+        if status == STAGNATED or mon.iterations >= maxiter or runs > MAX_RESTARTS:
+            # the best restart point, not the last iterate: a near breakdown can blow
+            # the iterate up while it stays finite (a restart from it may still recover)
+            x[:] = best
+            mon.start(best_rnorm)
             info = status if status is not None and status < 0 else max(mon.iterations, 1)
             return x, info, np.array(mon.history)
+        mon.start(rnorm)
         safe = x.copy()
         status = steps(op, op_t, b, x, r, apply, apply_t, mon, **options)
         runs += 1
@@ -266,15 +335,15 @@ def bicg_steps(op, op_t, b, x, r, apply, apply_t, mon):
     rho_prev = math.inf
     while True:
         apply_t(rt, zt)
-        rho = _dot(apply(r, z), rt)
-        if _bad(rho):
+        rho, broken = _vanishing(apply(r, z), rt)
+        if broken:
             return -1
         beta = rho / rho_prev
         _axpby(1.0, z, beta, p)
         _axpby(1.0, zt, beta, pt)
         op(p, q)
-        ptq = _dot(pt, q)
-        if _bad(ptq):
+        ptq, broken = _vanishing(pt, q)
+        if broken:
             return -1
         alpha = rho / ptq
         _axpby(-alpha, op_t(pt, qt), 1.0, rt)
@@ -403,8 +472,8 @@ def qmr_steps(op, op_t, b, x, r, apply, apply_t, mon):
         apply_t(wt, zt)  # z~ = M^{-T} z, unscaled by 1/xi
         _axpby(1.0 / rho, y, -xi * delta / eps, p)  # p = y~ - (xi delta / eps) p
         _axpby(1.0 / xi, zt, -rho * delta / eps, q)  # q = z~ - (rho delta / eps) q
-        eps = _dot(q, op(p, pt))
-        if _bad(eps):
+        eps, broken = _vanishing(q, op(p, pt))
+        if broken:
             return -1
         beta = eps / delta
         if _bad(beta):

@@ -26,7 +26,11 @@ recurrence: entry 0 is the initial residual, then one entry per iteration, so
 true residual :math:`b - Ax` is checked; on residual drift or a breakdown the
 method restarts from the current iterate (at most ``MAX_RESTARTS`` times) and
 the last history entry becomes the true residual it restarts from.  The
-returned `x` is always finite.
+returned `x` is always finite, and the best of the restart points when the
+solve did not converge (a near breakdown can blow an iterate up to a residual
+of 1e39 while it stays finite).  BiCG and the general QMR treat a Lanczos
+scalar below its own round-off, |<x, y>| <= 4 sqrt(n) eps ||x|| ||y||, as a
+breakdown.
 
 References
 ----------
@@ -59,6 +63,7 @@ from ..registry import Registry
 from .krylov import (
     BREAKDOWNS,
     MAX_RESTARTS,
+    STAGNATED,
     bicg_steps,
     bicgstab_steps,
     cg_steps,
@@ -75,10 +80,13 @@ __all__ = [
     "BREAKDOWNS",
     "MAX_RESTARTS",
     "SOLVERS",
+    "STAGNATED",
     "ConvergenceWarning",
     "SolveResult",
+    "check_arguments",
     "default_maxiter",
     "is_symmetric",
+    "rhs_scale",
     "solve",
 ]
 
@@ -107,12 +115,15 @@ _DOC = """{title}, [1]_ {ref}.
         Applies M^{{-1}}{transpose}.
     callback : callable, optional
         ``callback(xk)`` once per iteration.
+    stagnation : int, optional
+        Window of the stagnation test (off by default); see :func:`solve`.
 
     Returns
     -------
     x : ndarray
     info : int
-        0 converged, > 0 iterations without convergence, < 0 breakdown.
+        0 converged, > 0 iterations without convergence, < 0 breakdown
+        (``STAGNATED``: stopped by the stagnation test).
     history : ndarray
         ``||r_k|| / ||b||``, initial residual first, one entry per iteration.
     """
@@ -126,8 +137,9 @@ def _method(name, steps, title, ref, transpose=False, options=(), symmetric_only
     """
 
     def method(
-        A, b, x0=None, *, rtol=1e-5, atol=0.0, maxiter=None, M=None, callback=None, **kwargs
-    ):
+        A, b, x0=None, *, rtol=1e-5, atol=0.0, maxiter=None, M=None, callback=None,
+        stagnation=None, **kwargs,
+    ):  # fmt: skip
         unknown = set(kwargs) - set(options)
         if unknown:
             raise InputError(f"method={name!r} takes no option {sorted(unknown)[0]!r}")
@@ -136,7 +148,9 @@ def _method(name, steps, title, ref, transpose=False, options=(), symmetric_only
                 f"method={name!r} needs a symmetric matrix and A is not symmetric; "
                 "use method='qmr', 'gmres' or 'bicgstab'"
             )
-        return run(steps, A, b, x0, rtol, atol, maxiter, M, callback, transpose, **kwargs)
+        return run(
+            steps, A, b, x0, rtol, atol, maxiter, M, callback, transpose, stagnation, **kwargs
+        )
 
     method.options = tuple(options)
     method.__name__ = method.__qualname__ = name
@@ -185,9 +199,15 @@ class SolveResult:
     residuals : ndarray
         Recurrence history ``||r_k|| / ||b||``, ``iterations + 1`` entries.
     method, preconditioner, message : str
+        The method and preconditioner that produced `x` (after a fallback: the
+        link that did, ``"direct"`` for a sparse LU solve).
     timings : dict
         Seconds spent building the preconditioner (``"preconditioner"``) and
         iterating (``"solve"``).
+    fallbacks : list of str
+        The links of a :class:`~isph.poisson.fallback.FallbackChain` tried after
+        the requested solve failed, in order (e.g. ``["gmres+ilu"]``); empty if
+        the requested solve was kept.  The last one produced `x`.
     """
 
     x: np.ndarray
@@ -199,6 +219,7 @@ class SolveResult:
     preconditioner: str
     message: str
     timings: dict = field(default_factory=dict)
+    fallbacks: list[str] = field(default_factory=list)
 
 
 def _vector(v: object, n: int, name: str) -> np.ndarray:
@@ -221,7 +242,7 @@ def _check_matrix(A: object) -> sp.csr_array:
     return A
 
 
-def _check_settings(rtol, atol, maxiter, restart, callback, func, method) -> None:
+def _check_settings(rtol, atol, maxiter, restart, callback, func, method, stagnation=None) -> None:
     for name, v in (("rtol", rtol), ("atol", atol)):
         if not (isinstance(v, numbers.Real) and math.isfinite(v) and v >= 0):
             raise InputError(f"{name} must be a finite number >= 0; got {v!r}")
@@ -229,7 +250,7 @@ def _check_settings(rtol, atol, maxiter, restart, callback, func, method) -> Non
         raise InputError(f"rtol must be < 1; got {rtol!r}")
     if rtol == 0 and atol == 0:
         raise InputError("rtol and atol cannot both be 0 (the tolerance would be 0)")
-    for name, v in (("maxiter", maxiter), ("restart", restart)):
+    for name, v in (("maxiter", maxiter), ("restart", restart), ("stagnation", stagnation)):
         if v is not None and (isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1):
             raise InputError(f"{name} must be a positive integer or None; got {v!r}")
     if restart is not None and "restart" not in func.options:
@@ -241,6 +262,11 @@ def _check_settings(rtol, atol, maxiter, restart, callback, func, method) -> Non
 def _message(info: int, iterations: int, residual: float, converged: bool) -> str:
     if converged:
         return f"converged in {iterations} iterations (relative residual {residual:.3e})"
+    if info == STAGNATED:
+        return (
+            f"stagnated after {iterations} iterations: {BREAKDOWNS[-info - 1]} "
+            f"(relative residual {residual:.3e})"
+        )
     if info < 0:
         return (
             f"breakdown after {iterations} iterations: {BREAKDOWNS[-info - 1]} "
@@ -261,6 +287,7 @@ def solve(
     maxiter: int | None = None,
     callback: Callable[[np.ndarray], object] | None = None,
     restart: int | None = None,
+    stagnation: int | None = None,
 ) -> SolveResult:
     """Solve A x = b with a registered Krylov method and preconditioner.
 
@@ -281,6 +308,12 @@ def solve(
         ``callback(xk)`` once per iteration.
     restart : int, optional
         GMRES restart length (30 by default); gmres only.
+    stagnation : int, optional
+        Stop early (``converged=False``, "stagnated" in the message) when, at
+        the rate the best residual fell over the last `stagnation` iterations,
+        the tolerance would not be reached within maxiter.  Off by default: a
+        solve that stalls for a while and then converges is not cut short
+        unless asked (the fallback chain asks, since it has a remedy).
 
     Returns
     -------
@@ -291,6 +324,10 @@ def solve(
     Notes
     -----
     BLAS runs on one thread during the solve.  b = 0 returns x = 0 at once.
+    A b whose entries lie outside [2^-200, 2^200] is solved as b / 2^k (and x0,
+    atol likewise), an exact scaling, and x is scaled back: the norms of the
+    stopping test would otherwise overflow (||b|| = inf: every x "converged")
+    or underflow (||b|| = 0: x = 0 returned for a non-zero b).
     See the module docstring for the methods, the history and the references.
     """
     func = SOLVERS.get(method)
@@ -303,16 +340,15 @@ def solve(
             "preconditioner must be a name in PRECONDITIONERS or a Preconditioner; "
             f"got {type(preconditioner).__name__}"
         )
-    A = _check_matrix(A)
+    A, b, x0 = check_arguments(
+        A, b, x0, method=method, rtol=rtol, atol=atol, maxiter=maxiter, callback=callback,
+        restart=restart, stagnation=stagnation,
+    )  # fmt: skip
     n = A.shape[0]
-    b = _vector(b, n, "b")
-    x0 = None if x0 is None else _vector(x0, n, "x0")
-    _check_settings(rtol, atol, maxiter, restart, callback, func, method)
     if build is None and preconditioner.shape != (n, n):
         raise InputError(f"preconditioner has shape {preconditioner.shape}, A has {(n, n)}")
     timings = {"preconditioner": 0.0, "solve": 0.0}
-    bnorm = norm(b)
-    if bnorm == 0.0:
+    if not b.any():
         return SolveResult(
             np.zeros(n),
             True,
@@ -324,20 +360,30 @@ def solve(
             "b = 0: x = 0 is the solution",
             timings,
         )
+    scale = rhs_scale(b)
+    if scale != 1.0:
+        b = b / scale
+        x0 = None if x0 is None else x0 / scale
+        atol = atol / scale
+        callback = _scaled_callback(callback, scale)
+    bnorm = norm(b)
     options = {} if restart is None else {"restart": int(restart)}
     with one_blas_thread():
         t0 = time.perf_counter()
         M = build(A) if build is not None else preconditioner
         t1 = time.perf_counter()
         x, info, history = func(
-            A, b, x0, rtol=rtol, atol=atol, maxiter=maxiter, M=M, callback=callback, **options
-        )
+            A, b, x0, rtol=rtol, atol=atol, maxiter=maxiter, M=M, callback=callback,
+            stagnation=stagnation, **options,
+        )  # fmt: skip
         t2 = time.perf_counter()
     timings.update(preconditioner=t1 - t0, solve=t2 - t1)
     rnorm = norm(b - A @ x)
     converged = bool(rnorm <= max(rtol * bnorm, atol))
     iterations = len(history) - 1
     message = _message(info, iterations, rnorm / bnorm, converged)
+    if scale != 1.0:
+        x = _unscaled(x, scale)
     if not converged:
         warnings.warn(
             f"method={method!r}, preconditioner={pc_name!r}: {message}",
@@ -355,3 +401,60 @@ def solve(
         message,
         timings,
     )
+
+
+def check_arguments(
+    A: object,
+    b: object,
+    x0: object = None,
+    *,
+    method: str = "qmr",
+    rtol: float = 1e-8,
+    atol: float = 0.0,
+    maxiter: int | None = None,
+    callback: Callable | None = None,
+    restart: int | None = None,
+    stagnation: int | None = None,
+) -> tuple[sp.csr_array, np.ndarray, np.ndarray | None]:
+    """The checks of :func:`solve`: (A as canonical CSR, b, x0) or an InputError
+    naming the argument."""
+    func = SOLVERS.get(method)
+    A = _check_matrix(A)
+    n = A.shape[0]
+    b = _vector(b, n, "b")
+    x0 = None if x0 is None else _vector(x0, n, "x0")
+    _check_settings(rtol, atol, maxiter, restart, callback, func, method, stagnation)
+    return A, b, x0
+
+
+#: |b| range solved as given; outside it b is scaled by a power of two (see solve)
+_SAFE_EXPONENT = 200
+
+
+def rhs_scale(b: np.ndarray) -> float:
+    """1.0, or the power of two 2^k near max|b| when max|b| lies outside [2^-200, 2^200].
+
+    Dividing by a power of two is exact (no rounding), so the scaled solve is the
+    same computation, free of the overflow of ||b||^2 (max|b| > ~1e154) and its
+    underflow (max|b| < ~1e-154).
+    """
+    big = float(np.abs(b).max())
+    k = math.frexp(big)[1]
+    return 1.0 if abs(k) <= _SAFE_EXPONENT else math.ldexp(1.0, k)
+
+
+def _scaled_callback(callback, scale: float):
+    if callback is None:
+        return None
+    return lambda xk: callback(xk * scale)
+
+
+def _unscaled(x: np.ndarray, scale: float) -> np.ndarray:
+    with np.errstate(over="ignore"):
+        out = x * scale
+    if not np.isfinite(out).all():
+        raise InputError(
+            f"b: the solution overflows float64 (b is scaled by 2^{math.frexp(scale)[1] - 1}); "
+            "rescale the problem"
+        )
+    return out
