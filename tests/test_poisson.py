@@ -100,7 +100,8 @@ def _check_against_direct(res) -> None:
     A, b, u = res.matrix, res.rhs, res.u
     assert sp.issparse(A) and A.shape == (u.size, u.size)
     r = np.linalg.norm(b - A @ u)
-    assert res.residual_norm == pytest.approx(r / np.linalg.norm(b), rel=1e-9, abs=1e-300)
+    reference = np.linalg.norm(b[~res.dirichlet])  # the Dirichlet rows' values are not data
+    assert res.residual_norm == pytest.approx(r / reference, rel=1e-9, abs=1e-300)
     assert res.converged == (res.residual_norm <= RTOL)
     assert res.converged
     u_direct = spla.spsolve(A.tocsc(), b)
@@ -172,7 +173,8 @@ def test_not_converged_is_reported_not_raised() -> None:
     assert res.iterations == 3
     assert res.residual_norm > RTOL
     assert res.residual_norm == pytest.approx(
-        np.linalg.norm(res.rhs - res.matrix @ res.u) / np.linalg.norm(res.rhs), rel=1e-9
+        np.linalg.norm(res.rhs - res.matrix @ res.u) / np.linalg.norm(res.rhs[~res.dirichlet]),
+        rel=1e-9,
     )
     assert np.isfinite(res.u).all()
 
@@ -518,8 +520,9 @@ def test_particle_without_neighbour_is_named() -> None:
     kw = small_problem()
     pts = kw["points"].copy()
     pts[9] = [30.0, 30.0]
-    with pytest.raises(NeighbourError, match=r"particle 9 has no neighbour"):
+    with pytest.raises(NeighbourError, match=r"particle 9 without a neighbour") as info:
         solve_poisson(**(kw | dict(points=pts)))
+    assert info.value.particles == (9,)
 
 
 @pytest.mark.parametrize(

@@ -14,12 +14,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import InputError, NeighbourError, SingularSystemError
+from ..errors import InputError, NeighbourError, SingularSystemError, particle_list
 from ..kernels import DEFAULT_KERNEL, get_kernel
 from ..neighbours import NeighbourList, find_neighbours
 from ..operators import gradient
 from ..validation import as_field, as_points
 from .boundary import (
+    ROW_DIRICHLET,
     BoundaryConditions,
     assemble_system,
     compatibility_defect,
@@ -33,9 +34,10 @@ from .boundary import (
     source_shift,
     zero_mean,
 )
+from .fallback import FallbackChain
 from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS, LaplacianOperators
 from .preconditioners import PRECONDITIONERS
-from .solvers import SOLVERS, solve
+from .solvers import SOLVERS, SolveResult, safe_norm, solve
 
 __all__ = ["PoissonResult", "solve_on_neighbours", "solve_poisson"]
 
@@ -54,7 +56,11 @@ class PoissonResult:
         Krylov iterations spent: the main solve, plus on floating problems
         without a closed-form source shift the second solve and any polish.
     residual_norm : float
-        ``norm(rhs - matrix @ u) / norm(rhs)``, recomputed after the solve.
+        ``norm(rhs - matrix @ u) / norm(rhs[~dirichlet])``, recomputed after the
+        solve.  The Dirichlet rows (u_i = g_i, exactly satisfied) are left out
+        of the reference: their values carry the units of u, the other rows
+        those of Lap u, so with them a domain of size 1e10 "converged" at the
+        initial guess (its rows' data were 1e-20 of the Dirichlet values).
     residuals : ndarray
         Relative residual history of the main solve.
     timings : dict
@@ -71,6 +77,11 @@ class PoissonResult:
         For singular (floating) problems, ||lambda c|| / ||b||: the share of the
         data removed as a uniform source shift to make it compatible; None when
         every particle is anchored by a Dirichlet or Robin row.
+    dirichlet : ndarray (n,) of bool
+        The Dirichlet rows (left out of the residual's reference).
+    fallbacks : list of str
+        The fallback links a solve needed (``fallback=`` chain), in order; empty
+        when the requested method and preconditioner converged.
     """
 
     u: np.ndarray
@@ -87,6 +98,8 @@ class PoissonResult:
     laplacian: str
     compatibility_defect: float | None = None
     message: str = ""
+    fallbacks: list[str] = field(default_factory=list)
+    dirichlet: np.ndarray | None = field(default=None, repr=False)  # mask of the Dirichlet rows
     neighbours: NeighbourList | None = field(default=None, repr=False)
     volume: np.ndarray | None = field(default=None, repr=False)
     auxiliary: np.ndarray | None = field(default=None, repr=False)  # gauge solve, for warm starts
@@ -122,6 +135,7 @@ def solve_poisson(
     periodic: Sequence[bool] | None = None,
     box: tuple[Sequence[float], Sequence[float]] | None = None,
     callback: Callable[[np.ndarray], None] | None = None,
+    fallback: FallbackChain | None = None,
 ) -> PoissonResult:
     """Solve Lap u = f on particles with the SPH Laplacian.
 
@@ -150,10 +164,20 @@ def solve_poisson(
         Needed by the ``variable_density`` Laplacian.
     periodic, box
         Periodic axes and the domain box (see :func:`isph.neighbours.find_neighbours`).
+    fallback : FallbackChain, optional
+        What to try when the requested solve fails (e.g.
+        :data:`isph.poisson.fallback.DEFAULT_CHAIN`); the result's ``fallbacks``
+        and ``message`` say what was used.  None: report the failure.
 
     Returns
     -------
     PoissonResult
+
+    Raises
+    ------
+    NeighbourError
+        Particles without a neighbour, or whose rows cannot be built (naming them,
+        all in ``error.particles``).
 
     Notes
     -----
@@ -182,17 +206,18 @@ def solve_poisson(
     t0 = time.perf_counter()
     nl = find_neighbours(x, hh, support=k.support, periodic=periodic, box=box)
     t_nl = time.perf_counter() - t0
-    lonely = (nl.counts() == 0) & ~bc.dirichlet
-    if lonely.any():
-        i = int(np.argmax(lonely))
+    lonely = np.flatnonzero((nl.counts() == 0) & ~bc.dirichlet)
+    if lonely.size:
+        i = int(lonely[0])
         raise NeighbourError(
-            f"points: particle {i} has no neighbour within its kernel support "
-            f"(radius {k.support * hh[i]:g} = {k.support:g} h); increase h"
+            f"points: {particle_list(lonely)} without a neighbour within the kernel support "
+            f"(radius {k.support * hh[i]:g} = {k.support:g} h at particle {i}); increase h",
+            lonely,
         )
     res = solve_on_neighbours(
         nl, ff, volume=v, bc=bc, laplacian=laplacian, kernel=kernel, density=rho,
         method=method, preconditioner=preconditioner, rtol=rtol, atol=atol,
-        maxiter=maxiter, x0=u0, callback=callback,
+        maxiter=maxiter, x0=u0, callback=callback, fallback=fallback,
     )  # fmt: skip
     res.timings = {"neighbours": t_nl, **res.timings}
     res.timings["total"] = time.perf_counter() - t_start
@@ -218,6 +243,7 @@ def solve_on_neighbours(
     ops: LaplacianOperators | None = None,
     aux_x0: np.ndarray | None = None,
     reuse: dict | None = None,
+    fallback: FallbackChain | None = None,
 ) -> PoissonResult:
     """The stages of :func:`solve_poisson` after the neighbour search.
 
@@ -230,6 +256,13 @@ def solve_on_neighbours(
     it is rebuilt when the matrix size changes or after ``reuse["max_age"]``
     calls (default 10); a time step's matrix differs little from the last one's,
     so an older factorisation still preconditions it well.
+    `fallback` (a :class:`~isph.poisson.fallback.FallbackChain`) takes over a
+    solve that fails; the links used are in ``result.fallbacks``.
+
+    The Krylov solve runs on the homogeneous form: Dirichlet rows and their start
+    values zeroed (the rows are decoupled identity rows, so their unknowns stay
+    0), then u = g is put back.  So rtol is relative to the data of the rows
+    with unknowns; see ``PoissonResult.residual_norm``.
     """
     t_start = time.perf_counter()
     scheme = LAPLACIANS.get(laplacian)
@@ -238,19 +271,29 @@ def solve_on_neighbours(
     if ops is None:
         ops = scheme.build(nl, volume, density, k, bc, bool(bc.robin.any()))
     A, b = assemble_system(nl, ops, bc, f)
+    _check_rows(A, bc, nl, volume)
     system = _fixed_system(reuse, nl, ops, bc)
     if "gauge" not in system:
         system["gauge"] = floating_gauge(nl, bc)
     gauge = system["gauge"]
     timings["assembly"] = time.perf_counter() - t_start
 
+    dirichlet = bc.dirichlet
     u0 = np.zeros(nl.n) if x0 is None else np.array(x0, dtype=np.float64)
-    u0[bc.dirichlet] = bc.values[bc.dirichlet]
-    settings = dict(method=method, rtol=rtol, atol=atol, maxiter=maxiter)
+    u0[dirichlet] = 0.0  # the homogeneous form (see the docstring)
+    if callback is not None and dirichlet.any():
+        user_callback, g = callback, bc.values[dirichlet]
+
+        def callback(xk):  # the iterate with its Dirichlet values, as the caller expects
+            full = xk.copy()
+            full[dirichlet] = g
+            user_callback(full)
+
+    krylov = _Krylov(dict(method=method, rtol=rtol, atol=atol, maxiter=maxiter), fallback)
     defect = aux = None
     if gauge is None:
-        precond, t_pc = _preconditioner(A, preconditioner, reuse)
-        res = solve(A, b, preconditioner=precond, x0=u0, callback=callback, **settings)
+        precond, t_pc = krylov.preconditioner(A, preconditioner, reuse)
+        res = krylov.solve(A, np.where(dirichlet, 0.0, b), precond, u0, callback)
         u, iterations = res.x, res.iterations
         timings["preconditioner"] = res.timings["preconditioner"] + t_pc
         timings["solve"] = res.timings["solve"]
@@ -259,11 +302,12 @@ def solve_on_neighbours(
         f_coef = ops.neumann.f_coef if ops.neumann is not None else 0.0
         u, A, b, res, iterations, defect, aux = _solve_floating(
             A, b, gauge, source_direction(bc, f_coef), y, volume, u0, preconditioner,
-            settings, callback, timings, aux_x0, reuse, system,
+            krylov, callback, timings, aux_x0, reuse, system, dirichlet,
         )  # fmt: skip
+    u[dirichlet] = bc.values[dirichlet]
 
-    bnorm = float(np.linalg.norm(b))
-    rnorm = float(np.linalg.norm(b - A @ u))
+    bnorm = safe_norm(b[~dirichlet])  # ||b||^2 must not overflow nor underflow (see solve)
+    rnorm = safe_norm(b - A @ u)
     residual = rnorm / bnorm if bnorm > 0 else rnorm
     converged = bool(rnorm <= max(rtol * bnorm, atol))
     timings["total"] = time.perf_counter() - t_start
@@ -276,16 +320,99 @@ def solve_on_neighbours(
         timings=timings,
         matrix=A,
         rhs=b,
-        method=method,
-        preconditioner=preconditioner if isinstance(preconditioner, str) else "custom",
+        method=res.method if krylov.fallbacks else method,
+        preconditioner=_name(res.preconditioner if krylov.fallbacks else preconditioner),
         kernel=k.name,
         laplacian=scheme.name,
         compatibility_defect=defect,
         message=res.message,
+        fallbacks=krylov.fallbacks,
+        dirichlet=dirichlet,
         neighbours=nl,
         volume=volume,
         auxiliary=aux,
     )
+
+
+class _Krylov:
+    """The solves of one Poisson problem: plain, or through a fallback chain.
+
+    With a chain, a preconditioner that cannot be built makes the requested
+    solve fail like any other link (the chain goes on), and the solves after the
+    first start at the link that solved it (the same matrix: the links before
+    it would fail again).  ``fallbacks`` collects the links used.
+    """
+
+    def __init__(self, settings: dict, chain: FallbackChain | None) -> None:
+        self.settings, self.chain = settings, chain
+        self.fallbacks: list[str] = []
+        self._start: str | None = None
+
+    def preconditioner(self, A, name, reuse):
+        """(preconditioner or a deferred build, set-up seconds)."""
+        if self.chain is None:
+            return _preconditioner(A, name, reuse)
+        return _Deferred(A, name, reuse), 0.0
+
+    def solve(self, A, b, precond, x0, callback) -> SolveResult:
+        if self.chain is None:
+            return solve(A, b, preconditioner=precond, x0=x0, callback=callback, **self.settings)
+        res = self.chain.solve(
+            A, b, preconditioner=precond.name, build=precond, x0=x0, callback=callback,
+            start=self._start, **self.settings,
+        )  # fmt: skip
+        for link in res.fallbacks:
+            if link not in self.fallbacks:
+                self.fallbacks.append(link)
+        if res.converged and res.fallbacks:
+            self._start = res.fallbacks[-1]
+        return res
+
+
+class _Deferred:
+    """A preconditioner built when the chain first asks for it (then kept)."""
+
+    def __init__(self, A, name, reuse) -> None:
+        self.A, self.reuse = A, reuse
+        self.name = _name(name)
+        self._spec, self._built = name, None
+
+    def __call__(self):
+        if self._built is None:
+            self._built = _preconditioner(self.A, self._spec, self.reuse)[0]
+        return self._built
+
+
+def _name(preconditioner) -> str:
+    return preconditioner if isinstance(preconditioner, str) else "custom"
+
+
+def _check_rows(A: sp.csr_matrix, bc: BoundaryConditions, nl: NeighbourList, volume) -> None:
+    """Refuse systems that no solver can solve, naming the particles.
+
+    * non-finite entries: lengths out of the range of float64 (the Laplacian
+      scales like 1/h^2 times volume / h^d);
+    * an empty row (after the zeros are dropped): every neighbour in the support
+      coincides with the particle (distance 0) or sits where the kernel gradient
+      vanishes, so the row is zero and the matrix singular.
+    """
+    bad = ~np.isfinite(A.data)
+    if bad.any():
+        i = int(np.searchsorted(A.indptr, int(np.argmax(bad)), side="right") - 1)
+        raise InputError(
+            f"h, volume: the equation of particle {i} has a non-finite coefficient "
+            f"(h = {nl.h[i]:g}, volume = {volume[i]:g}): lengths of this size overflow "
+            "float64; rescale the problem (e.g. to h ~ 1)"
+        )
+    empty = np.flatnonzero((np.diff(A.indptr) == 0) & (bc.kind != ROW_DIRICHLET))
+    if empty.size:
+        raise NeighbourError(
+            f"points: the equations of {particle_list(empty)} have no non-zero coefficient: "
+            "their neighbours coincide with them (distance 0) or sit where the kernel "
+            f"gradient vanishes, or the coefficients underflow (h = {nl.h[empty[0]]:g}); "
+            "move coincident particles apart or rescale the problem",
+            empty,
+        )
 
 
 def _preconditioner(M: sp.csr_matrix, name, reuse: dict | None):
@@ -338,9 +465,9 @@ def _fixed_system(reuse: dict | None, nl, ops, bc) -> dict:
 
 
 def _solve_floating(
-    A, b, gauge, c, y, v, u0, preconditioner, settings, callback, timings, aux_x0, reuse=None,
-    system=None,
-):
+    A, b, gauge, c, y, v, u0, preconditioner, krylov, callback, timings, aux_x0, reuse=None,
+    system=None, dirichlet=None,
+):  # fmt: skip
     """Pinned solve(s) of a floating problem; see :mod:`isph.poisson.boundary`.
 
     Returns (u, reported matrix, reported rhs, main SolveResult, iterations, defect,
@@ -352,13 +479,21 @@ def _solve_floating(
         system["pinned"] = pinned(A, gauge.pins, symmetric=True), pinned(A, gauge.pins)
     A_pin, A_report = system["pinned"]
     t1 = time.perf_counter()
-    precond, timings["preconditioner"] = _preconditioner(A_pin, preconditioner, reuse)
+    precond, timings["preconditioner"] = krylov.preconditioner(A_pin, preconditioner, reuse)
     timings["assembly"] += t1 - t0
+    dirichlet = np.zeros(A.shape[0], dtype=bool) if dirichlet is None else dirichlet
 
-    def pinned_solve(rhs, x0, cb):
+    def homogeneous(rhs):
         rhs = rhs.copy()
         rhs[gauge.pins] = 0.0
-        return solve(A_pin, rhs, preconditioner=precond, x0=x0, callback=cb, **settings)
+        rhs[dirichlet] = 0.0
+        return rhs
+
+    def pinned_solve(rhs, x0, cb):
+        if x0 is not None:
+            x0 = x0.copy()
+            x0[dirichlet] = 0.0
+        return krylov.solve(A_pin, homogeneous(rhs), precond, x0, cb)
 
     lam = source_shift(gauge, y, b, c) if y is not None else None
     aux = None
@@ -381,9 +516,9 @@ def _solve_floating(
         lam = pin_residual(gauge, A, u, b) / r_c
         u = u - np.where(gauge.floating, lam[gauge.labels] * aux.x, 0.0)
         # u_b - lambda u_c carries both solves' residuals; polish if that misses rtol
-        rhs = shifted(gauge, b, lam, c)
-        rhs[gauge.pins] = 0.0
-        if np.linalg.norm(rhs - A_pin @ u) > settings["rtol"] * np.linalg.norm(rhs):
+        rhs = homogeneous(shifted(gauge, b, lam, c))
+        u[dirichlet] = 0.0
+        if np.linalg.norm(rhs - A_pin @ u) > krylov.settings["rtol"] * np.linalg.norm(rhs):
             polish = pinned_solve(rhs, u, None)
             timings["solve"] += polish.timings["solve"]
             iterations += polish.iterations
@@ -394,5 +529,6 @@ def _solve_floating(
     # elimination): its other rows have zero sums, so the zero-mean shift
     # leaves their residuals unchanged, and the pin rows hold the final values.
     u = zero_mean(gauge, u, v)
+    u[dirichlet] = b[dirichlet]  # the Dirichlet values, put back
     b[gauge.pins] = u[gauge.pins]
     return u, A_report, b, main, iterations, defect, None if aux is None else aux.x

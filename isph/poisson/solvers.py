@@ -87,6 +87,7 @@ __all__ = [
     "default_maxiter",
     "is_symmetric",
     "rhs_scale",
+    "safe_norm",
     "solve",
 ]
 
@@ -324,10 +325,11 @@ def solve(
     Notes
     -----
     BLAS runs on one thread during the solve.  b = 0 returns x = 0 at once.
-    A b whose entries lie outside [2^-200, 2^200] is solved as b / 2^k (and x0,
-    atol likewise), an exact scaling, and x is scaled back: the norms of the
-    stopping test would otherwise overflow (||b|| = inf: every x "converged")
-    or underflow (||b|| = 0: x = 0 returned for a non-zero b).
+    A b (or an A) whose entries lie outside [2^-200, 2^200] is solved as
+    b / 2^k (A / 2^j, and x0, atol likewise), an exact scaling, and x is scaled
+    back: the norms of the stopping test would otherwise overflow (||b|| = inf:
+    every x "converged") or underflow (||b|| = 0: x = 0 returned for a non-zero
+    b; Lanczos scalars of A ~ 1e-200 underflow to 0: a false breakdown).
     See the module docstring for the methods, the history and the references.
     """
     func = SOLVERS.get(method)
@@ -360,11 +362,17 @@ def solve(
             "b = 0: x = 0 is the solution",
             timings,
         )
-    scale = rhs_scale(b)
-    if scale != 1.0:
-        b = b / scale
+    a = rhs_scale(A.data)  # A / a x = b / a: the same x
+    if a != 1.0:
+        A = sp.csr_array((A.data / a, A.indices, A.indptr), shape=A.shape)
+        if build is None:  # a prebuilt M^{-1} approximates A^{-1}: (A / a)^{-1} = a A^{-1}
+            preconditioner = _ScaledPreconditioner(preconditioner, a)
+    sb = rhs_scale(b)
+    scale = sb / a  # A / a y = b / sb with x = scale y
+    if sb != 1.0 or a != 1.0:
+        b = b / sb
         x0 = None if x0 is None else x0 / scale
-        atol = atol / scale
+        atol = atol / sb
         callback = _scaled_callback(callback, scale)
     bnorm = norm(b)
     options = {} if restart is None else {"restart": int(restart)}
@@ -432,15 +440,38 @@ _SAFE_EXPONENT = 200
 
 
 def rhs_scale(b: np.ndarray) -> float:
-    """1.0, or the power of two 2^k near max|b| when max|b| lies outside [2^-200, 2^200].
+    """1.0, or the power of two 2^k near max|b| when max|b| lies outside [2^-200, 2^200]
+    (b: a vector or the data of a matrix; 1.0 if it is empty or all zero).
 
     Dividing by a power of two is exact (no rounding), so the scaled solve is the
     same computation, free of the overflow of ||b||^2 (max|b| > ~1e154) and its
     underflow (max|b| < ~1e-154).
     """
-    big = float(np.abs(b).max())
+    big = float(np.abs(b).max()) if b.size else 0.0
     k = math.frexp(big)[1]
     return 1.0 if abs(k) <= _SAFE_EXPONENT else math.ldexp(1.0, k)
+
+
+def safe_norm(v: np.ndarray) -> float:
+    """||v||_2 without the overflow or underflow of ||v||^2 (an exact power-of-two scaling)."""
+    s = rhs_scale(v)
+    return s * norm(v / s) if s != 1.0 else norm(v)
+
+
+class _ScaledPreconditioner(Preconditioner):
+    """``a M^{-1}``: a prebuilt preconditioner of A, for the scaled matrix A / a."""
+
+    def __init__(self, M, a: float) -> None:
+        super().__init__(getattr(M, "name", type(M).__name__), M.shape[0], False)
+        self.M, self.a = M, a
+
+    def matvec_into(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
+        out[:] = np.ravel(self.M.matvec(r)) * self.a
+        return out
+
+    def rmatvec_into(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
+        out[:] = np.ravel(self.M.rmatvec(r)) * self.a
+        return out
 
 
 def _scaled_callback(callback, scale: float):
