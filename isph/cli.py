@@ -1,4 +1,5 @@
-"""The ``isph`` command line: ``isph run CASE``, ``isph verify``, ``isph study``, ``isph bench``.
+"""The ``isph`` command line: ``isph run CASE``, ``isph verify``, ``isph stress``,
+``isph study``, ``isph bench``.
 
 ``isph run cases/lid_driven_cavity.py [case options]`` runs the script exactly
 as ``python cases/lid_driven_cavity.py [case options]`` does: as ``__main__``,
@@ -84,6 +85,42 @@ COMMANDS.add(
         _verify,
     ),
 )
+
+
+def _stress_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quick", action="store_true",
+                   help="the small sizes only, about a minute (what CI runs)")  # fmt: skip
+    p.add_argument("--case", action="append", metavar="NAME",
+                   help="run only this hard case (repeatable; see --list)")  # fmt: skip
+    p.add_argument("--list", action="store_true", help="list the hard cases and exit")
+    p.add_argument("--out", default="output/stress", help="folder of stress.md and stress.csv")
+
+
+def _stress(args: argparse.Namespace) -> int:
+    import datetime
+    import shlex
+
+    from .stress import CASES, run_stress, write_report
+
+    if args.list:
+        for name in CASES:
+            case = CASES.get(name)
+            print(f"{name:38s} {case.group:10s} {'/'.join(case.modes):10s} {case.criterion}")
+        return 0
+    command = "isph stress" + "".join(f" {shlex.quote(a)}" for a in sys.argv[2:])
+    rows = run_stress(quick=args.quick, names=args.case)
+    when = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
+    header = f"`{command}`, {when}, {'quick' if args.quick else 'full'} mode\n"
+    for path in write_report(rows, Path(args.out), header):
+        print(f"wrote {path}")
+    return 0 if all(r.passed for r in rows) else 1
+
+
+COMMANDS.add(
+    "stress",
+    ("the stress suite: one row per hard case (exit 1 if a row fails)", _stress_arguments,
+     _stress),
+)  # fmt: skip
 
 
 def _study(argv: list[str]) -> int:
