@@ -1,0 +1,85 @@
+"""The stress suite: its quick rows (``pytest -m stress``) and its framework.
+
+Each quick row compares with an independent answer inside the case (a direct
+solve, an analytic solution, the particles that must be named); here a row must
+pass, and the framework must report what the cases measured.
+"""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from isph.cli import main
+from isph.errors import UnknownNameError
+from isph.stress import (
+    CASES,
+    Measurement,
+    StressCase,
+    StressRow,
+    format_markdown,
+    run_case,
+    write_report,
+)
+from isph.stress.runner import GROUPS, cases_for
+
+QUICK = cases_for(quick=True)
+
+
+@pytest.mark.stress
+@pytest.mark.parametrize("name", QUICK)
+def test_quick_row_passes(name: str) -> None:
+    row = run_case(CASES.get(name), quick=True)
+    assert row.passed, f"{name}: {row.measured}"
+    assert row.mode == "quick" and row.seconds > 0 and row.criterion == CASES.get(name).criterion
+
+
+def test_modes_and_order() -> None:
+    full = cases_for(quick=False)
+    assert set(QUICK) < set(full)  # the 1e6 rows are full-mode only
+    assert all("quick" not in CASES.get(n).modes for n in set(full) - set(QUICK))
+    groups = [CASES.get(n).group for n in full]
+    assert groups == sorted(groups, key=GROUPS.index)  # rows grouped in table order
+    assert cases_for(quick=True, names=["maxiter reached"]) == ["maxiter reached"]
+    with pytest.raises(UnknownNameError, match="valid stress case names"):
+        cases_for(quick=True, names=["no such case"])
+
+
+def test_an_unexpected_exception_is_a_failed_row() -> None:
+    def broken(quick: bool) -> Measurement:
+        return Measurement(str(1 / 0), True)
+
+    row = run_case(StressCase("broken", "poisson", "never raises", broken), quick=True)
+    assert not row.passed and row.status == "FAIL"
+    assert row.measured.startswith("unexpected ZeroDivisionError")
+
+
+def test_report_round_trip(tmp_path) -> None:
+    rows = [
+        StressRow("a", "poisson", "quick", "x | y", "1.0e-8", True, 0.25),
+        StressRow("b", "breakdown", "full", "z", "stagnated", False, 1.5),
+    ]
+    md_path, csv_path = write_report(rows, tmp_path / "out", header="# head\n")
+    with open(csv_path, newline="") as fh:
+        back = list(csv.DictReader(fh))
+    assert [r["case"] for r in back] == ["a", "b"]
+    assert [r["status"] for r in back] == ["pass", "FAIL"]
+    assert back[0]["criterion"] == "x | y" and float(back[1]["seconds"]) == 1.5
+    md = md_path.read_text()
+    assert md == format_markdown(rows, "# head\n")
+    assert md.startswith("# head") and "x \\| y" in md and "1 of 2 hard cases passed" in md
+    assert sum(line.startswith("| ") for line in md.splitlines()) == 1 + len(rows)
+
+
+def test_cli_runs_and_writes(tmp_path, capsys) -> None:
+    out = tmp_path / "stress"
+    code = main(["stress", "--quick", "--case", "maxiter reached", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0 and "1 of 1 hard cases passed" in text
+    with open(out / "stress.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["case"] for r in rows] == ["maxiter reached"] and rows[0]["status"] == "pass"
+    assert main(["stress", "--list"]) == 0
+    listed = capsys.readouterr().out
+    assert all(name in listed for name in CASES)
