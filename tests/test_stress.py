@@ -69,7 +69,7 @@ def test_report_round_trip(tmp_path) -> None:
     md = md_path.read_text()
     assert md == format_markdown(rows, "# head\n")
     assert md.startswith("# head") and "x \\| y" in md and "1 of 2 hard cases passed" in md
-    assert sum(line.startswith("| ") for line in md.splitlines()) == 1 + len(rows)
+    assert sum(line.startswith("| ") for line in md.splitlines()) == 2 + len(rows)  # head, rule
 
 
 def test_cli_runs_and_writes(tmp_path, capsys) -> None:

@@ -42,22 +42,25 @@ def lanczos_breakdown_system(k: int = 16, seed: int = 0) -> tuple[sp.csr_array, 
     return sp.csr_array(sp.block_diag([C, -C], format="csr")), np.concatenate([v, v])
 
 
+def _recovered(chained, x: np.ndarray, exact: np.ndarray) -> tuple[bool, str]:
+    """Did the default chain fall back to gmres+ilu and match the direct solve?"""
+    dev = relative(x, exact)
+    ok = chained.converged and chained.fallbacks == ["gmres+ilu"] and dev <= 1e-6
+    its = chained.iterations
+    return ok, f"chain: fell back to {chained.fallbacks}, {its} its, LU dev {dev:.1e}"
+
+
 def _breakdown_case(method: str) -> Measurement:
     A, b = lanczos_breakdown_system()
     exact = spla.spsolve(A.tocsc(), b)
     plain = solve(A, b, method=method, preconditioner="none", rtol=RTOL)
     chained = DEFAULT_CHAIN.solve(A, b, method=method, preconditioner="none", rtol=RTOL)
+    recovered, text = _recovered(chained, chained.x, exact)
     ok = (
         not plain.converged and "breakdown" in plain.message and plain.iterations == 0
-        and np.isfinite(plain.x).all() and plain.residual_norm <= 1.0
-        and chained.converged and chained.fallbacks == ["gmres+ilu"]
-        and relative(chained.x, exact) <= 1e-6
+        and np.isfinite(plain.x).all() and plain.residual_norm <= 1.0 and recovered
     )  # fmt: skip
-    return Measurement(
-        f"{method} alone: {plain.message[:60]}...; with the chain: fell back to "
-        f"{chained.fallbacks}, {chained.iterations} its, LU dev {relative(chained.x, exact):.1e}",
-        bool(ok),
-    )
+    return Measurement(f"{method} alone: {plain.message[:60]}...; {text}", bool(ok))
 
 
 @hard_case(
@@ -132,17 +135,12 @@ def maxiter(quick: bool) -> Measurement:
     exact = spla.spsolve(chained.matrix.tocsc(), chained.rhs)
     truth = np.linalg.norm(plain.rhs - plain.matrix @ plain.u)
     truth /= np.linalg.norm(plain.rhs[~plain.dirichlet])
+    recovered, text = _recovered(chained, chained.u, exact)
     ok = (
         not plain.converged and plain.iterations == 5 and "after 5 iterations" in plain.message
-        and abs(plain.residual_norm - truth) <= 1e-12 * truth
-        and chained.converged and chained.fallbacks == ["gmres+ilu"]
-        and relative(chained.u, exact) <= 1e-6
+        and abs(plain.residual_norm - truth) <= 1e-12 * truth and recovered
     )  # fmt: skip
-    return Measurement(
-        f"alone: {plain.message}; chain: {chained.fallbacks}, LU dev "
-        f"{relative(chained.u, exact):.1e}",
-        bool(ok),
-    )
+    return Measurement(f"alone: {plain.message}; {text}", bool(ok))
 
 
 def _forced(links: tuple, A, b, method="qmr"):

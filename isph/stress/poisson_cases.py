@@ -125,23 +125,24 @@ def _accuracy_case(make, bound: float, laplacians=("brookshaw", "consistent")) -
     return Measurement(f"n = {n:,}; " + "; ".join(notes), bool(ok))
 
 
-@hard_case(
-    "variable h (4x)",
-    "poisson",
-    "spacing and h growing 4x across the square, jittered: converged, = LU to 1e-5; "
-    "consistent error <= 2e-3",
-)
-def variable_h(quick: bool) -> Measurement:
-    return _accuracy_case(lambda: graded_box(32 if quick else 96), 2e-3)
-
-
-@hard_case(
-    "thin domain (50:1)",
-    "poisson",
-    "a 50:1 strip, jittered: converged, = LU to 1e-5; consistent error <= 1e-4",
-)
-def thin_domain(quick: bool) -> Measurement:
-    return _accuracy_case(lambda: thin_strip(400 if quick else 1500), 1e-4)
+#: name -> (criterion, the cloud by mode, bound on the consistent error)
+ACCURACY_CASES = {
+    "variable h (4x)": (
+        "spacing and h growing 4x across the square, jittered: converged, = LU to 1e-5; "
+        "consistent error <= 2e-3",
+        lambda quick: graded_box(32 if quick else 96),
+        2e-3,
+    ),
+    "thin domain (50:1)": (
+        "a 50:1 strip, jittered: converged, = LU to 1e-5; consistent error <= 1e-4",
+        lambda quick: thin_strip(400 if quick else 1500),
+        1e-4,
+    ),
+}
+for _name, (_criterion, _make, _bound) in ACCURACY_CASES.items():
+    hard_case(_name, "poisson", _criterion)(
+        lambda quick, make=_make, bound=_bound: _accuracy_case(lambda: make(quick), bound)
+    )
 
 
 @hard_case(
