@@ -288,8 +288,9 @@ def test_collinear_particles_in_2d_name_the_first_degenerate_particle() -> None:
         lambda: least_squares_weights(nl, 1.0, order=1),
         lambda: corrected_gradient_weights(nl, 1.0),
     ):
-        with pytest.raises(NeighbourError, match=rf"particle {first}\b"):
+        with pytest.raises(NeighbourError, match=rf"particles? {first}\b") as info:
             call()
+        assert info.value.particles[0] == first
 
 
 def test_coplanar_particles_in_3d_raise() -> None:
@@ -297,9 +298,9 @@ def test_coplanar_particles_in_3d_raise() -> None:
     plane = np.stack([a.ravel() for a in np.meshgrid(g, g, [0.0], indexing="ij")], axis=1)
     x, first = _good_cluster_plus(plane, 3)
     nl = find_neighbours(x, 0.4)
-    with pytest.raises(NeighbourError, match=rf"particle {first}\b"):
+    with pytest.raises(NeighbourError, match=rf"particles? {first}\b"):
         least_squares_weights(nl, 1.0)
-    with pytest.raises(NeighbourError, match=rf"particle {first}\b"):
+    with pytest.raises(NeighbourError, match=rf"particles? {first}\b"):
         corrected_gradient_weights(nl, 1.0)
 
 
@@ -309,8 +310,9 @@ def test_too_few_neighbours_for_a_quadratic_fit_raise() -> None:
     nl = find_neighbours(pts, np.array([0.8, 1.2, 1.2, 1.2, 1.2]))
     assert nl.counts()[0] == 4
     corrected_gradient_weights(nl, 1.0)  # fine: B_0 is regular
-    with pytest.raises(NeighbourError, match=r"particle 0 has 4 neighbours"):
+    with pytest.raises(NeighbourError, match=r"particles 0, .*neighbour counts 4, ") as info:
         least_squares_weights(nl, 1.0, order=2)
+    assert info.value.particles[0] == 0  # and every other particle: each has <= 4 neighbours
 
 
 def test_isolated_particle_raises_with_its_index() -> None:
