@@ -123,7 +123,10 @@ def _grid_time(k: int, every: float) -> float:
 
 def _grid_after(t: float, every: float) -> float:
     """The first output time k * every strictly after `t` (round-off tolerant)."""
-    return _grid_time(math.floor(t / every * (1 + 1e-12) + 1e-12) + 1, every)
+    k = math.floor(t / every * (1 + 1e-12) + 1e-12) + 1
+    while _reached(t, _grid_time(k, every)):  # the 12-digit rounding fell back onto t
+        k += 1
+    return _grid_time(k, every)
 
 
 def _on_grid(t: float, every: float) -> bool:

@@ -3,6 +3,8 @@ a series that survives a kill, checkpoints and bit-for-bit restarts."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import pyvista
@@ -250,3 +252,14 @@ def test_output_intervals_are_validated(tmp_path):
         RunOutput(tmp_path, every=-1.0)
     with pytest.raises(InputError, match="checkpoint_every"):
         RunOutput(tmp_path, checkpoint_every=float("nan"))
+
+
+@pytest.mark.parametrize("every", [0.25 * math.sqrt(1.0 / (2 * 9.81)), 0.1, 1 / 3])
+def test_output_times_advance_for_any_interval(tmp_path, every):
+    """An interval whose multiples round (to 12 digits) back onto earlier ones, as
+    0.25 sqrt(L / 2g) does at k = 1, must still give every k * every once, in order
+    (the rounding made the schedule loop forever)."""
+    out = RunOutput(tmp_path, every=every)
+    times = out.stops(0.0, 24.5 * every)
+    assert len(times) == 24 and np.all(np.diff(times) > 0)
+    np.testing.assert_allclose(times, every * np.arange(1, 25), rtol=1e-11)
