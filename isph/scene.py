@@ -80,21 +80,32 @@ class ProjectionSettings:
     "auto": ``CLOSED_THETA`` without a free surface (it leaves particle-scale
     divergence noise alone, which the exact projection dissipates) and
     ``SURFACE_THETA`` with one (a larger theta let a dam-break front particle
-    pinned in the far corner blow up; see ``docs/projection.md``).
+    pinned in the far corner blow up; see ``docs/projection.md``).  ``carry``: the
+    velocity gradient that carries the fields along a shift, "least_squares",
+    "pairs" or "auto" (the first without a free surface, the second with one).
     """
 
     form: str = "incremental"
     weights: str = "bonet0"
     stabilisation: float | str = "auto"
+    carry: str = "auto"
 
     CLOSED_THETA: ClassVar[float] = 0.4
     SURFACE_THETA: ClassVar[float] = 0.01
+    CARRY_GRADIENTS: ClassVar[tuple[str, ...]] = ("auto", "least_squares", "pairs")
 
     def theta(self, free_surface: bool) -> float:
         """The blend theta of K for a scene with or without a free surface."""
         if self.stabilisation == "auto":
             return self.SURFACE_THETA if free_surface else self.CLOSED_THETA
         return float(self.stabilisation)
+
+    def carry_gradient(self, free_surface: bool) -> str:
+        """The velocity gradient that carries the fields along a shift
+        (:func:`isph.projection.step._carry_fields`)."""
+        if self.carry == "auto":
+            return "pairs" if free_surface else "least_squares"
+        return self.carry
 
 
 PROJECTION_FORMS = ("incremental", "standard")
@@ -232,6 +243,11 @@ class Scene:
                 f"got {pr.form!r}"
             )
         PAIR_WEIGHTS.get(pr.weights)
+        if pr.carry not in pr.CARRY_GRADIENTS:
+            raise InputError(
+                f"scene.projection.carry must be one of {', '.join(pr.CARRY_GRADIENTS)}; "
+                f"got {pr.carry!r}"
+            )
         if pr.stabilisation != "auto" and not (
             isinstance(pr.stabilisation, int | float) and 0 <= pr.stabilisation <= 0.5
         ):

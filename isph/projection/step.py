@@ -463,16 +463,23 @@ def _carry_fields(ps, scene, ctx, shift, v_all, p_all) -> None:
     """Velocity and pressure carried along with the shift dr to first order,
     phi(x + dr) = phi + dr . grad phi (in place).
 
-    The gradient is the least-squares quadratic fit (second order; wall
-    particles carry their ghost velocity, the smooth extension): the pair
-    weights' first-order gradient here dissipated a Taylor-Green vortex three
-    times faster than viscosity alone (nx 30: 0.5 % of the energy a step)."""
+    The gradient (``scene.projection.carry``): "least_squares", the quadratic
+    least-squares fit (second order; wall particles carry their ghost velocity,
+    the smooth extension), or "pairs", the pair weights' difference gradient.
+    "auto" takes the fit without a free surface (the pair gradient dissipated a
+    Taylor-Green vortex three times faster than viscosity alone: nx 30, 0.5 % of
+    the energy a step) and the pair gradient with one (the fit's velocity
+    gradient made a dam break's flow noisy enough to blow up at T = 2.35)."""
     fluid, nl = ps.kind == FLUID, ctx.nl
-    w, bad = ctx.least_squares()
-    w = w[:, : ps.dim]
-    v = ctx.mirrored(v_all)
-    grad_u = apply_weights(nl, w, v)  # (n, d, d): d u_b / d x_a
-    grad_p = apply_weights(nl, w, p_all)
+    if scene.projection.carry_gradient(ctx.surface_mask is not None) == "least_squares":
+        w, bad = ctx.least_squares()
+        w = w[:, : ps.dim]
+        grad_u = apply_weights(nl, w, ctx.mirrored(v_all))  # (n, d, d): d u_b / d x_a
+        grad_p = apply_weights(nl, w, p_all)
+    else:
+        bad = np.zeros(ps.n, dtype=np.bool_)
+        grad_u = difference_gradient(nl, ctx.weights, v_all, ps.volume)
+        grad_p = difference_gradient(nl, ctx.weights, p_all, ps.volume)
     ok = fluid & ~bad
     ps.v[ok] += np.einsum("ia,iab->ib", shift[ok], grad_u[ok])
     ps.p[ok] += np.einsum("ia,ia->i", shift[ok], grad_p[ok])
