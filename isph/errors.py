@@ -26,5 +26,9 @@ class SingularSystemError(InputError):
     """The linear system cannot be solved as posed (unsolvable set-up)."""
 
 
+class BackendUnavailableError(InputError):
+    """A linear-algebra backend was named whose libraries are not installed here."""
+
+
 class SolverBreakdownError(RuntimeError):
     """A run had to stop: non-finite state or a solve that failed after its fallback."""

@@ -4,12 +4,15 @@
 the lower-level stages it strings together.
 """
 
+from . import distributed  # noqa: F401  (registers the petsc backend)
+from .backends import BACKENDS
 from .laplacian import LAPLACIANS, assemble_laplacian
 from .preconditioners import PRECONDITIONERS
 from .problem import PoissonResult, solve_poisson
 from .solvers import SOLVERS, ConvergenceWarning, SolveResult, solve
 
 __all__ = [
+    "BACKENDS",
     "LAPLACIANS",
     "PRECONDITIONERS",
     "SOLVERS",

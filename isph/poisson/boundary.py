@@ -37,6 +37,7 @@ added to the diagonal.  The reported compatibility defect is
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -229,17 +230,39 @@ def _rows(
             data[p] = a_ij
 
 
+def _local(values: np.ndarray) -> np.ndarray:
+    return values
+
+
 @dataclass
 class Gauge:
-    """Floating components of a singular system and how their gauge is fixed."""
+    """Floating components of a singular system and how their gauge is fixed.
+
+    In one process `labels` covers every row and `pins` holds one row per
+    component, in component order.  When the rows are spread over MPI ranks
+    (:mod:`isph.poisson.distributed`) each rank's gauge covers its own rows:
+    `pins` are the pins it holds, `pin_labels` their components, and `reduce`
+    sums a per-component array over the ranks, so the helpers below return the
+    same global values on every rank.
+    """
 
     labels: np.ndarray  # (n,) component label, -1 for anchored particles
     count: int
-    pins: np.ndarray  # one particle per floating component
+    pins: np.ndarray  # one particle per floating component (held here)
+    pin_labels: np.ndarray | None = None  # component of each pin; None: pins[c] pins c
+    reduce: Callable[[np.ndarray], np.ndarray] = _local  # sum over ranks
 
     @property
     def floating(self) -> np.ndarray:
         return self.labels >= 0
+
+    def pin_values(self, x: np.ndarray) -> np.ndarray:
+        """x at the pin of each floating component, shape (count,)."""
+        if self.pin_labels is None:
+            return x[self.pins]
+        out = np.zeros(self.count)
+        out[self.pin_labels] = x[self.pins]
+        return self.reduce(out)
 
 
 def floating_gauge(nl: NeighbourList, bc: BoundaryConditions) -> Gauge | None:
@@ -309,13 +332,17 @@ def connected_components(indptr: np.ndarray, indices: np.ndarray) -> tuple[int, 
 def component_sums(gauge: Gauge, values: np.ndarray) -> np.ndarray:
     """Sum of `values` over each floating component, shape (count,)."""
     fl = gauge.floating
-    return np.bincount(gauge.labels[fl], weights=values[fl], minlength=gauge.count)
+    return gauge.reduce(np.bincount(gauge.labels[fl], weights=values[fl], minlength=gauge.count))
 
 
-def source_direction(bc: BoundaryConditions, f_coef: float) -> np.ndarray:
-    """c: 1 on the rows that carry f (Laplacian rows, and Neumann rows with f_coef)."""
-    c = (bc.kind == ROW_LAPLACIAN).astype(np.float64)
-    c[bc.kind == ROW_NEUMANN] = f_coef
+def source_direction(bc: BoundaryConditions | np.ndarray, f_coef: float) -> np.ndarray:
+    """c: 1 on the rows that carry f (Laplacian rows, and Neumann rows with f_coef).
+
+    `bc` is the boundary conditions or their row kinds.
+    """
+    kind = bc.kind if isinstance(bc, BoundaryConditions) else np.asarray(bc)
+    c = (kind == ROW_LAPLACIAN).astype(np.float64)
+    c[kind == ROW_NEUMANN] = f_coef
     return c
 
 
@@ -347,8 +374,9 @@ def shifted(gauge: Gauge, b: np.ndarray, lam: np.ndarray, c: np.ndarray) -> np.n
 def compatibility_defect(gauge: Gauge, b: np.ndarray, lam: np.ndarray, c: np.ndarray) -> float:
     """||lambda c|| / ||b|| over the floating particles: the share of b removed."""
     fl = gauge.floating
-    removed = np.linalg.norm(lam[gauge.labels[fl]] * c[fl])
-    total = np.linalg.norm(b[fl])
+    removed, total = np.sqrt(
+        gauge.reduce(np.array([np.sum((lam[gauge.labels[fl]] * c[fl]) ** 2), np.sum(b[fl] ** 2)]))
+    )
     return float(removed / total) if total > 0 else 0.0
 
 
@@ -380,5 +408,5 @@ def pinned_start(gauge: Gauge, x0: np.ndarray) -> np.ndarray:
     """Shift x0 on each floating component so that it is zero at the pin."""
     out = x0.copy()
     fl = gauge.floating
-    out[fl] -= x0[gauge.pins][gauge.labels[fl]]
+    out[fl] -= gauge.pin_values(x0)[gauge.labels[fl]]
     return out

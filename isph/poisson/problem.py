@@ -8,36 +8,39 @@ zero-mean gauge.  Every stage is timed.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import InputError, NeighbourError, SingularSystemError
+from ..errors import InputError, NeighbourError
 from ..kernels import DEFAULT_KERNEL, get_kernel
 from ..neighbours import NeighbourList, find_neighbours
 from ..operators import gradient
 from ..validation import as_field, as_points
+from .backends import BACKENDS, DEFAULT_BACKEND, Backend, get_backend
 from .boundary import (
     BoundaryConditions,
     assemble_system,
-    compatibility_defect,
     floating_gauge,
     parse_boundary,
-    pin_residual,
     pinned,
-    pinned_start,
-    shifted,
     source_direction,
-    source_shift,
-    zero_mean,
 )
+from .floating import CsrPinned, solve_floating
 from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS, LaplacianOperators
 from .preconditioners import PRECONDITIONERS
-from .solvers import SOLVERS, solve
+from .solvers import SOLVERS, solve, solve_scipy
 
-__all__ = ["PoissonResult", "solve_on_neighbours", "solve_poisson"]
+__all__ = [
+    "PoissonResult",
+    "PoissonSetup",
+    "lonely_error",
+    "lonely_particle",
+    "solve_on_neighbours",
+    "solve_poisson",
+]
 
 
 @dataclass
@@ -60,8 +63,9 @@ class PoissonResult:
     timings : dict
         Seconds spent in ``neighbours``, ``assembly``, ``preconditioner``,
         ``solve`` and the ``total``.
-    matrix : scipy.sparse.csr_matrix (n, n)
-        The full system solved, Dirichlet rows (identity) included.
+    matrix : scipy.sparse.csr_matrix (n, n) or None
+        The full system solved, Dirichlet rows (identity) included.  None from
+        the petsc backend's pipeline, whose matrix lives spread over the ranks.
     rhs : ndarray (n,)
         Its right-hand side (Dirichlet columns eliminated, the incompatible
         part of a floating problem removed).  On floating problems the system
@@ -79,7 +83,7 @@ class PoissonResult:
     residual_norm: float
     residuals: np.ndarray
     timings: dict[str, float]
-    matrix: sp.csr_matrix
+    matrix: sp.csr_matrix | None
     rhs: np.ndarray
     method: str
     preconditioner: str
@@ -99,6 +103,63 @@ class PoissonResult:
             raise InputError("this result holds no neighbour list to take a gradient on")
         w = LAPLACIANS.get(self.laplacian).gradient(self.neighbours, self.volume, self.kernel)
         return gradient(self.neighbours, w, self.u)
+
+
+@dataclass
+class PoissonSetup:
+    """The validated inputs of :func:`solve_poisson`: what a backend's pipeline gets.
+
+    Every array is the caller's, in the caller's particle order, on every rank.
+    """
+
+    points: np.ndarray  # (n, d)
+    f: np.ndarray
+    volume: np.ndarray
+    h: np.ndarray
+    bc: BoundaryConditions
+    kernel: str
+    laplacian: str
+    density: np.ndarray | None
+    method: str
+    preconditioner: str
+    rtol: float
+    atol: float
+    maxiter: int | None
+    x0: np.ndarray | None
+    periodic: Sequence[bool] | None = None
+    box: tuple | None = None
+    callback: Callable[[np.ndarray], None] | None = None
+    options: Mapping[str, object] | None = None
+
+    @property
+    def n(self) -> int:
+        return self.points.shape[0]
+
+    @property
+    def support(self) -> float:
+        """The kernel support kappa (in units of h)."""
+        return get_kernel(self.kernel).support
+
+    def solver_settings(self) -> dict:
+        """The Krylov settings, as keywords of :func:`isph.poisson.solve`."""
+        return dict(
+            method=self.method, rtol=self.rtol, atol=self.atol, maxiter=self.maxiter,
+            options=self.options,
+        )  # fmt: skip
+
+
+def lonely_particle(counts: np.ndarray, dirichlet: np.ndarray) -> int | None:
+    """Index of the first particle without neighbours that needs them (None: none)."""
+    lonely = (counts == 0) & ~dirichlet
+    return int(np.argmax(lonely)) if lonely.any() else None
+
+
+def lonely_error(i: int, h: float, support: float) -> NeighbourError:
+    """The error for particle i (caller's index) alone in its kernel support."""
+    return NeighbourError(
+        f"points: particle {i} has no neighbour within its kernel support "
+        f"(radius {support * h:g} = {support:g} h); increase h"
+    )
 
 
 def solve_poisson(
@@ -122,6 +183,8 @@ def solve_poisson(
     periodic: Sequence[bool] | None = None,
     box: tuple[Sequence[float], Sequence[float]] | None = None,
     callback: Callable[[np.ndarray], None] | None = None,
+    backend: str = DEFAULT_BACKEND,
+    options: Mapping[str, object] | None = None,
 ) -> PoissonResult:
     """Solve Lap u = f on particles with the SPH Laplacian.
 
@@ -140,16 +203,25 @@ def solve_poisson(
     neumann : (mask, normals, values), optional
         grad u . n = values with outward unit normals (n, d).
     kernel, laplacian, method, preconditioner : str
-        Names in ``KERNELS``, ``LAPLACIANS``, ``SOLVERS``, ``PRECONDITIONERS``.
+        Names in ``KERNELS``, ``LAPLACIANS``, and the backend's methods and
+        preconditioners (``SOLVERS``, ``PRECONDITIONERS`` for scipy).
     rtol, atol, maxiter, x0, callback
         As in scipy.sparse.linalg: stop when ||b - A u|| <= max(rtol ||b||, atol).
     robin : (mask, normals, distances, values), optional
-        u + delta n . grad u = values (e.g. p = 0 a distance delta outside a
+        u + delta n . grad u = values (e.g. p = 0 a distance delta beyond a
         free-surface particle).
     density : array_like (n,), optional
         Needed by the ``variable_density`` Laplacian.
     periodic, box
         Periodic axes and the domain box (see :func:`isph.neighbours.find_neighbours`).
+    backend : str
+        ``"scipy"`` (default: this process, isph's Krylov methods) or
+        ``"petsc"``: the particles are split over the MPI ranks (one rank
+        without ``mpiexec``), each rank assembles its own rows and PETSc
+        solves; every rank passes all particles and gets the whole solution
+        (:mod:`isph.poisson.distributed`).
+    options : mapping, optional
+        PETSc options (petsc backend only).
 
     Returns
     -------
@@ -164,38 +236,43 @@ def solve_poisson(
     """
     t_start = time.perf_counter()
     # Resolve names first so a typo fails before any work.
+    engine = get_backend(backend)
     scheme = LAPLACIANS.get(laplacian)
-    k = get_kernel(kernel)
-    SOLVERS.get(method)
-    PRECONDITIONERS.get(preconditioner)
+    get_kernel(kernel)
+    engine.check(method, preconditioner, options)
     x = as_points(points)
     n, d = x.shape
-    ff = as_field(f, n, "f")
-    v = as_field(volume, n, "volume", positive=True)
-    hh = as_field(h, n, "h", positive=True)
     rho = as_field(density, n, "density", positive=True) if density is not None else None
     if scheme.needs_density and rho is None:
         raise InputError(f"laplacian {laplacian!r} needs density")
-    bc = parse_boundary(n, d, dirichlet, neumann, robin)
-    u0 = None if x0 is None else as_field(x0, n, "x0")
+    setup = PoissonSetup(
+        points=x, f=as_field(f, n, "f"), volume=as_field(volume, n, "volume", positive=True),
+        h=as_field(h, n, "h", positive=True), bc=parse_boundary(n, d, dirichlet, neumann, robin),
+        kernel=kernel, laplacian=laplacian, density=rho, method=method,
+        preconditioner=preconditioner, rtol=rtol, atol=atol, maxiter=maxiter,
+        x0=None if x0 is None else as_field(x0, n, "x0"), periodic=periodic, box=box,
+        callback=callback, options=options,
+    )  # fmt: skip
+    res = engine.poisson(setup)
+    res.timings["total"] = time.perf_counter() - t_start
+    return res
 
+
+def _solve_here(setup: PoissonSetup) -> PoissonResult:
+    """The scipy backend's pipeline: global neighbour list, then :func:`solve_on_neighbours`."""
     t0 = time.perf_counter()
-    nl = find_neighbours(x, hh, support=k.support, periodic=periodic, box=box)
+    s = setup
+    nl = find_neighbours(s.points, s.h, support=s.support, periodic=s.periodic, box=s.box)
     t_nl = time.perf_counter() - t0
-    lonely = (nl.counts() == 0) & ~bc.dirichlet
-    if lonely.any():
-        i = int(np.argmax(lonely))
-        raise NeighbourError(
-            f"points: particle {i} has no neighbour within its kernel support "
-            f"(radius {k.support * hh[i]:g} = {k.support:g} h); increase h"
-        )
+    i = lonely_particle(nl.counts(), s.bc.dirichlet)
+    if i is not None:
+        raise lonely_error(i, s.h[i], s.support)
     res = solve_on_neighbours(
-        nl, ff, volume=v, bc=bc, laplacian=laplacian, kernel=kernel, density=rho,
-        method=method, preconditioner=preconditioner, rtol=rtol, atol=atol,
-        maxiter=maxiter, x0=u0, callback=callback,
+        nl, s.f, volume=s.volume, bc=s.bc, laplacian=s.laplacian, kernel=s.kernel,
+        density=s.density, preconditioner=s.preconditioner, x0=s.x0, callback=s.callback,
+        **s.solver_settings(),
     )  # fmt: skip
     res.timings = {"neighbours": t_nl, **res.timings}
-    res.timings["total"] = time.perf_counter() - t_start
     return res
 
 
@@ -218,6 +295,8 @@ def solve_on_neighbours(
     ops: LaplacianOperators | None = None,
     aux_x0: np.ndarray | None = None,
     reuse: dict | None = None,
+    backend: str = DEFAULT_BACKEND,
+    options: Mapping[str, object] | None = None,
 ) -> PoissonResult:
     """The stages of :func:`solve_poisson` after the neighbour search.
 
@@ -229,7 +308,10 @@ def solve_on_neighbours(
     `reuse` (a dict kept by the caller) keeps the preconditioner between calls:
     it is rebuilt when the matrix size changes or after ``reuse["max_age"]``
     calls (default 10); a time step's matrix differs little from the last one's,
-    so an older factorisation still preconditions it well.
+    so an older factorisation still preconditions it well.  `backend` and
+    `options` choose who solves the assembled system (:func:`isph.poisson.solve`):
+    with ``"petsc"`` under ``mpiexec``, every rank holds the same system and
+    PETSc spreads its rows over the ranks.
     """
     t_start = time.perf_counter()
     scheme = LAPLACIANS.get(laplacian)
@@ -246,10 +328,12 @@ def solve_on_neighbours(
 
     u0 = np.zeros(nl.n) if x0 is None else np.array(x0, dtype=np.float64)
     u0[bc.dirichlet] = bc.values[bc.dirichlet]
-    settings = dict(method=method, rtol=rtol, atol=atol, maxiter=maxiter)
+    settings = dict(
+        method=method, rtol=rtol, atol=atol, maxiter=maxiter, backend=backend, options=options
+    )
     defect = aux = None
     if gauge is None:
-        precond, t_pc = _preconditioner(A, preconditioner, reuse)
+        precond, t_pc = _preconditioner(A, preconditioner, reuse, backend)
         res = solve(A, b, preconditioner=precond, x0=u0, callback=callback, **settings)
         u, iterations = res.x, res.iterations
         timings["preconditioner"] = res.timings["preconditioner"] + t_pc
@@ -257,10 +341,12 @@ def solve_on_neighbours(
     else:
         y = ops.left_null if not bc.neumann[gauge.floating].any() else None
         f_coef = ops.neumann.f_coef if ops.neumann is not None else 0.0
-        u, A, b, res, iterations, defect, aux = _solve_floating(
+        A, sol = _solve_floating(
             A, b, gauge, source_direction(bc, f_coef), y, volume, u0, preconditioner,
             settings, callback, timings, aux_x0, reuse, system,
         )  # fmt: skip
+        u, b, res, iterations = sol.u, sol.rhs, sol.main, sol.iterations
+        defect, aux = sol.defect, sol.auxiliary
 
     bnorm = float(np.linalg.norm(b))
     rnorm = float(np.linalg.norm(b - A @ u))
@@ -288,9 +374,12 @@ def solve_on_neighbours(
     )
 
 
-def _preconditioner(M: sp.csr_matrix, name, reuse: dict | None):
-    """(preconditioner, set-up seconds): a name is built, or reused from `reuse`."""
-    if not isinstance(name, str):
+def _preconditioner(M: sp.csr_matrix, name, reuse: dict | None, backend: str):
+    """(preconditioner, set-up seconds): a name is built, or reused from `reuse`.
+
+    A backend that builds its own preconditioners (petsc) gets the name.
+    """
+    if not isinstance(name, str) or not BACKENDS.get(backend).prebuilt_preconditioners:
         return name, 0.0
     t0 = time.perf_counter()
     if reuse is not None:
@@ -341,10 +430,9 @@ def _solve_floating(
     A, b, gauge, c, y, v, u0, preconditioner, settings, callback, timings, aux_x0, reuse=None,
     system=None,
 ):
-    """Pinned solve(s) of a floating problem; see :mod:`isph.poisson.boundary`.
+    """Pinned solve(s) of a floating problem with CSR matrices; see :mod:`.floating`.
 
-    Returns (u, reported matrix, reported rhs, main SolveResult, iterations, defect,
-    the second solve's solution or None).
+    Returns (reported matrix, FloatingSolution).
     """
     t0 = time.perf_counter()
     system = {} if system is None else system
@@ -352,47 +440,26 @@ def _solve_floating(
         system["pinned"] = pinned(A, gauge.pins, symmetric=True), pinned(A, gauge.pins)
     A_pin, A_report = system["pinned"]
     t1 = time.perf_counter()
-    precond, timings["preconditioner"] = _preconditioner(A_pin, preconditioner, reuse)
+    precond, timings["preconditioner"] = _preconditioner(
+        A_pin, preconditioner, reuse, settings["backend"]
+    )
     timings["assembly"] += t1 - t0
 
     def pinned_solve(rhs, x0, cb):
-        rhs = rhs.copy()
-        rhs[gauge.pins] = 0.0
         return solve(A_pin, rhs, preconditioner=precond, x0=x0, callback=cb, **settings)
 
-    lam = source_shift(gauge, y, b, c) if y is not None else None
-    aux = None
-    main = pinned_solve(
-        b if lam is None else shifted(gauge, b, lam, c), pinned_start(gauge, u0), callback
-    )
-    timings["solve"] = main.timings["solve"]
-    u, iterations = main.x, main.iterations
-    if lam is None:
-        x0 = aux_x0 if aux_x0 is not None and aux_x0.shape == (A.shape[0],) else None
-        aux = pinned_solve(c, x0, None)
-        timings["solve"] += aux.timings["solve"]
-        iterations += aux.iterations
-        r_c = pin_residual(gauge, A, aux.x, c)
-        if np.any(r_c == 0.0):
-            raise SingularSystemError(
-                "a floating component has no row carrying f to absorb the "
-                "compatibility defect; add a Dirichlet particle"
-            )
-        lam = pin_residual(gauge, A, u, b) / r_c
-        u = u - np.where(gauge.floating, lam[gauge.labels] * aux.x, 0.0)
-        # u_b - lambda u_c carries both solves' residuals; polish if that misses rtol
-        rhs = shifted(gauge, b, lam, c)
-        rhs[gauge.pins] = 0.0
-        if np.linalg.norm(rhs - A_pin @ u) > settings["rtol"] * np.linalg.norm(rhs):
-            polish = pinned_solve(rhs, u, None)
-            timings["solve"] += polish.timings["solve"]
-            iterations += polish.iterations
-            u = polish.x
-    defect = compatibility_defect(gauge, b, lam, c)
-    b = shifted(gauge, b, lam, c)
-    # Report the pinned system with the pin rows as identity rows (no column
-    # elimination): its other rows have zero sums, so the zero-mean shift
-    # leaves their residuals unchanged, and the pin rows hold the final values.
-    u = zero_mean(gauge, u, v)
-    b[gauge.pins] = u[gauge.pins]
-    return u, A_report, b, main, iterations, defect, None if aux is None else aux.x
+    sol = solve_floating(
+        CsrPinned(A, A_pin, gauge, pinned_solve), gauge, b, c, y, v, u0, settings["rtol"],
+        callback, aux_x0,
+    )  # fmt: skip
+    timings["solve"] = sol.solve_seconds
+    return A_report, sol
+
+
+BACKENDS.add(
+    "scipy",
+    Backend(
+        "scipy", solve=solve_scipy, poisson=_solve_here, methods=SOLVERS,
+        preconditioners=PRECONDITIONERS, prebuilt_preconditioners=True,
+    ),
+)  # fmt: skip

@@ -47,7 +47,7 @@ import math
 import numbers
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -56,6 +56,7 @@ import scipy.sparse as sp
 from ..config import one_blas_thread
 from ..errors import InputError
 from ..registry import Registry
+from .backends import DEFAULT_BACKEND, get_backend
 from .krylov import (
     BREAKDOWNS,
     MAX_RESTARTS,
@@ -80,6 +81,7 @@ __all__ = [
     "default_maxiter",
     "is_symmetric",
     "solve",
+    "solve_scipy",
 ]
 
 SOLVERS: Registry[Callable[..., tuple]] = Registry("solver", argument="method")
@@ -261,6 +263,8 @@ def solve(
     maxiter: int | None = None,
     callback: Callable[[np.ndarray], object] | None = None,
     restart: int | None = None,
+    backend: str = DEFAULT_BACKEND,
+    options: Mapping[str, object] | None = None,
 ) -> SolveResult:
     """Solve A x = b with a registered Krylov method and preconditioner.
 
@@ -271,7 +275,8 @@ def solve(
     method : str
         A name in ``SOLVERS``: qmr (default), cg, gmres, bicg, cgs, bicgstab.
     preconditioner : str or Preconditioner
-        A name in ``PRECONDITIONERS`` (built here, timed) or a prebuilt one.
+        A name in ``PRECONDITIONERS`` (built here, timed) or a prebuilt one
+        (scipy backend only).
     x0 : array_like, shape (n,), optional
     rtol, atol : float
         Converged when ``||b - A x|| <= max(rtol ||b||, atol)``.
@@ -281,6 +286,14 @@ def solve(
         ``callback(xk)`` once per iteration.
     restart : int, optional
         GMRES restart length (30 by default); gmres only.
+    backend : str
+        A name in :data:`isph.poisson.backends.BACKENDS`: ``"scipy"`` (isph's
+        own methods, the default) or ``"petsc"`` (PETSc's KSP, see
+        :mod:`isph.poisson.petsc`; under ``mpiexec`` the rows are spread over
+        the ranks and every rank gets the whole solution).
+    options : mapping, optional
+        PETSc options database entries (``{"pc_hypre_boomeramg_strong_threshold":
+        0.5}``); petsc backend only.
 
     Returns
     -------
@@ -293,26 +306,30 @@ def solve(
     BLAS runs on one thread during the solve.  b = 0 returns x = 0 at once.
     See the module docstring for the methods, the history and the references.
     """
-    func = SOLVERS.get(method)
+    engine = get_backend(backend)
+    engine.check(method, preconditioner, options)
     if isinstance(preconditioner, str):
-        build, pc_name = PRECONDITIONERS.get(preconditioner), preconditioner
-    elif hasattr(preconditioner, "matvec") and hasattr(preconditioner, "rmatvec"):
-        build, pc_name = None, getattr(preconditioner, "name", type(preconditioner).__name__)
+        pc_name = preconditioner
+    elif (
+        engine.prebuilt_preconditioners
+        and hasattr(preconditioner, "matvec")
+        and hasattr(preconditioner, "rmatvec")
+    ):
+        pc_name = getattr(preconditioner, "name", type(preconditioner).__name__)
     else:
         raise InputError(
-            "preconditioner must be a name in PRECONDITIONERS or a Preconditioner; "
-            f"got {type(preconditioner).__name__}"
+            f"preconditioner must be a name in backend {backend!r}'s preconditioners"
+            + (" or a Preconditioner" if engine.prebuilt_preconditioners else "")
+            + f"; got {type(preconditioner).__name__}"
         )
     A = _check_matrix(A)
     n = A.shape[0]
     b = _vector(b, n, "b")
     x0 = None if x0 is None else _vector(x0, n, "x0")
-    _check_settings(rtol, atol, maxiter, restart, callback, func, method)
-    if build is None and preconditioner.shape != (n, n):
+    _check_settings(rtol, atol, maxiter, restart, callback, engine.methods.get(method), method)
+    if not isinstance(preconditioner, str) and preconditioner.shape != (n, n):
         raise InputError(f"preconditioner has shape {preconditioner.shape}, A has {(n, n)}")
-    timings = {"preconditioner": 0.0, "solve": 0.0}
-    bnorm = norm(b)
-    if bnorm == 0.0:
+    if norm(b) == 0.0:
         return SolveResult(
             np.zeros(n),
             True,
@@ -322,28 +339,55 @@ def solve(
             method,
             pc_name,
             "b = 0: x = 0 is the solution",
-            timings,
+            {"preconditioner": 0.0, "solve": 0.0},
         )
-    options = {} if restart is None else {"restart": int(restart)}
+    result = engine.solve(
+        A, b, method=method, preconditioner=preconditioner, x0=x0, rtol=rtol, atol=atol,
+        maxiter=maxiter, callback=callback, restart=restart, options=options,
+    )  # fmt: skip
+    if not result.converged:
+        warnings.warn(
+            f"method={method!r}, preconditioner={pc_name!r}: {result.message}",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
+    return result
+
+
+def solve_scipy(
+    A: sp.csr_array,
+    b: np.ndarray,
+    *,
+    method: str,
+    preconditioner: str | Preconditioner,
+    x0: np.ndarray | None,
+    rtol: float,
+    atol: float,
+    maxiter: int | None,
+    callback: Callable[[np.ndarray], object] | None,
+    restart: int | None,
+    options: Mapping[str, object] | None = None,
+) -> SolveResult:
+    """The scipy backend of :func:`solve` (arguments validated there, b != 0;
+    `options` is for backends that take them and is empty here)."""
+    func = SOLVERS.get(method)
+    build = PRECONDITIONERS.get(preconditioner) if isinstance(preconditioner, str) else None
+    pc_name = preconditioner if build is not None else getattr(
+        preconditioner, "name", type(preconditioner).__name__
+    )
+    bnorm = norm(b)
+    kwargs = {} if restart is None else {"restart": int(restart)}
     with one_blas_thread():
         t0 = time.perf_counter()
         M = build(A) if build is not None else preconditioner
         t1 = time.perf_counter()
         x, info, history = func(
-            A, b, x0, rtol=rtol, atol=atol, maxiter=maxiter, M=M, callback=callback, **options
+            A, b, x0, rtol=rtol, atol=atol, maxiter=maxiter, M=M, callback=callback, **kwargs
         )
         t2 = time.perf_counter()
-    timings.update(preconditioner=t1 - t0, solve=t2 - t1)
     rnorm = norm(b - A @ x)
     converged = bool(rnorm <= max(rtol * bnorm, atol))
     iterations = len(history) - 1
-    message = _message(info, iterations, rnorm / bnorm, converged)
-    if not converged:
-        warnings.warn(
-            f"method={method!r}, preconditioner={pc_name!r}: {message}",
-            ConvergenceWarning,
-            stacklevel=2,
-        )
     return SolveResult(
         x,
         converged,
@@ -352,6 +396,6 @@ def solve(
         np.asarray(history),
         method,
         pc_name,
-        message,
-        timings,
+        _message(info, iterations, rnorm / bnorm, converged),
+        {"preconditioner": t1 - t0, "solve": t2 - t1},
     )

@@ -1,0 +1,397 @@
+"""The PETSc backend of the Krylov solve, through petsc4py (``pip install "isph[petsc]"``).
+
+isph's names map to PETSc's (:data:`KSP_TYPES`, :data:`PC_TYPES`):
+
+========== ========== ===== =====================================================
+method     KSP type   side  note
+========== ========== ===== =====================================================
+qmr        tfqmr      right transpose-free QMR [1]_ (isph's qmr is Freund-Nachtigal)
+cg         cg         left  symmetric A only
+gmres      gmres      right restart 30, or ``restart``
+bicg       bicg       left
+cgs        cgs        right
+bicgstab   bcgs       right
+========== ========== ===== =====================================================
+
+preconditioners: none, jacobi, ilu (ILU(0); block Jacobi with ILU(0) blocks on
+several ranks), ic -> icc (likewise, with a positive-definite shift), amg ->
+gamg (smoothed aggregation), hypre -> BoomerAMG [2]_ (when PETSc was built with
+hypre).  ``options`` go to PETSc's options database under a prefix of their
+own, after these defaults, so they override them (``{"ksp_type": "fgmres"}``,
+``{"pc_hypre_boomeramg_strong_threshold": 0.5}``).
+
+Stopping test: the true residual, ``||b - A x|| <= max(rtol ||b||, atol)``,
+as in :func:`isph.poisson.solve`: every method runs with
+``KSPSetNormType(UNPRECONDITIONED)`` on the side where PETSc supports it
+(the table; measured with petsc4py 3.18), PETSc's default test then compares
+that norm with rtol ||b||.  TFQMR's norm is an estimate of the residual, so
+the true residual is checked after the solve and the solve continues from its
+iterate (at most ``MAX_RESTARTS`` times) when the estimate met the tolerance
+and the residual did not.
+
+isph systems hold Laplacian rows (negative diagonal) and Dirichlet rows
+(+1).  PETSc's ICC, GAMG, BoomerAMG and CG expect a positive diagonal, so
+the rows are multiplied by S = sign(diag A) (1 where the diagonal is 0) before
+PETSc sees them: S b - S A x has the norm of b - A x, so the solve and its
+reports are those of the caller's system.
+
+References
+----------
+.. [1] R. W. Freund, "A transpose-free quasi-minimal residual algorithm for
+   non-Hermitian linear systems", SIAM J. Sci. Comput. 14 (1993) 470-482.
+.. [2] V. E. Henson, U. M. Yang, "BoomerAMG: a parallel algebraic multigrid
+   solver and preconditioner", Appl. Numer. Math. 41 (2002) 155-177.
+.. [3] S. Balay et al., *PETSc/TAO Users Manual*, ANL-21/39 rev. 3.18 (2022).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import itertools
+import time
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..config import one_blas_thread
+from ..errors import BackendUnavailableError, InputError
+from ..registry import Registry
+from .partition import block_bounds
+from .preconditioners import is_symmetric
+from .solvers import MAX_RESTARTS, SolveResult, default_maxiter
+
+__all__ = [
+    "KSP_TYPES",
+    "PC_TYPES",
+    "KrylovType",
+    "PetscKrylov",
+    "PetscPreconditioner",
+    "aij_matrix",
+    "allgather",
+    "missing",
+    "petsc",
+    "row_signs",
+    "solve_petsc",
+]
+
+INSTALL = 'pip install "isph[petsc]" with PETSc installed (see docs/petsc.md)'
+
+
+def missing() -> str:
+    """What the petsc backend lacks here ("" when petsc4py and mpi4py are installed)."""
+    for module in ("petsc4py", "mpi4py"):
+        if importlib.util.find_spec(module) is None:
+            return f"{module} is not installed; {INSTALL}"
+    return ""
+
+
+def petsc() -> Any:
+    """petsc4py's ``PETSc`` module, imported on first use (the package is optional)."""
+    try:
+        from petsc4py import PETSc
+    except ImportError as exc:
+        raise BackendUnavailableError(f"backend='petsc' cannot run here: {exc}; {INSTALL}") from exc
+    return PETSc
+
+
+# --- names ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class KrylovType:
+    """A PETSc KSP type and the preconditioner side on which it reports the true residual."""
+
+    ksp: str
+    side: str  # "left" or "right"
+    options: tuple[str, ...] = ()  # isph keywords it takes (``restart``)
+    symmetric_only: bool = False
+
+    def settings(self, restart: int | None) -> dict[str, object]:
+        """PETSc options for this method."""
+        out: dict[str, object] = {
+            "ksp_type": self.ksp,
+            "ksp_pc_side": self.side,
+            "ksp_norm_type": "unpreconditioned",
+        }
+        if restart is not None:
+            out[f"ksp_{self.ksp}_restart"] = int(restart)
+        return out
+
+
+KSP_TYPES: Registry[KrylovType] = Registry("PETSc solver", argument="method")
+KSP_TYPES.add("qmr", KrylovType("tfqmr", "right"))
+KSP_TYPES.add("cg", KrylovType("cg", "left", symmetric_only=True))
+KSP_TYPES.add("gmres", KrylovType("gmres", "right", ("restart",)))
+KSP_TYPES.add("bicg", KrylovType("bicg", "left"))
+KSP_TYPES.add("cgs", KrylovType("cgs", "right"))
+KSP_TYPES.add("bicgstab", KrylovType("bcgs", "right"))
+
+
+@dataclass(frozen=True)
+class PetscPreconditioner:
+    """PETSc options that build a PC on one rank (`serial`) and on several (`parallel`)."""
+
+    serial: Mapping[str, object]
+    parallel: Mapping[str, object] | None = None  # None: as on one rank
+    package: str | None = None  # an external package PETSc must have been built with
+
+    def settings(self, ranks: int) -> dict[str, object]:
+        """PETSc options for `ranks` processes."""
+        if self.package is not None and not petsc().Sys.hasExternalPackage(self.package):
+            raise BackendUnavailableError(
+                f"this PETSc was built without {self.package}; choose another preconditioner"
+            )
+        return dict(self.serial if ranks == 1 or self.parallel is None else self.parallel)
+
+
+def _factored(kind: str, **extra: object) -> PetscPreconditioner:
+    """An incomplete factorisation: sequential in PETSc, so block Jacobi across ranks."""
+    sub = {f"sub_{k}": v for k, v in extra.items()}
+    return PetscPreconditioner({"pc_type": kind, **extra}, {"pc_type": "bjacobi",
+                               "sub_pc_type": kind, **sub})  # fmt: skip
+
+
+PC_TYPES: Registry[PetscPreconditioner] = Registry("PETSc preconditioner", "preconditioner")
+PC_TYPES.add("none", PetscPreconditioner({"pc_type": "none"}))
+PC_TYPES.add("jacobi", PetscPreconditioner({"pc_type": "jacobi"}))
+PC_TYPES.add("ilu", _factored("ilu"))
+PC_TYPES.add("ic", _factored("icc", pc_factor_shift_type="positive_definite"))
+PC_TYPES.add("amg", PetscPreconditioner({"pc_type": "gamg"}))
+PC_TYPES.add(
+    "hypre",
+    PetscPreconditioner({"pc_type": "hypre", "pc_hypre_type": "boomeramg"}, package="hypre"),
+)
+
+_PREFIXES = itertools.count()
+
+
+@contextlib.contextmanager
+def _options(prefix: str, values: Mapping[str, object]) -> Iterator[None]:
+    """`values` in PETSc's options database under `prefix`, for the block's duration."""
+    db = petsc().Options()
+    keys = [prefix + k.lstrip("-") for k in values]
+    for key, value in zip(keys, values.values(), strict=True):
+        db[key] = "" if value is None else str(value).lower() if isinstance(value, bool) else value
+    try:
+        yield
+    finally:
+        for key in keys:
+            db.delValue(key)
+
+
+# --- distributed vectors and matrices ----------------------------------------
+
+
+def row_signs(diagonal: np.ndarray) -> np.ndarray:
+    """S = sign(diag A), 1 where the diagonal is 0 (see the module docstring)."""
+    return np.where(np.asarray(diagonal) < 0.0, -1.0, 1.0)
+
+
+def aij_matrix(rows: sp.csr_matrix, comm: Any) -> Any:
+    """A PETSc AIJ matrix from this rank's rows (CSR, global sorted columns).
+
+    The row blocks of the ranks follow rank order and the columns are split
+    like the rows (a square system).
+    """
+    PETSc = petsc()
+    m, n = rows.shape
+    it = PETSc.IntType
+    return PETSc.Mat().createAIJ(
+        size=((m, n), (m, n)),
+        csr=(rows.indptr.astype(it), rows.indices.astype(it), np.asarray(rows.data, np.float64)),
+        comm=comm,
+    )
+
+
+def allgather(local: np.ndarray, comm: Any) -> np.ndarray:
+    """The ranks' `local` arrays concatenated in rank order, on every rank."""
+    mpi = comm.tompi4py()
+    local = np.ascontiguousarray(local, dtype=np.float64)
+    counts = mpi.allgather(local.size)
+    out = np.empty(sum(counts))
+    mpi.Allgatherv(local, [out, counts])
+    return out
+
+
+def _vector(mat: Any, values: np.ndarray | None) -> Any:
+    v = mat.createVecRight()
+    if values is None:
+        v.set(0.0)
+    else:
+        v.setArray(np.asarray(values, dtype=np.float64))
+    return v
+
+
+def matvec(mat: Any, u: np.ndarray) -> np.ndarray:
+    """This rank's rows of A u, for this rank's part of u."""
+    x, y = _vector(mat, u), mat.createVecLeft()
+    mat.mult(x, y)
+    out = y.getArray().copy()
+    x.destroy()
+    y.destroy()
+    return out
+
+
+def _reason_names() -> dict[int, str]:
+    reasons = petsc().KSP.ConvergedReason
+    return {v: k for k, v in vars(reasons).items() if k.isupper() and isinstance(v, int)}
+
+
+# --- the solve -----------------------------------------------------------------
+
+
+@dataclass
+class PetscKrylov:
+    """A KSP on one PETSc matrix, set up once (the preconditioner) and solved many times.
+
+    Parameters
+    ----------
+    matrix : petsc4py.PETSc.Mat
+        The (row-scaled) system; its communicator is the KSP's.
+    method, preconditioner : str
+        Names in :data:`KSP_TYPES`, :data:`PC_TYPES`.
+    rtol, atol, maxiter, restart, options
+        As in :func:`isph.poisson.solve`.
+    """
+
+    matrix: Any
+    method: str
+    preconditioner: str
+    rtol: float
+    atol: float = 0.0
+    maxiter: int | None = None
+    restart: int | None = None
+    options: Mapping[str, object] | None = None
+    setup_seconds: float = field(init=False, default=0.0)
+
+    def __post_init__(self) -> None:
+        PETSc = petsc()
+        comm = self.matrix.getComm()
+        n = self.matrix.getSize()[0]
+        self.maxiter = self.maxiter or default_maxiter(n)
+        values = {
+            **KSP_TYPES.get(self.method).settings(self.restart),
+            **PC_TYPES.get(self.preconditioner).settings(comm.getSize()),
+            **{k.lstrip("-"): v for k, v in (self.options or {}).items()},
+        }
+        self.ksp = PETSc.KSP().create(comm)
+        prefix = f"isph{next(_PREFIXES)}_"
+        self.ksp.setOptionsPrefix(prefix)
+        self.ksp.setOperators(self.matrix)
+        self.ksp.setTolerances(rtol=self.rtol, atol=self.atol, max_it=self.maxiter)
+        self.ksp.setConvergenceHistory(length=self.maxiter + 1, reset=True)
+        t0 = time.perf_counter()
+        with _options(prefix, values), one_blas_thread():
+            self.ksp.setFromOptions()  # sub-solvers (bjacobi blocks, AMG levels) read
+            self.ksp.setUp()  # their options while the preconditioner is built
+        self.setup_seconds = time.perf_counter() - t0
+        self.names = _reason_names()
+
+    def solve(
+        self, b: np.ndarray, x0: np.ndarray | None = None, callback: Callable | None = None
+    ) -> SolveResult:
+        """Solve with this rank's rows of b (and x0); the result's x is this rank's rows.
+
+        `callback(x_local)` runs once per iteration (it builds the iterate, a
+        cost PETSc's methods otherwise avoid).
+        """
+        ksp, mat = self.ksp, self.matrix
+        bv, xv = mat.createVecLeft(), _vector(mat, x0)
+        bv.setArray(np.asarray(b, dtype=np.float64))
+        bnorm = bv.norm()
+        tol = max(self.rtol * bnorm, self.atol)
+        if callback is not None:
+
+            def monitor(k, its, rnorm):
+                if its > 0:  # PETSc also calls it before the first iteration
+                    callback(k.buildSolution().getArray())
+
+            ksp.setMonitor(monitor)
+        history = np.zeros(0)
+        iterations, seconds, nonzero = 0, 0.0, x0 is not None
+        r = bv.duplicate()
+        for _ in range(MAX_RESTARTS + 1):
+            ksp.setInitialGuessNonzero(nonzero)
+            ksp.setTolerances(max_it=self.maxiter - iterations)
+            t0 = time.perf_counter()
+            with one_blas_thread():
+                ksp.solve(bv, xv)
+            seconds += time.perf_counter() - t0
+            iterations += ksp.getIterationNumber()
+            # a restart's first entry is the true residual it starts from
+            history = np.concatenate([history[:-1], ksp.getConvergenceHistory() / bnorm])
+            mat.mult(xv, r)
+            r.aypx(-1.0, bv)
+            rnorm = r.norm()
+            reason = ksp.getConvergedReason()
+            if rnorm <= tol or reason <= 0 or iterations >= self.maxiter:
+                break
+            nonzero = True  # PETSc's norm met the tolerance, the true residual did not
+        ksp.cancelMonitor()
+        converged = bool(rnorm <= tol)
+        x = xv.getArray().copy()
+        for v in (bv, xv, r):
+            v.destroy()
+        return SolveResult(
+            x, converged, iterations, rnorm / bnorm, history, self.method, self.preconditioner,
+            self._message(reason, iterations, rnorm / bnorm, converged),
+            {"preconditioner": self.setup_seconds, "solve": seconds},
+        )  # fmt: skip
+
+    def _message(self, reason: int, iterations: int, residual: float, converged: bool) -> str:
+        name = self.names.get(reason, str(reason))
+        if converged:
+            return f"converged in {iterations} iterations (relative residual {residual:.3e})"
+        return (
+            f"not converged after {iterations} iterations (relative residual "
+            f"{residual:.3e}; PETSc {self.ksp.getType()}: {name})"
+        )
+
+    def destroy(self) -> None:
+        """Free the KSP and its preconditioner (not the matrix)."""
+        self.ksp.destroy()
+
+
+def solve_petsc(
+    A: sp.csr_array,
+    b: np.ndarray,
+    *,
+    method: str,
+    preconditioner: str,
+    x0: np.ndarray | None,
+    rtol: float,
+    atol: float,
+    maxiter: int | None,
+    callback: Callable[[np.ndarray], object] | None = None,
+    restart: int | None = None,
+    options: Mapping[str, object] | None = None,
+) -> SolveResult:
+    """The petsc backend of :func:`isph.poisson.solve` (arguments validated there).
+
+    Every rank passes the same A and b; rank r hands PETSc its block of rows
+    (:func:`block_bounds`), and every rank gets the whole x.
+    """
+    PETSc = petsc()
+    comm = PETSc.COMM_WORLD
+    kind = KSP_TYPES.get(method)
+    if kind.symmetric_only and not is_symmetric(A):
+        raise InputError(
+            f"method={method!r} needs a symmetric matrix and A is not symmetric; "
+            "use method='qmr', 'gmres' or 'bicgstab'"
+        )
+    lo, hi = block_bounds(A.shape[0], comm.getSize())[comm.getRank() : comm.getRank() + 2]
+    s = row_signs(A.diagonal()[lo:hi])
+    rows = sp.csr_matrix(sp.diags(s) @ A[lo:hi])
+    rows.sort_indices()
+    mat = aij_matrix(rows, comm)
+    krylov = PetscKrylov(mat, method, preconditioner, rtol, atol, maxiter, restart, options)
+    local = None if callback is None else (lambda x: callback(allgather(x, comm)))
+    res = krylov.solve(s * b[lo:hi], None if x0 is None else x0[lo:hi], local)
+    krylov.destroy()
+    mat.destroy()
+    res.x = allgather(res.x, comm)
+    return res
