@@ -19,7 +19,8 @@ import numpy as np
 from .errors import InputError
 from .geometry import SIDES
 from .kernels import KERNELS
-from .poisson import LAPLACIANS, PRECONDITIONERS, SOLVERS
+from .poisson import LAPLACIANS
+from .poisson.backends import get_backend
 
 __all__ = ["FluidBlock", "OutputSettings", "Scene", "SolverSettings", "TimeSettings"]
 
@@ -51,7 +52,12 @@ class TimeSettings:
 
 @dataclass
 class SolverSettings:
-    """The pressure Poisson solve."""
+    """The pressure Poisson solve.
+
+    ``backend`` names who solves the pressure system (a name in
+    :data:`isph.poisson.BACKENDS`: ``"scipy"`` or ``"petsc"``); `method` and
+    `preconditioner` are names that backend knows.
+    """
 
     laplacian: str = "consistent"
     method: str = "qmr"
@@ -59,6 +65,7 @@ class SolverSettings:
     rtol: float = 1e-8
     maxiter: int | None = None
     projection: str = "incremental"
+    backend: str = "scipy"
 
 
 PROJECTIONS = ("incremental", "standard")
@@ -178,8 +185,7 @@ class Scene:
         _positive("scene.time.dt_min", t.dt_min)
         s = self.solver
         LAPLACIANS.get(s.laplacian)
-        SOLVERS.get(s.method)
-        PRECONDITIONERS.get(s.preconditioner)
+        get_backend(s.backend).check(s.method, s.preconditioner)
         if not (0 < s.rtol < 1):
             raise InputError(f"scene.solver.rtol must be in (0, 1); got {s.rtol!r}")
         if s.projection not in PROJECTIONS:

@@ -60,7 +60,7 @@ from .petsc import (
     solve_petsc,
 )
 from .problem import PoissonResult, PoissonSetup, lonely_error, lonely_particle
-from .solvers import SolveResult
+from .solvers import SolveResult, warn_unconverged
 
 __all__ = ["LocalSystem", "PetscPinned", "distributed_gauge", "solve_distributed"]
 
@@ -249,7 +249,7 @@ class PetscPinned:
     pinned_matrix: Any
 
     def solve(self, rhs: np.ndarray, x0: np.ndarray | None, callback=None) -> SolveResult:
-        return self.krylov.solve(self.pin_signs * rhs, x0, callback)
+        return warn_unconverged(self.krylov.solve(self.pin_signs * rhs, x0, callback))
 
     def pin_residual(self, u: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         return self.gauge.pin_values(rhs - matvec(self.matrix, u) / self.signs)
@@ -313,7 +313,7 @@ def solve_distributed(setup: PoissonSetup) -> PoissonResult:
     b, defect, pinned = system.rhs, None, None
     if gauge is None:
         krylov = PetscKrylov(mat, **settings)
-        res = krylov.solve(signs * b, u0, callback)
+        res = warn_unconverged(krylov.solve(signs * b, u0, callback))
         u, iterations, t_solve = res.x, res.iterations, res.timings["solve"]
     else:
         pinned = mat.duplicate(copy=True)

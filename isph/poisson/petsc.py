@@ -296,51 +296,62 @@ class PetscKrylov:
     ) -> SolveResult:
         """Solve with this rank's rows of b (and x0); the result's x is this rank's rows.
 
-        `callback(x_local)` runs once per iteration (it builds the iterate, a
-        cost PETSc's methods otherwise avoid).
+        PETSc solves for the correction d in A d = b - A x from a zero guess and
+        x += d: with right preconditioning, PETSc 3.18's TFQMR applies M^{-1} to
+        a nonzero initial guess along with its correction (measured: the true
+        residual stalled at 2e-5 with GAMG), so no KSP is given one.  The test
+        ``||b - A x|| <= max(rtol ||b||, atol)`` is passed to PETSc as an
+        absolute tolerance, since its relative one refers to the correction's
+        right-hand side.  `callback(x_local)` runs once per iteration (it builds
+        the iterate, a cost PETSc's methods otherwise avoid).
         """
         ksp, mat = self.ksp, self.matrix
-        bv, xv = mat.createVecLeft(), _vector(mat, x0)
+        bv, r, d = mat.createVecLeft(), mat.createVecLeft(), mat.createVecRight()
         bv.setArray(np.asarray(b, dtype=np.float64))
+        x = np.zeros(bv.getLocalSize()) if x0 is None else np.array(x0, dtype=np.float64)
         bnorm = bv.norm()
         tol = max(self.rtol * bnorm, self.atol)
+        ksp.setInitialGuessNonzero(False)
         if callback is not None:
 
             def monitor(k, its, rnorm):
                 if its > 0:  # PETSc also calls it before the first iteration
-                    callback(k.buildSolution().getArray())
+                    callback(x + k.buildSolution().getArray())
 
             ksp.setMonitor(monitor)
         history = np.zeros(0)
-        iterations, seconds, nonzero = 0, 0.0, x0 is not None
-        r = bv.duplicate()
+        iterations, seconds = 0, 0.0
         for _ in range(MAX_RESTARTS + 1):
-            ksp.setInitialGuessNonzero(nonzero)
-            ksp.setTolerances(max_it=self.maxiter - iterations)
+            r.setArray(np.asarray(b, dtype=np.float64) - matvec(mat, x))
+            ksp.setTolerances(rtol=0.0, atol=tol, max_it=self.maxiter - iterations)
             t0 = time.perf_counter()
             with one_blas_thread():
-                ksp.solve(bv, xv)
+                ksp.solve(r, d)
             seconds += time.perf_counter() - t0
             iterations += ksp.getIterationNumber()
             # a restart's first entry is the true residual it starts from
             history = np.concatenate([history[:-1], ksp.getConvergenceHistory() / bnorm])
-            mat.mult(xv, r)
-            r.aypx(-1.0, bv)
-            rnorm = r.norm()
+            x += d.getArray()
+            rnorm = self.norm(np.asarray(b) - matvec(mat, x))
             reason = ksp.getConvergedReason()
             if rnorm <= tol or reason <= 0 or iterations >= self.maxiter:
-                break
-            nonzero = True  # PETSc's norm met the tolerance, the true residual did not
+                break  # else PETSc's norm met the tolerance and the true residual did not
         ksp.cancelMonitor()
         converged = bool(rnorm <= tol)
-        x = xv.getArray().copy()
-        for v in (bv, xv, r):
+        for v in (bv, r, d):
             v.destroy()
         return SolveResult(
             x, converged, iterations, rnorm / bnorm, history, self.method, self.preconditioner,
             self._message(reason, iterations, rnorm / bnorm, converged),
             {"preconditioner": self.setup_seconds, "solve": seconds},
         )  # fmt: skip
+
+    def norm(self, v: np.ndarray) -> float:
+        """||v|| over the ranks, for this rank's part of v."""
+        w = _vector(self.matrix, v)
+        out = w.norm()
+        w.destroy()
+        return out
 
     def _message(self, reason: int, iterations: int, residual: float, converged: bool) -> str:
         name = self.names.get(reason, str(reason))

@@ -82,6 +82,7 @@ __all__ = [
     "is_symmetric",
     "solve",
     "solve_scipy",
+    "warn_unconverged",
 ]
 
 SOLVERS: Registry[Callable[..., tuple]] = Registry("solver", argument="method")
@@ -345,11 +346,17 @@ def solve(
         A, b, method=method, preconditioner=preconditioner, x0=x0, rtol=rtol, atol=atol,
         maxiter=maxiter, callback=callback, restart=restart, options=options,
     )  # fmt: skip
+    return warn_unconverged(result, stacklevel=3)
+
+
+def warn_unconverged(result: SolveResult, stacklevel: int = 2) -> SolveResult:
+    """Warn with :class:`ConvergenceWarning` if `result` missed its tolerance; return it."""
     if not result.converged:
         warnings.warn(
-            f"method={method!r}, preconditioner={pc_name!r}: {result.message}",
+            f"method={result.method!r}, preconditioner={result.preconditioner!r}: "
+            f"{result.message}",
             ConvergenceWarning,
-            stacklevel=2,
+            stacklevel=stacklevel,
         )
     return result
 
