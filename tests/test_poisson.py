@@ -21,7 +21,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from isph.errors import InputError, NeighbourError, UnknownNameError
-from isph.geometry import jitter, lattice
 from isph.kernels import KERNELS
 from isph.operators import corrected_gradient_weights, gradient
 from isph.poisson import (
@@ -29,6 +28,7 @@ from isph.poisson import (
     PRECONDITIONERS,
     SOLVERS,
     ConvergenceWarning,
+    gallery,
     solve_poisson,
 )
 from isph.poisson.gallery import annulus_problem, box_problem, gaussian_charge_problem
@@ -59,16 +59,8 @@ def inverse_norm(A) -> float:
 
 def periodic_problem(m: int, disorder: str = "jittered", seed: int = 0):
     """Particles on the periodic unit square, u = sin(2 pi x) cos(2 pi y) (zero mean)."""
-    dx = 1.0 / m
-    x = lattice([0, 0], [1, 1], dx)
-    if disorder == "jittered":
-        x = jitter(x, dx, 0.5, seed) % 1.0
-    u = np.sin(2 * np.pi * x[:, 0]) * np.cos(2 * np.pi * x[:, 1])
-    kw = dict(
-        points=x, f=-8 * np.pi**2 * u, volume=dx * dx, h=1.3 * dx,
-        periodic=(True, True), box=([0, 0], [1, 1]),
-    )  # fmt: skip
-    return kw, u
+    p = gallery.periodic_problem(m, disorder=disorder, seed=seed)
+    return p.arguments(), p.exact
 
 
 def relative_error(u: np.ndarray, exact: np.ndarray) -> float:

@@ -28,6 +28,7 @@ __all__ = [
     "box_problem",
     "gaussian_charge_problem",
     "manufactured",
+    "periodic_problem",
 ]
 
 WAVE = np.array([2.3, 1.7, 1.1])
@@ -306,3 +307,22 @@ def gaussian_charge_problem(
         dirichlet=(mask, 0.0),
         info={"electric_field": field_},
     )
+
+
+def periodic_problem(m: int = 32, *, disorder: str = "jittered", seed: int = 0) -> PoissonProblem:
+    """The doubly periodic unit square, u = sin(2 pi x) cos(2 pi y), dx = 1/m.
+
+    Floating (no anchoring row) and compatible in the continuum (u and f have
+    zero mean), so the compatibility defect is discretisation error only.
+    """
+    dx = 1.0 / m
+    x = lattice([0, 0], [1, 1], dx)
+    if disorder == "jittered":
+        x = jitter(x, dx, JITTER, seed) % 1.0
+    elif disorder != "lattice":
+        raise InputError(f"disorder must be 'lattice' or 'jittered'; got {disorder!r}")
+    u = np.sin(2 * np.pi * x[:, 0]) * np.cos(2 * np.pi * x[:, 1])
+    return PoissonProblem(
+        f"periodic-{disorder}", x, -8 * np.pi**2 * u, dx * dx, 1.3 * dx, dx, u,
+        periodic=(True, True), box=([0.0, 0.0], [1.0, 1.0]), floating=True,
+    )  # fmt: skip

@@ -16,9 +16,11 @@ bicgstab   bcgs       right
 preconditioners: none, jacobi, ilu (ILU(0); block Jacobi with ILU(0) blocks on
 several ranks), ic -> icc (likewise, with a positive-definite shift), amg ->
 gamg (smoothed aggregation), hypre -> BoomerAMG [2]_ (when PETSc was built with
-hypre).  ``options`` go to PETSc's options database under a prefix of their
-own, after these defaults, so they override them (``{"ksp_type": "fgmres"}``,
-``{"pc_hypre_boomeramg_strong_threshold": 0.5}``).
+hypre; it has no transpose, so not with bicg).  ``options`` go to PETSc's
+options database under a prefix of their own, after these defaults, so they
+override them (``{"ksp_type": "fgmres"}``,
+``{"pc_hypre_boomeramg_strong_threshold": 0.5}``), except the tolerances and
+the iteration cap, which are the ``rtol``, ``atol`` and ``maxiter`` arguments.
 
 Stopping test: the true residual, ``||b - A x|| <= max(rtol ||b||, atol)``,
 as in :func:`isph.poisson.solve`: every method runs with
@@ -109,6 +111,7 @@ class KrylovType:
     side: str  # "left" or "right"
     options: tuple[str, ...] = ()  # isph keywords it takes (``restart``)
     symmetric_only: bool = False
+    transpose: bool = False  # applies the transposed preconditioner
 
     def settings(self, restart: int | None) -> dict[str, object]:
         """PETSc options for this method."""
@@ -126,7 +129,7 @@ KSP_TYPES: Registry[KrylovType] = Registry("PETSc solver", argument="method")
 KSP_TYPES.add("qmr", KrylovType("tfqmr", "right"))
 KSP_TYPES.add("cg", KrylovType("cg", "left", symmetric_only=True))
 KSP_TYPES.add("gmres", KrylovType("gmres", "right", ("restart",)))
-KSP_TYPES.add("bicg", KrylovType("bicg", "left"))
+KSP_TYPES.add("bicg", KrylovType("bicg", "left", transpose=True))
 KSP_TYPES.add("cgs", KrylovType("cgs", "right"))
 KSP_TYPES.add("bicgstab", KrylovType("bcgs", "right"))
 
@@ -138,6 +141,7 @@ class PetscPreconditioner:
     serial: Mapping[str, object]
     parallel: Mapping[str, object] | None = None  # None: as on one rank
     package: str | None = None  # an external package PETSc must have been built with
+    transpose: bool = True  # PETSc applies its transpose (BiCG needs it)
 
     def settings(self, ranks: int) -> dict[str, object]:
         """PETSc options for `ranks` processes."""
@@ -163,10 +167,14 @@ PC_TYPES.add("ic", _factored("icc", pc_factor_shift_type="positive_definite"))
 PC_TYPES.add("amg", PetscPreconditioner({"pc_type": "gamg"}))
 PC_TYPES.add(
     "hypre",
-    PetscPreconditioner({"pc_type": "hypre", "pc_hypre_type": "boomeramg"}, package="hypre"),
+    PetscPreconditioner(
+        {"pc_type": "hypre", "pc_hypre_type": "boomeramg"}, package="hypre", transpose=False
+    ),
 )
 
 _PREFIXES = itertools.count()
+#: PETSc options that the solve's own arguments set (the stopping test is isph's)
+_OWN_OPTIONS = {"ksp_rtol": "rtol", "ksp_atol": "atol", "ksp_max_it": "maxiter"}
 
 
 @contextlib.contextmanager
@@ -236,6 +244,18 @@ def matvec(mat: Any, u: np.ndarray) -> np.ndarray:
     return out
 
 
+def _per_iteration(logged: np.ndarray, iterations: int, start: float) -> np.ndarray:
+    """PETSc's residual log as ``iterations + 1`` entries, the initial residual first.
+
+    Most methods log once per iteration; TFQMR logs at both half-steps (and
+    may stop at the first), so its log is sampled evenly down to one entry per
+    iteration, ending at the last one logged.
+    """
+    if logged.size == 0:
+        return np.full(iterations + 1, start)
+    return logged[np.rint(np.linspace(0, logged.size - 1, iterations + 1)).astype(np.int64)]
+
+
 def _reason_names() -> dict[int, str]:
     reasons = petsc().KSP.ConvergedReason
     return {v: k for k, v in vars(reasons).items() if k.isupper() and isinstance(v, int)}
@@ -273,10 +293,24 @@ class PetscKrylov:
         comm = self.matrix.getComm()
         n = self.matrix.getSize()[0]
         self.maxiter = self.maxiter or default_maxiter(n)
+        user = {k.lstrip("-"): v for k, v in (self.options or {}).items()}
+        taken = sorted(set(user) & set(_OWN_OPTIONS))
+        if taken:
+            raise InputError(
+                f"options: {taken[0]!r} is set by the argument {_OWN_OPTIONS[taken[0]]!r}; "
+                "pass that instead"
+            )
+        self.kind = KSP_TYPES.get(self.method)
+        if self.kind.transpose and not PC_TYPES.get(self.preconditioner).transpose:
+            # measured: PETSc 3.18's BiCG with BoomerAMG returns NaN at once
+            raise InputError(
+                f"method={self.method!r} applies the transposed preconditioner, which "
+                f"preconditioner={self.preconditioner!r} lacks in PETSc; use method='bicgstab'"
+            )
         values = {
-            **KSP_TYPES.get(self.method).settings(self.restart),
+            **self.kind.settings(self.restart),
             **PC_TYPES.get(self.preconditioner).settings(comm.getSize()),
-            **{k.lstrip("-"): v for k, v in (self.options or {}).items()},
+            **user,
         }
         self.ksp = PETSc.KSP().create(comm)
         prefix = f"isph{next(_PREFIXES)}_"
@@ -323,14 +357,17 @@ class PetscKrylov:
         iterations, seconds = 0, 0.0
         for _ in range(MAX_RESTARTS + 1):
             r.setArray(np.asarray(b, dtype=np.float64) - matvec(mat, x))
+            start = r.norm()
             ksp.setTolerances(rtol=0.0, atol=tol, max_it=self.maxiter - iterations)
             t0 = time.perf_counter()
             with one_blas_thread():
                 ksp.solve(r, d)
             seconds += time.perf_counter() - t0
-            iterations += ksp.getIterationNumber()
+            its = ksp.getIterationNumber()
+            iterations += its
             # a restart's first entry is the true residual it starts from
-            history = np.concatenate([history[:-1], ksp.getConvergenceHistory() / bnorm])
+            logged = _per_iteration(ksp.getConvergenceHistory(), its, start)
+            history = np.concatenate([history[:-1], logged / bnorm])
             x += d.getArray()
             rnorm = self.norm(np.asarray(b) - matvec(mat, x))
             reason = ksp.getConvergedReason()

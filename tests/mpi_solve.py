@@ -1,0 +1,98 @@
+"""Gallery problems through the petsc backend on every rank of an MPI run.
+
+    mpiexec -n 2 python tests/mpi_solve.py OUT.npz
+
+Every rank calls ``solve_poisson(..., backend="petsc")`` on the same (all)
+particles of each case in ``CASES``; rank 0 writes each solution (in the
+caller's particle order), residual, iterations and compatibility defect to
+OUT.npz, and whether the other ranks got the same solution.  The last case
+has a particle with no neighbour that rank 1 owns: the error must be raised on
+every rank (rank 0 records its message), not leave rank 0 waiting.
+:mod:`tests.test_petsc` compares the results with the scipy backend.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+
+import numpy as np
+
+from isph.errors import NeighbourError
+from isph.poisson import solve_poisson
+from isph.poisson.gallery import annulus_problem, box_problem, periodic_problem
+
+RTOL = 1e-10
+
+#: name -> (problem factory, solver settings): Dirichlet, Neumann (floating),
+#: mixed, floating annulus, periodic (closed-form shift)
+CASES = {
+    "dirichlet": (
+        lambda: box_problem(2, 20, disorder="jittered"),
+        dict(laplacian="consistent", method="gmres", preconditioner="jacobi"),
+    ),
+    "neumann": (
+        lambda: box_problem(2, 20, disorder="jittered", boundary="neumann"),
+        dict(laplacian="consistent", method="bicgstab", preconditioner="ilu"),
+    ),
+    "mixed": (
+        lambda: box_problem(2, 20, disorder="jittered", boundary="mixed"),
+        dict(laplacian="brookshaw", method="qmr", preconditioner="amg"),
+    ),
+    "annulus-neumann-neumann": (
+        lambda: annulus_problem(16, outer="neumann"),
+        dict(laplacian="consistent", method="qmr", preconditioner="hypre"),
+    ),
+    "periodic": (
+        lambda: periodic_problem(16),
+        dict(laplacian="brookshaw", method="cg", preconditioner="ic"),
+    ),
+}
+
+
+def lonely_case():
+    """A box problem plus a particle far from the others, at the end of the Morton order."""
+    p = box_problem(2, 12)
+    far = np.array([[3.0, 3.0]])
+    kw = p.arguments()
+    kw.update(points=np.concatenate([p.points, far]), f=np.append(p.f, 0.0),
+              dirichlet=(np.append(p.dirichlet[0], False), np.append(p.exact, 0.0)))  # fmt: skip
+    return kw, p.n
+
+
+def main(out: str) -> None:
+    from petsc4py import PETSc
+
+    mpi = PETSc.COMM_WORLD.tompi4py()
+    results = {"ranks": mpi.size}
+    for name, (make, settings) in CASES.items():
+        p = make()
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a solve that misses rtol fails the test
+            res = solve_poisson(**p.arguments(), **settings, rtol=RTOL, backend="petsc")
+        same = mpi.allreduce(float(np.abs(res.u - mpi.bcast(res.u)).max()), op=_max())
+        results.update({
+            f"{name}/u": res.u, f"{name}/residual": res.residual_norm,
+            f"{name}/iterations": res.iterations, f"{name}/converged": res.converged,
+            f"{name}/defect": np.nan if res.compatibility_defect is None
+            else res.compatibility_defect, f"{name}/spread": same,
+        })  # fmt: skip
+    kw, lonely = lonely_case()
+    try:
+        solve_poisson(**kw, backend="petsc")
+        results["lonely"] = ""
+    except NeighbourError as exc:
+        results["lonely"] = str(exc)
+    results["lonely_index"] = lonely
+    if mpi.rank == 0:
+        np.savez(out, **results)
+
+
+def _max():
+    from mpi4py import MPI
+
+    return MPI.MAX
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])

@@ -1,0 +1,58 @@
+"""The backend registry: names, options, and a clear error where a backend is not installed.
+
+These run without PETSc; :mod:`tests.test_petsc` checks the petsc backend's solutions.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from isph.errors import BackendUnavailableError, InputError, UnknownNameError
+from isph.poisson import BACKENDS, solve, solve_poisson
+from isph.poisson.gallery import box_problem
+from isph.poisson.preconditioners import PRECONDITIONERS
+from isph.poisson.solvers import SOLVERS
+from isph.scene import FluidBlock, Scene, SolverSettings
+
+
+def test_registry_lists_both_backends_and_their_names() -> None:
+    assert BACKENDS.names() == ("scipy", "petsc")
+    scipy, petsc = BACKENDS.get("scipy"), BACKENDS.get("petsc")
+    assert scipy.methods is SOLVERS and scipy.preconditioners is PRECONDITIONERS
+    # the petsc backend knows every isph method and preconditioner, and BoomerAMG
+    assert petsc.methods.names() == SOLVERS.names()
+    assert petsc.preconditioners.names() == (*PRECONDITIONERS.names(), "hypre")
+    assert scipy.prebuilt_preconditioners and not petsc.prebuilt_preconditioners
+    with pytest.raises(UnknownNameError, match="unknown backend 'cuda'; valid backend names are: "
+                       "scipy, petsc"):  # fmt: skip
+        solve(np.eye(2), np.ones(2), backend="cuda")
+
+
+def test_scipy_backend_takes_no_petsc_options() -> None:
+    with pytest.raises(InputError, match="options are PETSc options; backend='scipy' takes none"):
+        solve(np.eye(2), np.ones(2), options={"pc_type": "lu"})
+    res = solve(np.diag([2.0, 4.0]), np.ones(2), options={})  # empty: nothing to refuse
+    np.testing.assert_allclose(res.x, [0.5, 0.25])
+
+
+def test_missing_petsc_is_a_clear_error_before_any_work(monkeypatch) -> None:
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "petsc4py" else real(name, *a)
+    )
+    p = box_problem(2, 6)
+    message = r"backend='petsc' cannot run here: petsc4py is not installed; pip install"
+    with pytest.raises(BackendUnavailableError, match=message):
+        solve(np.eye(2), np.ones(2), backend="petsc")
+    with pytest.raises(BackendUnavailableError, match=message):
+        solve_poisson(**p.arguments(), backend="petsc")
+    scene = Scene("s", 2, 0.1, ((0, 0), (1, 1)), [FluidBlock((0, 0), (1, 1))],
+                  solver=SolverSettings(backend="petsc"))  # fmt: skip
+    with pytest.raises(BackendUnavailableError, match=message):
+        scene.validate()
+    # the scipy backend is untouched
+    res = solve_poisson(**p.arguments())
+    assert res.converged and p.error(res.u) < 0.05

@@ -1,0 +1,236 @@
+"""The petsc backend against independent references: scipy's direct solve, the scipy
+backend, on one process and on two MPI ranks (``mpiexec -n 2 tests/mpi_solve.py``).
+
+Skipped with the reason when petsc4py or mpi4py is missing; under CI (``CI``
+set, as ``.ci/run`` runs) a missing backend is an error instead, so the CI run
+cannot pass without running these.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import os
+import shutil
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as spla
+
+from isph.errors import InputError, UnknownNameError
+from isph.poisson import ConvergenceWarning, solve, solve_poisson
+from isph.poisson.gallery import box_problem
+from isph.poisson.petsc import KSP_TYPES, PC_TYPES, missing
+from isph.poisson.preconditioners import PRECONDITIONERS
+from isph.scene import Scene, SolverSettings
+
+MISSING = missing() or ("" if shutil.which("mpiexec") else "mpiexec is not on PATH")
+if MISSING and os.environ.get("CI"):
+    raise RuntimeError(f"CI must run the PETSc tests, but {MISSING}")
+pytestmark = pytest.mark.skipif(bool(MISSING), reason=f"petsc backend unavailable: {MISSING}")
+
+import mpi_solve  # noqa: E402  (beside this file; pytest puts tests/ on sys.path)
+
+RTOL = mpi_solve.RTOL
+#: ||u_petsc - u_scipy|| / ||u_scipy|| allowed when both meet RTOL = 1e-10 (measured
+#: up to 3e-11 on the Poisson problems, 3e-9 on the matrices of the method x
+#: preconditioner test)
+AGREE = 1e-7
+
+
+def _relative(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+@functools.cache
+def _system(kind: str):
+    """(A, b) of an SPH Poisson system: symmetric (brookshaw, Dirichlet) or not (consistent)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        if kind == "symmetric":
+            p = box_problem(2, 14, disorder="jittered")
+            res = solve_poisson(**p.arguments(), maxiter=1)
+        else:
+            p = box_problem(2, 14, disorder="jittered", boundary="mixed")
+            res = solve_poisson(**p.arguments(), laplacian="consistent", maxiter=1)
+    return res.matrix.tocsr(), res.rhs
+
+
+@pytest.mark.parametrize("preconditioner", PC_TYPES.names())
+@pytest.mark.parametrize("method", KSP_TYPES.names())
+@pytest.mark.parametrize("kind", ["symmetric", "nonsymmetric"])
+def test_every_method_and_preconditioner_meets_the_true_residual(
+    kind: str, method: str, preconditioner: str
+) -> None:
+    A, b = _system(kind)
+    refused = {("cg", "nonsymmetric"): "needs a symmetric matrix",
+               ("bicg", "hypre"): "applies the transposed preconditioner"}  # fmt: skip
+    why = refused.get((method, kind)) or refused.get((method, preconditioner))
+    if why:
+        with pytest.raises(InputError, match=why):
+            solve(A, b, method=method, preconditioner=preconditioner, backend="petsc")
+        return
+    res = solve(A, b, method=method, preconditioner=preconditioner, rtol=RTOL, backend="petsc")
+    x = spla.spsolve(A.tocsc(), b)
+    assert res.converged, res.message
+    assert res.residual_norm <= RTOL
+    assert res.residual_norm == pytest.approx(np.linalg.norm(b - A @ res.x) / np.linalg.norm(b))
+    assert len(res.residuals) == res.iterations + 1
+    assert _relative(res.x, x) < AGREE
+
+
+@pytest.mark.parametrize("case", list(mpi_solve.CASES))
+def test_one_process_matches_the_scipy_backend(case: str) -> None:
+    make, settings = mpi_solve.CASES[case]
+    p = make()
+    petsc = solve_poisson(**p.arguments(), **settings, rtol=RTOL, backend="petsc")
+    scipy = _scipy_solution(case)
+    _check_agreement(p, petsc.u, petsc.compatibility_defect, scipy)
+    assert petsc.converged and petsc.residual_norm <= RTOL
+    assert petsc.matrix is None and petsc.rhs.shape == (p.n,)
+
+
+@functools.cache
+def _scipy_solution(case: str):
+    """The scipy backend on the same problem (AMG where PETSc uses BoomerAMG)."""
+    make, settings = mpi_solve.CASES[case]
+    pc = settings["preconditioner"]
+    settings = dict(settings, preconditioner=pc if pc in PRECONDITIONERS else "amg")
+    res = solve_poisson(**make().arguments(), **settings, rtol=RTOL)
+    assert res.converged
+    return res
+
+
+def _check_agreement(p, u: np.ndarray, defect: float | None, scipy) -> None:
+    assert _relative(u, scipy.u) < AGREE
+    assert p.error(u) == pytest.approx(p.error(scipy.u), rel=1e-6)
+    if p.floating:  # gauged as the scipy path: the same shift, a zero mean
+        assert defect == pytest.approx(scipy.compatibility_defect, rel=1e-6)
+        v = np.broadcast_to(p.volume, u.shape)
+        assert abs(v @ u) < 1e-12 * (v @ np.abs(u))
+    else:
+        assert defect is None and scipy.compatibility_defect is None
+
+
+@pytest.fixture(scope="module")
+def two_ranks(tmp_path_factory) -> dict:
+    """The results of ``mpiexec -n 2 python tests/mpi_solve.py``."""
+    out = tmp_path_factory.mktemp("mpi") / "two_ranks.npz"
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")  # fmt: skip
+    run = subprocess.run(
+        ["mpiexec", "-n", "2", sys.executable, mpi_solve.__file__, str(out)],
+        env=env, capture_output=True, text=True, timeout=600, check=False,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-3000:]
+    with np.load(out) as data:
+        return {k: data[k] for k in data.files}
+
+
+@pytest.mark.parametrize("case", list(mpi_solve.CASES))
+def test_two_ranks_match_the_scipy_backend(two_ranks: dict, case: str) -> None:
+    p = mpi_solve.CASES[case][0]()
+    assert int(two_ranks["ranks"]) == 2
+    u = two_ranks[f"{case}/u"]
+    defect = float(two_ranks[f"{case}/defect"])
+    _check_agreement(p, u, None if np.isnan(defect) else defect, _scipy_solution(case))
+    assert bool(two_ranks[f"{case}/converged"]) and float(two_ranks[f"{case}/residual"]) <= RTOL
+    assert float(two_ranks[f"{case}/spread"]) == 0.0  # every rank holds the same solution
+
+
+def test_an_error_on_one_rank_is_raised_on_every_rank(two_ranks: dict) -> None:
+    lonely = int(two_ranks["lonely_index"])
+    assert f"particle {lonely} has no neighbour" in str(two_ranks["lonely"])
+
+
+def test_options_reach_petsc() -> None:
+    A, b = _system("nonsymmetric")
+    # an exact (LU) preconditioner: right-preconditioned GMRES converges in one iteration
+    res = solve(A, b, method="gmres", rtol=RTOL, backend="petsc", options={"pc_type": "lu"})
+    assert res.converged and res.iterations == 1
+    with pytest.raises(InputError, match="'ksp_rtol' is set by the argument 'rtol'"):
+        solve(A, b, backend="petsc", options={"-ksp_rtol": 1e-3})
+    with pytest.raises(InputError, match=r"options\['pc_type'\] must be"):
+        solve(A, b, backend="petsc", options={"pc_type": ["lu"]})
+    with pytest.raises(InputError, match="backend='scipy' takes none"):
+        solve(A, b, options={"pc_type": "lu"})
+
+
+def test_maxiter_x0_and_callback_follow_scipy_conventions() -> None:
+    A, b = _system("symmetric")
+    with pytest.warns(ConvergenceWarning, match="not converged after 1 iterations"):
+        one = solve(A, b, method="bicgstab", maxiter=1, backend="petsc")
+    assert one.iterations == 1 and not one.converged and one.residual_norm > RTOL
+    x = spla.spsolve(A.tocsc(), b)
+    x0 = x.copy()
+    exact = solve(A, b, x0=x0, rtol=1e-6, backend="petsc")
+    assert exact.iterations == 0 and exact.converged
+    np.testing.assert_array_equal(x0, x)  # not overwritten
+    seen: list[np.ndarray] = []
+    res = solve(A, b, method="gmres", rtol=RTOL, callback=lambda xk: seen.append(xk.copy()),
+                backend="petsc")  # fmt: skip
+    assert len(seen) == res.iterations
+    assert _relative(seen[-1], res.x) < 1e-12
+    zero = solve(A, np.zeros_like(b), backend="petsc")
+    assert zero.converged and not zero.x.any()
+
+
+def test_bad_names_list_the_valid_ones() -> None:
+    A, b = _system("symmetric")
+    with pytest.raises(UnknownNameError, match="valid PETSc solver names are: qmr, cg, gmres"):
+        solve(A, b, method="tfqmr", backend="petsc")
+    with pytest.raises(UnknownNameError, match="none, jacobi, ilu, ic, amg, hypre"):
+        solve(A, b, preconditioner="gamg", backend="petsc")
+    with pytest.raises(UnknownNameError, match="valid preconditioner names are: none, jacobi"):
+        solve(A, b, preconditioner="hypre")  # scipy has no BoomerAMG
+    with pytest.raises(InputError, match="must be a name in backend 'petsc'"):
+        solve(A, b, preconditioner=PRECONDITIONERS.get("jacobi")(A), backend="petsc")
+    p = box_problem(2, 8, boundary="mixed")
+    with pytest.raises(InputError, match="needs a symmetric matrix"):
+        solve_poisson(**p.arguments(), laplacian="consistent", method="cg", backend="petsc")
+
+
+def test_scene_names_the_backend() -> None:
+    def scene(**solver) -> Scene:
+        return Scene.from_dict({
+            "name": "box", "dim": 2, "dx": 0.1, "domain": [[0, 0], [1, 1]],
+            "fluid": [{"lo": [0, 0], "hi": [1, 1]}], "solver": solver,
+        })  # fmt: skip
+
+    s = scene(backend="petsc", method="bicgstab", preconditioner="hypre")
+    assert s.solver == SolverSettings(method="bicgstab", preconditioner="hypre", backend="petsc")
+    assert Scene.from_dict(s.to_dict()).solver.backend == "petsc"
+    with pytest.raises(UnknownNameError, match="valid preconditioner names are"):
+        scene(preconditioner="hypre")
+    with pytest.raises(UnknownNameError, match="valid backend names are: scipy, petsc"):
+        scene(backend="trilinos")
+
+
+def test_a_cavity_run_through_petsc_matches_the_scipy_run(monkeypatch) -> None:
+    """Eight steps of the lid-driven cavity with the pressure solved by PETSc.
+
+    The step (isph.projection) does not read ``SolverSettings.backend`` yet, so
+    its one solver call is routed here as it will be: ``solve_on_neighbours(...,
+    backend="petsc")``.
+    """
+    from isph import projection
+    from isph.simulation import Simulation
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "cases"))
+    cavity = importlib.import_module("lid_driven_cavity")
+
+    def run() -> np.ndarray:
+        sim = Simulation(cavity.make_scene(12, 100.0, 1.0))
+        for _ in range(8):
+            sim.step()
+        return np.concatenate([sim.particles.v.ravel(), sim.particles.p])
+
+    reference = run()
+    routed = functools.partial(projection.solve_on_neighbours, backend="petsc")
+    monkeypatch.setattr(projection, "solve_on_neighbours", routed)
+    through_petsc = run()
+    assert _relative(through_petsc, reference) < 1e-6
