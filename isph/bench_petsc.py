@@ -1,0 +1,210 @@
+"""``isph bench petsc``: the scipy backend against PETSc, on 1 and on P MPI ranks.
+
+For each 2D problem size (the manufactured Dirichlet problem on jittered
+particles, the default Laplacian of :func:`isph.poisson.solve_poisson`):
+
+* the baseline: ``solve_poisson`` with the scipy backend, QMR and its best
+  preconditioner (``--baseline``, AMG: the fastest at these sizes, see the
+  README's study);
+* PETSc's solvers x preconditioners (``--configs``: TFQMR and BiCGStab with
+  GAMG and BoomerAMG) through ``solve_poisson(..., backend="petsc")``, in this
+  process (1 rank) and under ``mpiexec -n P`` for each P of ``--ranks`` (each
+  rank a process of its own, ``NUMBA_NUM_THREADS=1``);
+* ``--probe`` configurations (Jacobi) at the sizes up to ``--probe-max``,
+  which answer how plain Jacobi fares on SPH matrices.
+
+Times are medians over ``--repeat`` runs (at most 2 above 2e5 particles) of
+the whole call and its stages (neighbours, assembly, preconditioner set-up,
+solve); under MPI each is the slowest rank's.  Ratios are the baseline's time
+over the candidate's (> 1: PETSc is faster).  BLAS runs on one thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+import warnings
+
+import numpy as np
+
+from .config import one_blas_thread
+from .poisson import solve_poisson
+from .poisson.gallery import box_problem
+
+__all__ = ["add_arguments", "measure", "run"]
+
+#: stage of ``PoissonResult.timings`` -> column of the table
+STAGES = {"neighbours": "neighbours", "assembly": "assembly", "preconditioner": "setup",
+          "solve": "solve"}  # fmt: skip
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sizes", default="1e5,1e6", help="2D particle counts (default 1e5,1e6)")
+    p.add_argument("--ranks", default="2", help="MPI rank counts besides 1 (default 2; '' none)")
+    p.add_argument("--repeat", type=int, default=3, help="runs per timing (median)")
+    p.add_argument("--rtol", type=float, default=1e-8)
+    p.add_argument("--baseline", default="qmr:amg", help="scipy method:preconditioner")
+    p.add_argument(
+        "--configs",
+        default="qmr:amg,qmr:hypre,bicgstab:amg,bicgstab:hypre",
+        help="PETSc method:preconditioner pairs (isph names: qmr = tfqmr, amg = gamg)",
+    )
+    p.add_argument("--probe", default="qmr:jacobi,bicgstab:jacobi", help="extra small-size pairs")
+    p.add_argument("--probe-max", type=float, default=2e5, help="largest size for --probe")
+    p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+
+
+def _pairs(text: str) -> list[tuple[str, str]]:
+    return [tuple(c.split(":")) for c in text.split(",") if c]  # type: ignore[misc]
+
+
+def _problem(n: float):
+    return box_problem(2, max(4, round(math.sqrt(float(n)))), disorder="jittered")
+
+
+def measure(problem, backend: str, method: str, preconditioner: str, rtol: float,
+            repeat: int, barrier=None) -> dict:  # fmt: skip
+    """Median wall time and stage times of `repeat` calls of ``solve_poisson``.
+
+    `barrier` (MPI runs) lines the ranks up before each call.
+    """
+    walls, stages, res = [], {c: [] for c in STAGES.values()}, None
+    for _ in range(repeat):
+        if barrier is not None:
+            barrier()
+        t = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = solve_poisson(
+                **problem.arguments(), method=method, preconditioner=preconditioner, rtol=rtol,
+                backend=backend,
+            )  # fmt: skip
+        walls.append(time.perf_counter() - t)
+        for k, c in STAGES.items():
+            stages[c].append(res.timings.get(k, 0.0))
+    return {
+        "backend": backend, "method": method, "preconditioner": preconditioner,
+        "n": problem.n, "iterations": res.iterations, "converged": res.converged,
+        "residual": res.residual_norm, "error": problem.error(res.u),
+        "total": float(np.median(walls)), **{k: float(np.median(v)) for k, v in stages.items()},
+    }  # fmt: skip
+
+
+def _repeats(n: int, repeat: int) -> int:
+    return repeat if n <= 2e5 else max(1, min(repeat, 2))
+
+
+def _warm_up(configs, backend: str) -> None:
+    """Numba caches, PETSc's set-up, BoomerAMG's first call: before any clock."""
+    small = _problem(400)
+    for method, pc in configs:
+        measure(small, backend, method, pc, 1e-6, 1)
+
+
+def _worker(args: argparse.Namespace) -> int:
+    """Under mpiexec: every rank measures, rank 0 prints one JSON line per result."""
+    from petsc4py import PETSc
+
+    mpi = PETSc.COMM_WORLD.tompi4py()
+    configs = _pairs(args.configs)
+    with one_blas_thread():
+        _warm_up(configs, "petsc")
+        for n in (float(s) for s in args.sizes.split(",")):
+            p = _problem(n)
+            for method, pc in configs:
+                row = measure(p, "petsc", method, pc, args.rtol, _repeats(p.n, args.repeat),
+                              mpi.Barrier)  # fmt: skip
+                slowest = {
+                    k: mpi.allreduce(row[k], op=_max()) for k in ("total", *STAGES.values())
+                }
+                if mpi.rank == 0:
+                    print(json.dumps({**row, **slowest, "ranks": mpi.size}), flush=True)
+    return 0
+
+
+def _max():
+    from mpi4py import MPI
+
+    return MPI.MAX
+
+
+def _mpi_rows(ranks: int, sizes: list[float], configs, args) -> list[dict]:
+    """Run the worker under ``mpiexec -n ranks``; its rows (empty if mpiexec is missing)."""
+    if shutil.which("mpiexec") is None:
+        print(f"  (mpiexec not found: no {ranks}-rank runs)")
+        return []
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1",
+               OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1")  # fmt: skip
+    cmd = ["mpiexec", "-n", str(ranks), sys.executable, "-m", "isph.cli", "bench", "petsc",
+           "--worker", "--sizes", ",".join(str(s) for s in sizes), "--repeat", str(args.repeat),
+           "--rtol", str(args.rtol), "--configs", ",".join(f"{m}:{q}" for m, q in configs),
+           ]  # fmt: skip
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        print(f"  ({ranks}-rank run failed: {out.stderr.strip()[-400:]})")
+    return [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
+
+
+def _print(rows: list[dict], baseline: dict) -> None:
+    print(f"\n== n = {baseline['n']:,} particles (2D, brookshaw, Dirichlet, jittered), "
+          f"rtol = {baseline['rtol']:g} ==")  # fmt: skip
+    head = (f"{'backend':7s} {'ranks':>5s} {'method + preconditioner':24s} {'iters':>6s} "
+            f"{'neigh':>7s} {'assem':>7s} {'setup':>7s} {'solve':>7s} {'total':>7s} "
+            f"{'x total':>8s} {'x setup+solve':>13s}  note")  # fmt: skip
+    print(head)
+    print("-" * len(head))
+    base_solve = baseline["setup"] + baseline["solve"]
+    for r in [baseline, *rows]:
+        solve = r["setup"] + r["solve"]
+        name = f"{r['method']} + {r['preconditioner_name']}"
+        note = "" if r["converged"] else f"NOT converged (residual {r['residual']:.1e})"
+        print(f"{r['backend']:7s} {r['ranks']:5d} {name:24s} {r['iterations']:6d} "
+              f"{r['neighbours']:7.2f} {r['assembly']:7.2f} {r['setup']:7.2f} "
+              f"{r['solve']:7.2f} {r['total']:7.2f} {baseline['total'] / r['total']:7.2f}x "
+              f"{base_solve / solve:12.2f}x  {note}")  # fmt: skip
+
+
+#: PETSc's names of isph's, for the table
+_PETSC_NAMES = {"qmr": "tfqmr", "bicgstab": "bcgs", "amg": "gamg", "hypre": "boomeramg"}
+
+
+def _label(row: dict, ranks: int) -> dict:
+    petsc = row["backend"] == "petsc"
+    name = (lambda s: _PETSC_NAMES.get(s, s)) if petsc else (lambda s: s)
+    return {**row, "ranks": ranks, "method": name(row["method"]),
+            "preconditioner_name": name(row["preconditioner"])}  # fmt: skip
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.worker:
+        return _worker(args)
+    sizes = [float(s) for s in args.sizes.split(",") if s]
+    configs, probes = _pairs(args.configs), _pairs(args.probe)
+    method, pc = args.baseline.split(":")
+    print(f"isph bench petsc: sizes {args.sizes}, ranks 1,{args.ranks}, repeat {args.repeat} "
+          "(times in s, medians; x = baseline time / this time)")  # fmt: skip
+    mpi_rows: dict[tuple[int, str, str, int], dict] = {}
+    for ranks in (int(r) for r in args.ranks.split(",") if r):
+        for row in _mpi_rows(ranks, sizes, configs, args):
+            mpi_rows[(row["n"], row["method"], row["preconditioner"], ranks)] = row
+    with one_blas_thread():
+        _warm_up([(method, pc)], "scipy")
+        _warm_up(configs + probes, "petsc")
+        for n in sizes:
+            p = _problem(n)
+            rep = _repeats(p.n, args.repeat)
+            base = _label(measure(p, "scipy", method, pc, args.rtol, rep), 1)
+            base["rtol"] = args.rtol
+            rows = [_label(measure(p, "petsc", m, q, args.rtol, rep), 1) for m, q in configs]
+            if n <= args.probe_max:
+                rows += [_label(measure(p, "petsc", m, q, args.rtol, rep), 1) for m, q in probes]
+            rows += [_label(r, k[3]) for k, r in mpi_rows.items() if k[0] == p.n]
+            _print(rows, base)
+    return 0
