@@ -13,8 +13,7 @@ particles, the default Laplacian of :func:`isph.poisson.solve_poisson`):
 * ``--probe`` configurations (Jacobi) at the sizes up to ``--probe-max``,
   which answer how plain Jacobi fares on SPH matrices.
 
-Times are medians over ``--repeat`` runs (at most 2 above 2e5 particles) of
-the whole call and its stages (neighbours, assembly, preconditioner set-up,
+Times are medians over ``--repeat`` runs of the whole call and its stages (neighbours, assembly, preconditioner set-up,
 solve); under MPI each is the slowest rank's.  Ratios are the baseline's time
 over the candidate's (> 1: PETSc is faster).  BLAS runs on one thread.
 """
@@ -44,17 +43,17 @@ STAGES = {"neighbours": "neighbours", "assembly": "assembly", "preconditioner": 
           "solve": "solve"}  # fmt: skip
 
 
+CONFIGS = "qmr:amg,qmr:hypre,bicgstab:amg,bicgstab:hypre"
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sizes", default="1e5,1e6", help="2D particle counts (default 1e5,1e6)")
     p.add_argument("--ranks", default="2", help="MPI rank counts besides 1 (default 2; '' none)")
     p.add_argument("--repeat", type=int, default=3, help="runs per timing (median)")
     p.add_argument("--rtol", type=float, default=1e-8)
     p.add_argument("--baseline", default="qmr:amg", help="scipy method:preconditioner")
-    p.add_argument(
-        "--configs",
-        default="qmr:amg,qmr:hypre,bicgstab:amg,bicgstab:hypre",
-        help="PETSc method:preconditioner pairs (isph names: qmr = tfqmr, amg = gamg)",
-    )
+    p.add_argument("--configs", default=CONFIGS, help="PETSc method:preconditioner pairs "
+                   "(isph's names: qmr = tfqmr, bicgstab = bcgs, amg = gamg)")  # fmt: skip
     p.add_argument("--probe", default="qmr:jacobi,bicgstab:jacobi", help="extra small-size pairs")
     p.add_argument("--probe-max", type=float, default=2e5, help="largest size for --probe")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -96,10 +95,6 @@ def measure(problem, backend: str, method: str, preconditioner: str, rtol: float
     }  # fmt: skip
 
 
-def _repeats(n: int, repeat: int) -> int:
-    return repeat if n <= 2e5 else max(1, min(repeat, 2))
-
-
 def _warm_up(configs, backend: str) -> None:
     """Numba caches, PETSc's set-up, BoomerAMG's first call: before any clock."""
     small = _problem(400)
@@ -118,8 +113,7 @@ def _worker(args: argparse.Namespace) -> int:
         for n in (float(s) for s in args.sizes.split(",")):
             p = _problem(n)
             for method, pc in configs:
-                row = measure(p, "petsc", method, pc, args.rtol, _repeats(p.n, args.repeat),
-                              mpi.Barrier)  # fmt: skip
+                row = measure(p, "petsc", method, pc, args.rtol, args.repeat, mpi.Barrier)
                 slowest = {
                     k: mpi.allreduce(row[k], op=_max()) for k in ("total", *STAGES.values())
                 }
@@ -189,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
     configs, probes = _pairs(args.configs), _pairs(args.probe)
     method, pc = args.baseline.split(":")
     print(f"isph bench petsc: sizes {args.sizes}, ranks 1,{args.ranks}, repeat {args.repeat} "
-          "(times in s, medians; x = baseline time / this time)")  # fmt: skip
+          f"(times in s, medians; x = baseline time / this time); {_load()}")  # fmt: skip
     mpi_rows: dict[tuple[int, str, str, int], dict] = {}
     for ranks in (int(r) for r in args.ranks.split(",") if r):
         for row in _mpi_rows(ranks, sizes, configs, args):
@@ -199,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
         _warm_up(configs + probes, "petsc")
         for n in sizes:
             p = _problem(n)
-            rep = _repeats(p.n, args.repeat)
+            rep = args.repeat
             base = _label(measure(p, "scipy", method, pc, args.rtol, rep), 1)
             base["rtol"] = args.rtol
             rows = [_label(measure(p, "petsc", m, q, args.rtol, rep), 1) for m, q in configs]
@@ -207,4 +201,11 @@ def run(args: argparse.Namespace) -> int:
                 rows += [_label(measure(p, "petsc", m, q, args.rtol, rep), 1) for m, q in probes]
             rows += [_label(r, k[3]) for k, r in mpi_rows.items() if k[0] == p.n]
             _print(rows, base)
+    print(f"\n{_load()}")
     return 0
+
+
+def _load() -> str:
+    """The machine's load: the other work the timings shared the cores with."""
+    one, five, _ = os.getloadavg()
+    return f"load average {one:.2f} (1 min), {five:.2f} (5 min) on {os.cpu_count()} cores"

@@ -234,3 +234,26 @@ def test_a_cavity_run_through_petsc_matches_the_scipy_run(monkeypatch) -> None:
     monkeypatch.setattr(projection, "solve_on_neighbours", routed)
     through_petsc = run()
     assert _relative(through_petsc, reference) < 1e-6
+
+
+def test_bench_petsc_rows_solve_the_same_problem(capsys) -> None:
+    """``isph bench petsc`` at a tiny size: one row per configuration and rank count,
+    each converged to the baseline's discretisation error (no timing is asserted)."""
+    import argparse
+
+    from isph import bench_petsc
+
+    parser = argparse.ArgumentParser()
+    bench_petsc.add_arguments(parser)
+    args = parser.parse_args(["--sizes", "2e3", "--ranks", "2", "--repeat", "1"])
+    p = bench_petsc._problem(2e3)
+    base = bench_petsc.measure(p, "scipy", "qmr", "amg", args.rtol, 1)
+    ours = bench_petsc.measure(p, "petsc", "bicgstab", "hypre", args.rtol, 1)
+    assert ours["converged"] and ours["error"] == pytest.approx(base["error"], rel=1e-5)
+    assert bench_petsc.run(args) == 0
+    out = capsys.readouterr().out
+    rows = [line.split() for line in out.splitlines() if line.startswith(("scipy ", "petsc "))]
+    configs, probes = bench_petsc._pairs(args.configs), bench_petsc._pairs(args.probe)
+    assert len(rows) == 1 + len(configs) + len(probes) + len(configs)
+    assert [r[1] for r in rows].count("2") == len(configs)  # the mpiexec -n 2 rows
+    assert "NOT converged" not in out and "failed" not in out

@@ -56,6 +56,7 @@ from .petsc import (
     matvec,
     missing,
     petsc,
+    row_scaled,
     row_signs,
     solve_petsc,
 )
@@ -297,7 +298,7 @@ def solve_distributed(setup: PoissonSetup) -> PoissonResult:
     position = part.position
     system = collectively(mpi, lambda: assemble_local(s, local, position))
     signs = row_signs(system.rows.diagonal(k=int(part.bounds[comm.getRank()])))
-    mat = aij_matrix(sp.csr_matrix(sp.diags(signs) @ system.rows), comm)
+    mat = aij_matrix(row_scaled(system.rows, signs), comm)
     collectively(mpi, lambda: _check_symmetric(mat, system.rows, s.method, mpi))
     gauge = distributed_gauge(local, system.kind, s.bc.anchored[owned], position[local.ids], mpi)
     t_assembly = time.perf_counter() - t1

@@ -76,6 +76,7 @@ __all__ = [
     "allgather",
     "missing",
     "petsc",
+    "row_scaled",
     "row_signs",
     "solve_petsc",
 ]
@@ -197,6 +198,13 @@ def _options(prefix: str, values: Mapping[str, object]) -> Iterator[None]:
 def row_signs(diagonal: np.ndarray) -> np.ndarray:
     """S = sign(diag A), 1 where the diagonal is 0 (see the module docstring)."""
     return np.where(np.asarray(diagonal) < 0.0, -1.0, 1.0)
+
+
+def row_scaled(rows: sp.csr_matrix, signs: np.ndarray) -> sp.csr_matrix:
+    """diag(signs) rows, without a sparse product."""
+    out = sp.csr_matrix(rows, copy=True)
+    out.data *= np.repeat(signs, np.diff(out.indptr))
+    return out
 
 
 def aij_matrix(rows: sp.csr_matrix, comm: Any) -> Any:
@@ -433,9 +441,7 @@ def solve_petsc(
         )
     lo, hi = block_bounds(A.shape[0], comm.getSize())[comm.getRank() : comm.getRank() + 2]
     s = row_signs(A.diagonal()[lo:hi])
-    rows = sp.csr_matrix(sp.diags(s) @ A[lo:hi])
-    rows.sort_indices()
-    mat = aij_matrix(rows, comm)
+    mat = aij_matrix(row_scaled(A[lo:hi], s), comm)  # A is canonical: sorted columns
     krylov = PetscKrylov(mat, method, preconditioner, rtol, atol, maxiter, restart, options)
     local = None if callback is None else (lambda x: callback(allgather(x, comm)))
     res = krylov.solve(s * b[lo:hi], None if x0 is None else x0[lo:hi], local)
