@@ -13,8 +13,9 @@ particles, the default Laplacian of :func:`isph.poisson.solve_poisson`):
 * ``--probe`` configurations (Jacobi) at the sizes up to ``--probe-max``,
   which answer how plain Jacobi fares on SPH matrices.
 
-Times are medians over ``--repeat`` runs of the whole call and its stages (neighbours, assembly, preconditioner set-up,
-solve); under MPI each is the slowest rank's.  Ratios are the baseline's time
+Times are medians over ``--repeat`` runs of the whole call and its stages
+(neighbours, assembly, preconditioner set-up, solve); under MPI each is the
+slowest rank's.  Ratios are the baseline's time
 over the candidate's (> 1: PETSc is faster).  BLAS runs on one thread.
 """
 
