@@ -13,10 +13,12 @@ particles, the default Laplacian of :func:`isph.poisson.solve_poisson`):
 * ``--probe`` configurations (Jacobi) at the sizes up to ``--probe-max``,
   which answer how plain Jacobi fares on SPH matrices.
 
-Times are medians over ``--repeat`` runs of the whole call and its stages
+Times are medians over ``--repeat`` rounds of the whole call and its stages
 (neighbours, assembly, preconditioner set-up, solve); under MPI each is the
-slowest rank's.  Ratios are the baseline's time
-over the candidate's (> 1: PETSc is faster).  BLAS runs on one thread.
+slowest rank's.  A round runs the MPI jobs, then in this process the baseline
+and the 1-rank candidates, so that the load of a shared machine falls on all
+of them alike.  Ratios are the baseline's time over the candidate's (> 1:
+PETSc is faster).  BLAS runs on one thread.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ CONFIGS = "qmr:amg,qmr:hypre,bicgstab:amg,bicgstab:hypre"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sizes", default="1e5,1e6", help="2D particle counts (default 1e5,1e6)")
     p.add_argument("--ranks", default="2", help="MPI rank counts besides 1 (default 2; '' none)")
-    p.add_argument("--repeat", type=int, default=3, help="runs per timing (median)")
+    p.add_argument("--repeat", type=int, default=3, help="rounds (each configuration's median)")
     p.add_argument("--rtol", type=float, default=1e-8)
     p.add_argument("--baseline", default="qmr:amg", help="scipy method:preconditioner")
     p.add_argument("--configs", default=CONFIGS, help="PETSc method:preconditioner pairs "
@@ -138,7 +140,7 @@ def _mpi_rows(ranks: int, sizes: list[float], configs, args) -> list[dict]:
                OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1")  # fmt: skip
     cmd = ["mpiexec", "-n", str(ranks), sys.executable, "-m", "isph.cli", "bench", "petsc",
-           "--worker", "--sizes", ",".join(str(s) for s in sizes), "--repeat", str(args.repeat),
+           "--worker", "--sizes", ",".join(str(s) for s in sizes), "--repeat", "1",
            "--rtol", str(args.rtol), "--configs", ",".join(f"{m}:{q}" for m, q in configs),
            ]  # fmt: skip
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
@@ -177,31 +179,55 @@ def _label(row: dict, ranks: int) -> dict:
             "preconditioner_name": name(row["preconditioner"])}  # fmt: skip
 
 
+def _round(args, problems: dict, configs, probes) -> list[dict]:
+    """One run of everything: the MPI jobs, then the baseline and the 1-rank candidates."""
+    rows = []
+    for ranks in (int(r) for r in args.ranks.split(",") if r):
+        rows += [_label(r, ranks) for r in _mpi_rows(ranks, list(problems), configs, args)]
+    method, pc = args.baseline.split(":")
+    with one_blas_thread():
+        for n, p in problems.items():
+            rows.append(_label(measure(p, "scipy", method, pc, args.rtol, 1), 1))
+            extra = probes if n <= args.probe_max else []
+            rows += [_label(measure(p, "petsc", m, q, args.rtol, 1), 1) for m, q in configs + extra]
+    return rows
+
+
+def _medians(rounds: list[list[dict]]) -> list[dict]:
+    """Each configuration's median over the rounds (iterations: the largest)."""
+    groups: dict[tuple, list[dict]] = {}
+    for row in (r for rows in rounds for r in rows):
+        key = (row["n"], row["backend"], row["ranks"], row["method"], row["preconditioner"])
+        groups.setdefault(key, []).append(row)
+    out = []
+    for rows in groups.values():
+        med = {k: float(np.median([r[k] for r in rows])) for k in ("total", *STAGES.values())}
+        out.append({**rows[0], **med, "iterations": max(r["iterations"] for r in rows),
+                    "converged": all(r["converged"] for r in rows),
+                    "residual": max(r["residual"] for r in rows), "runs": len(rows)})  # fmt: skip
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     if args.worker:
         return _worker(args)
     sizes = [float(s) for s in args.sizes.split(",") if s]
     configs, probes = _pairs(args.configs), _pairs(args.probe)
-    method, pc = args.baseline.split(":")
-    print(f"isph bench petsc: sizes {args.sizes}, ranks 1,{args.ranks}, repeat {args.repeat} "
+    print(f"isph bench petsc: sizes {args.sizes}, ranks 1,{args.ranks}, {args.repeat} rounds "
           f"(times in s, medians; x = baseline time / this time); {_load()}")  # fmt: skip
-    mpi_rows: dict[tuple[int, str, str, int], dict] = {}
-    for ranks in (int(r) for r in args.ranks.split(",") if r):
-        for row in _mpi_rows(ranks, sizes, configs, args):
-            mpi_rows[(row["n"], row["method"], row["preconditioner"], ranks)] = row
+    problems = {float(n): _problem(n) for n in sizes}
     with one_blas_thread():
-        _warm_up([(method, pc)], "scipy")
+        _warm_up([tuple(args.baseline.split(":"))], "scipy")
         _warm_up(configs + probes, "petsc")
-        for n in sizes:
-            p = _problem(n)
-            rep = args.repeat
-            base = _label(measure(p, "scipy", method, pc, args.rtol, rep), 1)
-            base["rtol"] = args.rtol
-            rows = [_label(measure(p, "petsc", m, q, args.rtol, rep), 1) for m, q in configs]
-            if n <= args.probe_max:
-                rows += [_label(measure(p, "petsc", m, q, args.rtol, rep), 1) for m, q in probes]
-            rows += [_label(r, k[3]) for k, r in mpi_rows.items() if k[0] == p.n]
-            _print(rows, base)
+    # rounds interleave the baseline and the candidates, so the load of a shared
+    # machine falls on both alike
+    rounds = [_round(args, problems, configs, probes) for _ in range(args.repeat)]
+    rows = _medians(rounds)
+    for p in problems.values():
+        here = [r for r in rows if r["n"] == p.n]
+        base = next(r for r in here if r["backend"] == "scipy")
+        others = sorted((r for r in here if r is not base), key=lambda r: r["ranks"])
+        _print(others, {**base, "rtol": args.rtol})
     print(f"\n{_load()}")
     return 0
 

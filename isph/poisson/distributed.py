@@ -274,12 +274,21 @@ def _check_symmetric(mat: Any, rows: sp.csr_matrix, method: str, mpi: Any) -> No
         )
 
 
-def solve_distributed(setup: PoissonSetup) -> PoissonResult:
-    """The petsc backend of :func:`isph.poisson.solve_poisson` (see the module docstring)."""
-    PETSc = petsc()
-    comm = PETSc.COMM_WORLD
-    mpi = comm.tompi4py()
-    s = setup
+@dataclass
+class _Distributed:
+    """A rank's share of a Poisson problem, assembled and handed to PETSc."""
+
+    part: Partition
+    owned: np.ndarray  # caller's indices of the own particles, in global order
+    system: LocalSystem
+    signs: np.ndarray  # sign(diag) of the own rows
+    matrix: Any  # PETSc MPIAIJ of the row-scaled system
+    gauge: Gauge | None
+    timings: dict[str, float]
+
+
+def _distribute(s: PoissonSetup, comm: Any, mpi: Any) -> _Distributed:
+    """Partition, halo, own rows, PETSc matrix and gauge (steps 1-4 of the module docstring)."""
     t0 = time.perf_counter()
     part: Partition = collectively(mpi, lambda: partition(s.points, comm.getSize()))
     owned = part.owned(comm.getRank())
@@ -301,59 +310,71 @@ def solve_distributed(setup: PoissonSetup) -> PoissonResult:
     mat = aij_matrix(row_scaled(system.rows, signs), comm)
     collectively(mpi, lambda: _check_symmetric(mat, system.rows, s.method, mpi))
     gauge = distributed_gauge(local, system.kind, s.bc.anchored[owned], position[local.ids], mpi)
-    t_assembly = time.perf_counter() - t1
+    timings = {"neighbours": t_nl, "assembly": time.perf_counter() - t1}
+    return _Distributed(part, owned, system, signs, mat, gauge, timings)
 
+
+def _solve_floating(d: _Distributed, s: PoissonSetup, settings: dict, u0, callback, mpi):
+    """The pinned solve(s) of a floating problem; (FloatingSolution, KSP, pinned matrix)."""
+    gauge, system, PETSc = d.gauge, d.system, petsc()
+    pinned = d.matrix.duplicate(copy=True)
+    rank = d.matrix.getComm().getRank()
+    pinned.zeroRowsColumns((d.part.bounds[rank] + gauge.pins).astype(PETSc.IntType), diag=1.0)
+    pin_signs = d.signs.copy()
+    pin_signs[gauge.pins] = 1.0
+    krylov = PetscKrylov(pinned, **settings)
+    # any Neumann row on a floating component: no closed-form left null vector
+    neumann = bool((system.kind[gauge.floating] == ROW_NEUMANN).any())
+    y = None if mpi.allreduce(neumann, op=_op("LOR")) else system.left_null
+    sol = solve_floating(
+        PetscPinned(d.matrix, krylov, d.signs, pin_signs, gauge, pinned), gauge, system.rhs,
+        source_direction(system.kind, system.f_coef), y, s.volume[d.owned], u0, s.rtol,
+        callback,
+    )  # fmt: skip
+    return sol, krylov, pinned
+
+
+def solve_distributed(setup: PoissonSetup) -> PoissonResult:
+    """The petsc backend of :func:`isph.poisson.solve_poisson` (see the module docstring)."""
+    comm = petsc().COMM_WORLD
+    mpi = comm.tompi4py()
+    s = setup
+    d = _distribute(s, comm, mpi)
     u0 = np.zeros(s.n) if s.x0 is None else s.x0.copy()
     u0[s.bc.dirichlet] = s.bc.values[s.bc.dirichlet]
-    u0 = u0[owned]
+    u0 = u0[d.owned]
     settings = dict(method=s.method, preconditioner=s.preconditioner, rtol=s.rtol,
                     atol=s.atol, maxiter=s.maxiter, options=s.options)  # fmt: skip
     callback = None
     if s.callback is not None:
-        callback = lambda x: s.callback(_in_caller_order(x, part, comm))  # noqa: E731
-    b, defect, pinned = system.rhs, None, None
-    if gauge is None:
-        krylov = PetscKrylov(mat, **settings)
-        res = warn_unconverged(krylov.solve(signs * b, u0, callback))
+        callback = lambda x: s.callback(_in_caller_order(x, d.part, comm))  # noqa: E731
+    b, defect, pinned = d.system.rhs, None, None
+    if d.gauge is None:
+        krylov = PetscKrylov(d.matrix, **settings)
+        res = warn_unconverged(krylov.solve(d.signs * b, u0, callback))
         u, iterations, t_solve = res.x, res.iterations, res.timings["solve"]
     else:
-        pinned = mat.duplicate(copy=True)
-        pin_rows = (part.bounds[comm.getRank()] + gauge.pins).astype(PETSc.IntType)
-        pinned.zeroRowsColumns(pin_rows, diag=1.0)
-        pin_signs = signs.copy()
-        pin_signs[gauge.pins] = 1.0
-        krylov = PetscKrylov(pinned, **settings)
-        floating = gauge.floating  # any Neumann row there: no closed-form null vector
-        closed_form = not mpi.allreduce(
-            bool((system.kind[floating] == ROW_NEUMANN).any()), op=_op("LOR")
-        )
-        y = system.left_null if closed_form else None
-        sol = solve_floating(
-            PetscPinned(mat, krylov, signs, pin_signs, gauge, pinned), gauge, b,
-            source_direction(system.kind, system.f_coef), y, s.volume[owned], u0, s.rtol, callback,
-        )  # fmt: skip
+        sol, krylov, pinned = _solve_floating(d, s, settings, u0, callback, mpi)
         u, b, res, iterations = sol.u, sol.rhs, sol.main, sol.iterations
         defect, t_solve = sol.defect, sol.solve_seconds
-    r = signs * b - matvec(mat, u)
-    if gauge is not None:
-        r[gauge.pins] = 0.0  # the reported pin rows are identity rows holding u
-    norms = np.sqrt(_sum(mpi)(np.array([r @ r, b @ b])))
-    rnorm, bnorm = float(norms[0]), float(norms[1])
-    timings = {"neighbours": t_nl, "assembly": t_assembly,
-               "preconditioner": krylov.setup_seconds, "solve": t_solve}  # fmt: skip
+    r = d.signs * b - matvec(d.matrix, u)
+    if d.gauge is not None:
+        r[d.gauge.pins] = 0.0  # the reported pin rows are identity rows holding u
+    rnorm, bnorm = (float(v) for v in np.sqrt(_sum(mpi)(np.array([r @ r, b @ b]))))
+    timings = {**d.timings, "preconditioner": krylov.setup_seconds, "solve": t_solve}
     krylov.destroy()
-    for m in (mat, pinned):
+    for m in (d.matrix, pinned):
         if m is not None:
             m.destroy()
     return PoissonResult(
-        u=_in_caller_order(u, part, comm),
+        u=_in_caller_order(u, d.part, comm),
         converged=bool(rnorm <= max(s.rtol * bnorm, s.atol)),
         iterations=iterations,
         residual_norm=rnorm / bnorm if bnorm > 0 else rnorm,
         residuals=res.residuals,
         timings=timings,
         matrix=None,
-        rhs=_in_caller_order(b, part, comm),
+        rhs=_in_caller_order(b, d.part, comm),
         method=s.method,
         preconditioner=s.preconditioner,
         kernel=get_kernel(s.kernel).name,

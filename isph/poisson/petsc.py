@@ -353,6 +353,7 @@ class PetscKrylov:
         x = np.zeros(bv.getLocalSize()) if x0 is None else np.array(x0, dtype=np.float64)
         bnorm = bv.norm()
         tol = max(self.rtol * bnorm, self.atol)
+        scale = bnorm if bnorm > 0 else 1.0  # residuals relative to ||b|| (absolute if b = 0)
         ksp.setInitialGuessNonzero(False)
         if callback is not None:
 
@@ -375,7 +376,7 @@ class PetscKrylov:
             iterations += its
             # a restart's first entry is the true residual it starts from
             logged = _per_iteration(ksp.getConvergenceHistory(), its, start)
-            history = np.concatenate([history[:-1], logged / bnorm])
+            history = np.concatenate([history[:-1], logged / scale])
             x += d.getArray()
             rnorm = self.norm(np.asarray(b) - matvec(mat, x))
             reason = ksp.getConvergedReason()
@@ -386,8 +387,8 @@ class PetscKrylov:
         for v in (bv, r, d):
             v.destroy()
         return SolveResult(
-            x, converged, iterations, rnorm / bnorm, history, self.method, self.preconditioner,
-            self._message(reason, iterations, rnorm / bnorm, converged),
+            x, converged, iterations, rnorm / scale, history, self.method, self.preconditioner,
+            self._message(reason, iterations, rnorm / scale, converged),
             {"preconditioner": self.setup_seconds, "solve": seconds},
         )  # fmt: skip
 
