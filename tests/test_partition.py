@@ -33,7 +33,8 @@ def test_morton_codes_interleave_the_axes() -> None:
     x = np.array([[1.0, 1.0], [0.0, 1.0], [1.0, 0.0], [0.0, 0.0]])
     ones = sum(1 << (2 * b) for b in range(BITS))  # the bits of axis 0
     assert morton_codes(x).tolist() == [3 * ones, 2 * ones, ones, 0]
-    assert partition(x, 1).order.tolist() == [3, 2, 1, 0]
+    assert partition(x, 2).order.tolist() == [3, 2, 1, 0]
+    assert partition(x, 1).order.tolist() == [0, 1, 2, 3]  # one block: the caller's order
 
 
 def test_blocks_are_equal_and_compact() -> None:

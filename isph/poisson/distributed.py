@@ -131,10 +131,12 @@ def assemble_local(setup: PoissonSetup, local: LocalParticles, position: np.ndar
         bool(build_bc.robin.any()),
     )  # fmt: skip
     A, b = assemble_system(local.neighbours, ops, rows_bc, s.f[ids])
-    rows = sp.csr_matrix(A[local.rows])
-    rows = sp.csr_matrix((rows.data, position[ids[rows.indices]], rows.indptr),
+    rows = sp.csr_matrix(A[local.rows]) if halo.any() else A  # else: every row is own
+    columns = position[ids]
+    rows = sp.csr_matrix((rows.data, columns[rows.indices], rows.indptr),
                          shape=(local.rows.size, position.size))  # fmt: skip
-    rows.sort_indices()
+    if np.any(np.diff(columns) < 0):  # the global numbering reorders the columns
+        rows.sort_indices()
     y = None if ops.left_null is None else ops.left_null[local.rows]
     f_coef = ops.neumann.f_coef if ops.neumann is not None else 0.0
     return LocalSystem(rows, b[local.rows], kind[local.rows], y, f_coef)
@@ -212,7 +214,8 @@ def distributed_gauge(
     np.minimum.at(rep, labels, gid)
     halo = local.halo
     border = halo.copy()
-    border[nl.rows()[halo[nl.indices]]] = True
+    if halo.any():  # one rank has no border
+        border[nl.rows()[halo[nl.indices]]] = True
     pairs = np.stack([rep[labels[border]], gid[border]], axis=1)
     final = _merge_labels(rep, np.concatenate(mpi.allgather(pairs)))
     label = final[labels[local.rows]]

@@ -94,13 +94,15 @@ def block_bounds(n: int, parts: int) -> np.ndarray:
 
 
 def partition(points: np.ndarray, parts: int) -> Partition:
-    """Morton order of `points` cut into `parts` blocks of equal size (+-1)."""
+    """Morton order of `points` cut into `parts` blocks of equal size (+-1); the
+    caller's order for one block."""
     n = points.shape[0]
     if not (isinstance(parts, int | np.integer) and 1 <= parts <= n):
         raise InputError(
             f"parts must be an integer in [1, n = {n}] (a block per rank); got {parts!r}"
         )
-    order = np.argsort(morton_codes(points), kind="stable")
+    # one block needs no curve: the caller's order keeps the one-process matrix as it is
+    order = np.arange(n) if parts == 1 else np.argsort(morton_codes(points), kind="stable")
     return Partition(order, block_bounds(n, parts))
 
 
@@ -160,6 +162,9 @@ def local_particles(
     (:func:`isph.neighbours.find_neighbours` on all points): same pairs, in
     the caller's index order.
     """
+    if owned.size == points.shape[0]:  # one rank owns everything: no halo
+        nl = find_neighbours(points, h, support=support, periodic=periodic, box=box)
+        return LocalParticles(nl, np.arange(owned.size), np.argsort(owned, kind="stable"))
     radius = support * float(h.max())
     x_own = points[owned]
     near = np.flatnonzero(
@@ -171,6 +176,6 @@ def local_particles(
     own_near = own[near]
     keep = own_near.copy()
     keep[nl.indices[own_near[nl.rows()]]] = True
-    local, idx = nl.subset(keep)
+    local, idx = (nl, np.arange(near.size)) if keep.all() else nl.subset(keep)
     ids = near[idx]
     return LocalParticles(local, ids, np.searchsorted(ids, owned))
