@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..errors import InputError
 from ..neighbours import NeighbourList, find_neighbours
@@ -48,17 +49,27 @@ def morton_codes(points: np.ndarray) -> np.ndarray:
     """Morton code of each point: its cell on a 2^21 grid over the bounding box,
     the bits of the cell's coordinates interleaved (axis 0 least significant)."""
     x = np.asarray(points, dtype=np.float64)
-    n, d = x.shape
+    n = x.shape[0]
     lo = x.min(axis=0)
     extent = x.max(axis=0) - lo
     extent[extent == 0.0] = 1.0
     top = np.uint64(2**BITS - 1)
     cells = np.minimum(((x - lo) / extent * float(top)).astype(np.uint64), top)
     code = np.zeros(n, dtype=np.uint64)
-    for bit in range(BITS):
-        for a in range(d):
-            code |= ((cells[:, a] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(bit * d + a)
+    _interleave(cells, BITS, code)
     return code
+
+
+@njit(cache=True)
+def _interleave(cells, bits, code):  # pragma: no cover - numba
+    n, d = cells.shape
+    one = np.uint64(1)
+    for i in range(n):
+        c = np.uint64(0)
+        for bit in range(bits):
+            for a in range(d):
+                c |= ((cells[i, a] >> np.uint64(bit)) & one) << np.uint64(bit * d + a)
+        code[i] = c
 
 
 @dataclass
