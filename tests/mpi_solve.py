@@ -7,7 +7,8 @@ particles of each case in ``CASES``; rank 0 writes each solution (in the
 caller's particle order), residual, iterations and compatibility defect to
 OUT.npz, and whether the other ranks got the same solution.  The last case
 has a particle with no neighbour that rank 1 owns: the error must be raised on
-every rank (rank 0 records its message), not leave rank 0 waiting.
+every rank (rank 0 records its message), not leave rank 0 waiting.  A
+matrix-level ``solve(A, b, backend="petsc")`` of a mixed system is recorded too.
 :mod:`tests.test_petsc` compares the results with the scipy backend.
 """
 
@@ -19,7 +20,7 @@ import warnings
 import numpy as np
 
 from isph.errors import NeighbourError
-from isph.poisson import solve_poisson
+from isph.poisson import solve, solve_poisson
 from isph.poisson.gallery import annulus_problem, box_problem, periodic_problem
 
 RTOL = 1e-10
@@ -77,6 +78,15 @@ def main(out: str) -> None:
             f"{name}/defect": np.nan if res.compatibility_defect is None
             else res.compatibility_defect, f"{name}/spread": same,
         })  # fmt: skip
+    # the matrix-level solve: every rank passes the whole system, PETSc splits its rows
+    p = box_problem(2, 16, disorder="jittered", boundary="mixed")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        system = solve_poisson(**p.arguments(), laplacian="consistent", maxiter=1)
+    res = solve(system.matrix, system.rhs, method="bicgstab", preconditioner="ilu", rtol=RTOL,
+                backend="petsc")  # fmt: skip
+    results.update({"matrix/x": res.x, "matrix/converged": res.converged,
+                    "matrix/residual": res.residual_norm})  # fmt: skip
     kw, lonely = lonely_case()
     try:
         solve_poisson(**kw, backend="petsc")

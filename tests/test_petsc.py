@@ -142,6 +142,16 @@ def test_two_ranks_match_the_scipy_backend(two_ranks: dict, case: str) -> None:
     assert float(two_ranks[f"{case}/spread"]) == 0.0  # every rank holds the same solution
 
 
+def test_two_ranks_solve_a_given_matrix(two_ranks: dict) -> None:
+    p = box_problem(2, 16, disorder="jittered", boundary="mixed")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        system = solve_poisson(**p.arguments(), laplacian="consistent", maxiter=1)
+    x = spla.spsolve(system.matrix.tocsc(), system.rhs)
+    assert bool(two_ranks["matrix/converged"]) and float(two_ranks["matrix/residual"]) <= RTOL
+    assert _relative(two_ranks["matrix/x"], x) < AGREE
+
+
 def test_an_error_on_one_rank_is_raised_on_every_rank(two_ranks: dict) -> None:
     lonely = int(two_ranks["lonely_index"])
     assert f"particle {lonely} has no neighbour" in str(two_ranks["lonely"])
