@@ -19,7 +19,7 @@ import numpy as np
 from .errors import InputError
 from .geometry import SIDES
 from .kernels import KERNELS
-from .poisson import PRECONDITIONERS, SOLVERS
+from .poisson.backends import get_backend
 
 __all__ = [
     "FluidBlock",
@@ -58,15 +58,23 @@ class TimeSettings:
 
 @dataclass
 class SolverSettings:
-    """The linear solve of the pressure system K dp = b (a registered method and
-    preconditioner; the preconditioner is rebuilt every `reuse_steps` steps, or
-    when the pressure unknowns change)."""
+    """The linear solve of the pressure system K dp = b.
+
+    ``backend`` names who solves it (a name in :data:`isph.poisson.BACKENDS`:
+    ``"scipy"``, isph's own methods in this process, or ``"petsc"``, PETSc's
+    KSP through petsc4py); `method` and `preconditioner` are names that
+    backend knows.  With scipy the preconditioner is built by the step and
+    reused: rebuilt every `reuse_steps` steps, or when the pressure unknowns
+    change; PETSc sets up its own preconditioner from the name in every
+    solve, so `reuse_steps` does not apply to it.
+    """
 
     method: str = "qmr"
     preconditioner: str = "amg"
     rtol: float = 1e-8
     maxiter: int | None = None
     reuse_steps: int = 10
+    backend: str = "scipy"
 
 
 @dataclass
@@ -215,8 +223,7 @@ class Scene:
             raise InputError(f"scene.time.scheme must be 'ab2' or 'euler'; got {t.scheme!r}")
         _positive("scene.time.dt_min", t.dt_min)
         s = self.solver
-        SOLVERS.get(s.method)
-        PRECONDITIONERS.get(s.preconditioner)
+        get_backend(s.backend).check(s.method, s.preconditioner)
         if not (0 < s.rtol < 1):
             raise InputError(f"scene.solver.rtol must be in (0, 1); got {s.rtol!r}")
         if s.maxiter is not None and s.maxiter < 1:

@@ -17,6 +17,16 @@ sparse LU solve for n <= 20,000:
   symmetric mode, 44 s at n = 4e4 in its default mode), so it is the last link
   and only for small n.
 
+Backends: the Krylov links run on the backend of the solve they serve
+(``backend="petsc"``: PETSc's GMRES with its ILU, block Jacobi + ILU(0) across
+ranks), so a chain is the same data for scipy and PETSc.  The direct link is
+scipy-only: SuperLU in this process, on the whole matrix.  :func:`solve` (and
+so :meth:`FallbackChain.solve`) holds the whole system on every rank, and the
+link only takes n <= 20,000, so it runs as it is; the distributed particle
+pipeline of :func:`isph.poisson.solve_poisson` with ``backend="petsc"`` holds
+only its own rows on each rank and skips it (:class:`LinkSkipped`, said in the
+message).
+
 A link that raises a numerical error (a singular ILU or LU factorisation, a
 preconditioner that refuses the matrix) counts as failed and the chain goes
 on; argument errors are raised before any link runs.  The result says what
@@ -30,7 +40,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -39,6 +49,7 @@ import scipy.sparse.linalg as spla
 
 from ..errors import InputError, SingularSystemError
 from ..registry import Registry
+from .backends import BACKENDS, DEFAULT_BACKEND, get_backend
 from .krylov import norm
 from .preconditioners import PRECONDITIONERS, Preconditioner, as_square_csr
 from .solvers import SOLVERS, ConvergenceWarning, SolveResult, check_arguments, rhs_scale, solve
@@ -47,9 +58,12 @@ __all__ = [
     "DEFAULT_CHAIN",
     "LINKS",
     "STAGNATION_WINDOW",
+    "ChainedSolves",
     "DirectLink",
     "FallbackChain",
     "KrylovLink",
+    "LinkSkipped",
+    "run_links",
 ]
 
 #: iterations over which a link's residual rate is judged (the stagnation test)
@@ -60,13 +74,43 @@ _RECOVERABLE = (InputError, SingularSystemError, RuntimeError, np.linalg.LinAlgE
 
 
 class Link(Protocol):
-    """One step of a chain: a name and an attempt returning a SolveResult."""
+    """One step of a chain: a name, a check of its names against a backend, and an
+    attempt returning a SolveResult."""
 
     name: str
 
+    def check(self, backend: str) -> None: ...
+
     def attempt(
-        self, A, b, *, x0, rtol: float, atol: float, callback, build=None
-    ) -> SolveResult: ...
+        self, A, b, *, x0, rtol: float, atol: float, callback, build=None,
+        backend: str = DEFAULT_BACKEND, options=None,
+    ) -> SolveResult: ...  # fmt: skip
+
+
+class LinkSkipped(Exception):
+    """A link that does not apply to this system (too large for a direct solve, or
+    a matrix spread over MPI ranks); the chain notes why and goes on."""
+
+
+def _check_names(method: str, preconditioner: str) -> None:
+    """Raise :class:`~isph.errors.UnknownNameError` unless some backend knows both names.
+
+    scipy's registries are asked first (the default chain's links are made at
+    import, before any backend registers); the solve checks a link against its
+    own backend (:meth:`KrylovLink.check`).
+    """
+    if method in SOLVERS and preconditioner in PRECONDITIONERS:
+        return
+    for name in BACKENDS:
+        engine = BACKENDS.get(name)
+        if method in engine.methods and preconditioner in engine.preconditioners:
+            return
+    SOLVERS.get(method)  # the error lists the default backend's names
+    PRECONDITIONERS.get(preconditioner)
+    raise InputError(
+        f"fallback link {method}+{preconditioner}: no backend has both this method and "
+        "this preconditioner"
+    )
 
 
 @dataclass(frozen=True)
@@ -76,7 +120,8 @@ class KrylovLink:
     Parameters
     ----------
     method, preconditioner : str
-        Names in ``SOLVERS`` and ``PRECONDITIONERS``.
+        A method and a preconditioner of the backend the chain runs on
+        (``SOLVERS`` and ``PRECONDITIONERS`` for scipy).
     maxiter : int, optional
         The link's own iteration cap (default: ``default_maxiter(n)``).
     stagnation : int, optional
@@ -89,21 +134,29 @@ class KrylovLink:
     stagnation: int | None = STAGNATION_WINDOW
 
     def __post_init__(self) -> None:
-        SOLVERS.get(self.method)
-        PRECONDITIONERS.get(self.preconditioner)
+        _check_names(self.method, self.preconditioner)
 
     @property
     def name(self) -> str:
         return f"{self.method}+{self.preconditioner}"
 
-    def attempt(self, A, b, *, x0, rtol, atol, callback, build=None) -> SolveResult:
-        """Solve with this link; `build()`, if given, supplies the preconditioner."""
+    def check(self, backend: str) -> None:
+        """Raise :class:`~isph.errors.UnknownNameError` if `backend` lacks a name."""
+        BACKENDS.get(backend).check(self.method, self.preconditioner)
+
+    def attempt(
+        self, A, b, *, x0, rtol, atol, callback, build=None, backend=DEFAULT_BACKEND,
+        options=None,
+    ) -> SolveResult:  # fmt: skip
+        """Solve with this link on `backend`; `build()`, if given, supplies the
+        preconditioner (scipy: a caller's cache)."""
         t0 = time.perf_counter()
         precond: str | Preconditioner = self.preconditioner if build is None else build()
         t_build = time.perf_counter() - t0
         res = solve(
             A, b, method=self.method, preconditioner=precond, x0=x0, rtol=rtol, atol=atol,
             maxiter=self.maxiter, callback=callback, stagnation=self.stagnation,
+            backend=backend, options=options,
         )  # fmt: skip
         res.timings["preconditioner"] += t_build
         res.preconditioner = self.preconditioner
@@ -116,18 +169,26 @@ class DirectLink:
     iterative refinement, for systems of at most `max_n` unknowns.
 
     ``iterations`` counts the LU solves (1 + refinements); the history holds
-    the relative residual of the start and after each.
+    the relative residual of the start and after each.  Scipy-only: whatever
+    the chain's backend, the factorisation runs here on the whole matrix (see
+    the module docstring).
     """
 
     max_n: int = 20_000
     refinements: int = 2
     name: str = field(default="direct", init=False)
 
-    def attempt(self, A, b, *, x0, rtol, atol, callback, build=None) -> SolveResult:
+    def check(self, backend: str) -> None:
+        """Nothing to check: the link names no method (it runs SuperLU for any backend)."""
+
+    def attempt(
+        self, A, b, *, x0, rtol, atol, callback, build=None, backend=DEFAULT_BACKEND,
+        options=None,
+    ) -> SolveResult:  # fmt: skip
         A = as_square_csr(A)
         n = A.shape[0]
         if n > self.max_n:
-            raise _Skipped(f"n = {n:,} is above its max_n = {self.max_n:,}")
+            raise LinkSkipped(f"n = {n:,} is above its max_n = {self.max_n:,}")
         scale = rhs_scale(b)  # the residual norms must not overflow (see solve)
         bs = b / scale
         bnorm = norm(bs)
@@ -158,10 +219,6 @@ class DirectLink:
             "none", f"{what} by sparse LU (relative residual {history[-1]:.3e})",
             {"preconditioner": t1 - t0, "solve": time.perf_counter() - t1},
         )  # fmt: skip
-
-
-class _Skipped(Exception):
-    """A link that does not apply to this system (e.g. too large for a direct solve)."""
 
 
 #: links by name besides "method+preconditioner" (parsed into a KrylovLink)
@@ -207,6 +264,43 @@ class FallbackChain:
     def names(self) -> tuple[str, ...]:
         return tuple(link.name for link in self.links)
 
+    def plan(
+        self,
+        method: str,
+        preconditioner: str,
+        maxiter: int | None = None,
+        start: str | None = None,
+        backend: str = DEFAULT_BACKEND,
+    ) -> tuple[KrylovLink, list[Link]]:
+        """The requested link and the links to try in order, for a solve on `backend`.
+
+        Parameters
+        ----------
+        method, preconditioner : str
+            The requested solve's names.
+        maxiter : int, optional
+            Its iteration cap.
+        start : str, optional
+            Drop the links before the one of this name.
+        backend : str
+            Every link is checked against this backend's names here, before any runs.
+
+        Returns
+        -------
+        (KrylovLink, list of links)
+            The requested link, and the links to try, in order.
+        """
+        requested = KrylovLink(method, preconditioner, maxiter, self.stagnation)
+        chain = [requested, *(k for k in self.links if k.name != requested.name)]
+        if start is not None:
+            names = [k.name for k in chain]
+            if start not in names:
+                raise InputError(f"start={start!r} is not a link of this chain: {names}")
+            chain = chain[names.index(start) :]
+        for link in chain:
+            link.check(backend)
+        return requested, chain
+
     def solve(
         self,
         A: object,
@@ -221,20 +315,27 @@ class FallbackChain:
         callback: Callable[[np.ndarray], object] | None = None,
         build: Callable[[], Preconditioner] | None = None,
         start: str | None = None,
+        backend: str = DEFAULT_BACKEND,
+        options: Mapping[str, object] | None = None,
     ) -> SolveResult:
         """Solve A x = b as :func:`~isph.poisson.solvers.solve` does, falling back on failure.
 
         Parameters
         ----------
-        A, b, method, preconditioner, x0, rtol, atol, maxiter, callback
+        A, b, method, preconditioner, x0, rtol, atol, maxiter, callback, backend
             As in :func:`~isph.poisson.solvers.solve` (`preconditioner` may be a
-            prebuilt object, named after its ``name``).
+            prebuilt object, named after its ``name``; scipy backend only).
+            The Krylov links run on `backend`, the direct link with SuperLU here.
         build : callable, optional
-            Builds the requested preconditioner (a caller's cache); its errors
-            make the requested solve fail like any link's.
+            Builds the requested preconditioner (a caller's cache; scipy backend
+            only); its errors make the requested solve fail like any link's.
         start : str, optional
             Begin at the link of this name (e.g. the one that solved the
             previous system with the same matrix), skipping those before it.
+        options : mapping, optional
+            PETSc options of the requested solve (petsc backend).  The fallback
+            links run without them: an option such as ``ksp_type`` would make a
+            link another solver than its name says.
 
         Returns
         -------
@@ -252,24 +353,55 @@ class FallbackChain:
         SingularSystemError
             No link produced an iterate (every factorisation failed).
         """
+        engine = get_backend(backend)
+        engine.check(method, preconditioner, options)
         A, b, x0 = check_arguments(
-            A, b, x0, method=method, rtol=rtol, atol=atol, maxiter=maxiter, callback=callback
-        )
+            A, b, x0, method=method, rtol=rtol, atol=atol, maxiter=maxiter, callback=callback,
+            backend=backend,
+        )  # fmt: skip
         pc_name = preconditioner if isinstance(preconditioner, str) else preconditioner.name
-        requested = KrylovLink(method, pc_name, maxiter, self.stagnation)
-        chain = [requested, *(k for k in self.links if k.name != requested.name)]
-        if start is not None:
-            names = [k.name for k in chain]
-            if start not in names:
-                raise InputError(f"start={start!r} is not a link of this chain: {names}")
-            chain = chain[names.index(start) :]
+        requested, chain = self.plan(method, pc_name, maxiter, start, backend)
         if build is None and not isinstance(preconditioner, str):
             build = lambda: preconditioner  # noqa: E731 - the prebuilt object
-        return _run_chain(chain, requested, A, b, x0, rtol, atol, callback, build)
+
+        def attempt(link: Link, x0: np.ndarray | None) -> SolveResult:
+            own = link is requested
+            return link.attempt(
+                A, b, x0=x0, rtol=rtol, atol=atol, callback=callback,
+                build=build if own else None, backend=backend, options=options if own else None,
+            )  # fmt: skip
+
+        return run_links(chain, requested, x0, attempt)
 
 
-def _run_chain(chain, requested, A, b, x0, rtol, atol, callback, build) -> SolveResult:
-    """Try the links in order; see :meth:`FallbackChain.solve`."""
+def run_links(
+    chain: Sequence[Link],
+    requested: Link,
+    x0: np.ndarray | None,
+    attempt: Callable[[Link, np.ndarray | None], SolveResult],
+) -> SolveResult:
+    """Try the links in order until one converges; see :meth:`FallbackChain.solve`.
+
+    Parameters
+    ----------
+    chain : sequence of links
+        From :meth:`FallbackChain.plan`, the requested link first (unless a
+        start skipped it).
+    requested : link
+        The requested solve (not counted in ``fallbacks``).
+    x0 : ndarray or None
+        The caller's start; later links start at the best iterate so far.
+    attempt : callable
+        ``attempt(link, x0) -> SolveResult`` runs one link.  A link that raises
+        :class:`LinkSkipped` or a numerical error is noted and the chain goes
+        on.  :meth:`FallbackChain.solve` runs a link on a whole matrix; the petsc
+        backend's particle pipeline on its KSPs (:mod:`isph.poisson.distributed`).
+
+    Returns
+    -------
+    SolveResult
+        As :meth:`FallbackChain.solve` describes.
+    """
     notes: list[str] = []
     results: list[SolveResult] = []
     tried: list[str] = []  # links other than the requested one, in order
@@ -281,11 +413,8 @@ def _run_chain(chain, requested, A, b, x0, rtol, atol, callback, build) -> Solve
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ConvergenceWarning)
-                res = link.attempt(
-                    A, b, x0=start, rtol=rtol, atol=atol, callback=callback,
-                    build=build if link is requested else None,
-                )  # fmt: skip
-        except _Skipped as exc:
+                res = attempt(link, start)
+        except LinkSkipped as exc:
             notes.append(f"{link.name} skipped: {exc}")
             continue
         except _RECOVERABLE as exc:  # arguments were checked: this is the link's failure
@@ -310,6 +439,30 @@ def _run_chain(chain, requested, A, b, x0, rtol, atol, callback, build) -> Solve
     if not best.converged:
         warnings.warn(f"fallback chain: {best.message}", ConvergenceWarning, stacklevel=3)
     return best
+
+
+class ChainedSolves:
+    """Several solves with one matrix through a chain (a Poisson problem's main,
+    gauge and polish solves).
+
+    ``fallbacks`` collects the links used, in order; once a link solved one
+    system, ``start`` is that link, so the next solve begins there (the links
+    before it would fail again on the same matrix).
+    """
+
+    def __init__(self, chain: FallbackChain) -> None:
+        self.chain = chain
+        self.fallbacks: list[str] = []
+        self.start: str | None = None
+
+    def record(self, res: SolveResult) -> SolveResult:
+        """Take note of one solve's result; return it."""
+        for link in res.fallbacks:
+            if link not in self.fallbacks:
+                self.fallbacks.append(link)
+        if res.converged and res.fallbacks:
+            self.start = res.fallbacks[-1]
+        return res
 
 
 #: what :func:`isph.poisson.solve_poisson` and the simulator use with ``fallback=True``

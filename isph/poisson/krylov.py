@@ -196,22 +196,56 @@ def _sign_symmetry(A: sp.csr_array, M: object) -> np.ndarray | None:
     return s.astype(np.int8)
 
 
+class StagnationTest:
+    """The stagnation test of a solve, fed the residual norm of each iteration.
+
+    With a window w it says stop when the best residual of the last w
+    iterations, at the rate it fell over them, would not reach the tolerance
+    within maxiter: rate = log(best_k / best_{k-w}) / w, stop if
+    best_k >= best_{k-w} or k + log(tol / best_k) / rate > maxiter.  It stops
+    only solves that this extrapolation says will fail anyway.  isph's methods
+    (:class:`_Monitor`) and the PETSc backend's convergence test
+    (:mod:`isph.poisson.petsc`) both ask it.
+
+    Parameters
+    ----------
+    window : int
+    tol : float
+        The absolute tolerance of the solve.
+    maxiter : int
+        Its iteration cap.
+    """
+
+    def __init__(self, window: int, tol: float, maxiter: int) -> None:
+        self.window, self.tol, self.maxiter = window, tol, maxiter
+        self.best: list[float] = []  # running minimum of the absolute residual
+
+    def __call__(self, iterations: int, rnorm: float) -> bool:
+        """True when the solve, after `iterations` with residual `rnorm`, should stop."""
+        best = self.best
+        best.append(min(rnorm, best[-1]) if best else rnorm)
+        w = self.window
+        if len(best) <= w:
+            return False
+        now, before = best[-1], best[-1 - w]
+        if now >= before:
+            return True
+        rate = math.log(now / before) / w
+        return iterations + math.log(self.tol / now) / rate > self.maxiter
+
+
 class _Monitor:
     """Counts iterations, records the residual history, calls the callback, decides stop.
 
-    With a stagnation `window` w, the solve stops (``STAGNATED``) when the best
-    residual of the last w iterations, at the rate it fell over them, would not
-    reach the tolerance within maxiter: rate = log(best_k / best_{k-w}) / w,
-    stop if best_k >= best_{k-w} or k + log(tol / best_k) / rate > maxiter.  It
-    stops only solves that this extrapolation says will fail anyway.
+    With a stagnation `window` the solve stops (``STAGNATED``) when
+    :class:`StagnationTest` says so.
     """
 
     def __init__(self, x, scale, tol, maxiter, callback, window=None) -> None:
         self.x, self.scale, self.tol, self.maxiter = x, scale, tol, maxiter
         self.callback = callback
-        self.window = window
+        self.stagnation = None if window is None else StagnationTest(window, tol, maxiter)
         self.history: list[float] = []
-        self.best: list[float] = []  # running minimum of the absolute residual
 
     @property
     def iterations(self) -> int:
@@ -235,21 +269,9 @@ class _Monitor:
             return _CONVERGED
         if self.iterations >= self.maxiter:
             return _MAXITER
-        if self.window is not None and self._stagnated(rnorm):
+        if self.stagnation is not None and self.stagnation(self.iterations, rnorm):
             return STAGNATED
         return None
-
-    def _stagnated(self, rnorm: float) -> bool:
-        best = self.best
-        best.append(min(rnorm, best[-1]) if best else rnorm)
-        w = self.window
-        if len(best) <= w:
-            return False
-        now, before = best[-1], best[-1 - w]
-        if now >= before:
-            return True
-        rate = math.log(now / before) / w
-        return self.iterations + math.log(self.tol / now) / rate > self.maxiter
 
 
 def run(

@@ -51,7 +51,7 @@ import math
 import numbers
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,6 +60,7 @@ import scipy.sparse as sp
 from ..config import one_blas_thread
 from ..errors import InputError
 from ..registry import Registry
+from .backends import BACKENDS, DEFAULT_BACKEND, Backend, get_backend
 from .krylov import (
     BREAKDOWNS,
     MAX_RESTARTS,
@@ -89,6 +90,8 @@ __all__ = [
     "rhs_scale",
     "safe_norm",
     "solve",
+    "solve_scipy",
+    "warn_unconverged",
 ]
 
 SOLVERS: Registry[Callable[..., tuple]] = Registry("solver", argument="method")
@@ -289,6 +292,8 @@ def solve(
     callback: Callable[[np.ndarray], object] | None = None,
     restart: int | None = None,
     stagnation: int | None = None,
+    backend: str = DEFAULT_BACKEND,
+    options: Mapping[str, object] | None = None,
 ) -> SolveResult:
     """Solve A x = b with a registered Krylov method and preconditioner.
 
@@ -297,9 +302,11 @@ def solve(
     A : sparse matrix (CSR or convertible) or dense array, shape (n, n)
     b : array_like, shape (n,)
     method : str
-        A name in ``SOLVERS``: qmr (default), cg, gmres, bicg, cgs, bicgstab.
+        A name in the backend's methods (``SOLVERS`` for scipy): qmr (default),
+        cg, gmres, bicg, cgs, bicgstab.
     preconditioner : str or Preconditioner
-        A name in ``PRECONDITIONERS`` (built here, timed) or a prebuilt one.
+        A name in the backend's preconditioners (``PRECONDITIONERS`` for scipy;
+        built here, timed) or a prebuilt one (scipy backend only).
     x0 : array_like, shape (n,), optional
     rtol, atol : float
         Converged when ``||b - A x|| <= max(rtol ||b||, atol)``.
@@ -314,7 +321,16 @@ def solve(
         the rate the best residual fell over the last `stagnation` iterations,
         the tolerance would not be reached within maxiter.  Off by default: a
         solve that stalls for a while and then converges is not cut short
-        unless asked (the fallback chain asks, since it has a remedy).
+        unless asked (the fallback chain asks, since it has a remedy).  Both
+        backends apply the same test (:class:`~isph.poisson.krylov.StagnationTest`).
+    backend : str
+        A name in :data:`isph.poisson.backends.BACKENDS`: ``"scipy"`` (isph's
+        own methods, the default) or ``"petsc"`` (PETSc's KSP, see
+        :mod:`isph.poisson.petsc`; under ``mpiexec`` the rows are spread over
+        the ranks and every rank gets the whole solution).
+    options : mapping, optional
+        PETSc options database entries (``{"pc_hypre_boomeramg_strong_threshold":
+        0.5}``); petsc backend only.
 
     Returns
     -------
@@ -329,27 +345,21 @@ def solve(
     b / 2^k (A / 2^j, and x0, atol likewise), an exact scaling, and x is scaled
     back: the norms of the stopping test would otherwise overflow (||b|| = inf:
     every x "converged") or underflow (||b|| = 0: x = 0 returned for a non-zero
-    b; Lanczos scalars of A ~ 1e-200 underflow to 0: a false breakdown).
+    b; Lanczos scalars of A ~ 1e-200 underflow to 0: a false breakdown).  The
+    scaling is done here, before the backend runs, so PETSc's norms are as safe.
     See the module docstring for the methods, the history and the references.
     """
-    func = SOLVERS.get(method)
-    if isinstance(preconditioner, str):
-        build, pc_name = PRECONDITIONERS.get(preconditioner), preconditioner
-    elif hasattr(preconditioner, "matvec") and hasattr(preconditioner, "rmatvec"):
-        build, pc_name = None, getattr(preconditioner, "name", type(preconditioner).__name__)
-    else:
-        raise InputError(
-            "preconditioner must be a name in PRECONDITIONERS or a Preconditioner; "
-            f"got {type(preconditioner).__name__}"
-        )
+    engine = get_backend(backend)
+    engine.check(method, preconditioner, options)
+    pc_name = _preconditioner_name(preconditioner, engine)
     A, b, x0 = check_arguments(
         A, b, x0, method=method, rtol=rtol, atol=atol, maxiter=maxiter, callback=callback,
-        restart=restart, stagnation=stagnation,
+        restart=restart, stagnation=stagnation, backend=backend,
     )  # fmt: skip
     n = A.shape[0]
-    if build is None and preconditioner.shape != (n, n):
+    prebuilt = not isinstance(preconditioner, str)
+    if prebuilt and preconditioner.shape != (n, n):
         raise InputError(f"preconditioner has shape {preconditioner.shape}, A has {(n, n)}")
-    timings = {"preconditioner": 0.0, "solve": 0.0}
     if not b.any():
         return SolveResult(
             np.zeros(n),
@@ -360,12 +370,12 @@ def solve(
             method,
             pc_name,
             "b = 0: x = 0 is the solution",
-            timings,
+            {"preconditioner": 0.0, "solve": 0.0},
         )
     a = rhs_scale(A.data)  # A / a x = b / a: the same x
     if a != 1.0:
         A = sp.csr_array((A.data / a, A.indices, A.indptr), shape=A.shape)
-        if build is None:  # a prebuilt M^{-1} approximates A^{-1}: (A / a)^{-1} = a A^{-1}
+        if prebuilt:  # a prebuilt M^{-1} approximates A^{-1}: (A / a)^{-1} = a A^{-1}
             preconditioner = _ScaledPreconditioner(preconditioner, a)
     sb = rhs_scale(b)
     scale = sb / a  # A / a y = b / sb with x = scale y
@@ -374,30 +384,81 @@ def solve(
         x0 = None if x0 is None else x0 / scale
         atol = atol / sb
         callback = _scaled_callback(callback, scale)
+    result = engine.solve(
+        A, b, method=method, preconditioner=preconditioner, x0=x0, rtol=rtol, atol=atol,
+        maxiter=maxiter, callback=callback, restart=restart, stagnation=stagnation,
+        options=options,
+    )  # fmt: skip
+    if scale != 1.0:
+        result.x = _unscaled(result.x, scale)
+    return warn_unconverged(result, stacklevel=3)
+
+
+def _preconditioner_name(preconditioner: object, engine: Backend) -> str:
+    """The name of a preconditioner argument, or the InputError for one `engine` cannot take."""
+    if isinstance(preconditioner, str):
+        return preconditioner
+    if (
+        engine.prebuilt_preconditioners
+        and hasattr(preconditioner, "matvec")
+        and hasattr(preconditioner, "rmatvec")
+    ):
+        return getattr(preconditioner, "name", type(preconditioner).__name__)
+    raise InputError(
+        f"preconditioner must be a name in backend {engine.name!r}'s preconditioners"
+        + (" or a Preconditioner" if engine.prebuilt_preconditioners else "")
+        + f"; got {type(preconditioner).__name__}"
+    )
+
+
+def warn_unconverged(result: SolveResult, stacklevel: int = 2) -> SolveResult:
+    """Warn with :class:`ConvergenceWarning` if `result` missed its tolerance; return it."""
+    if not result.converged:
+        warnings.warn(
+            f"method={result.method!r}, preconditioner={result.preconditioner!r}: "
+            f"{result.message}",
+            ConvergenceWarning,
+            stacklevel=stacklevel,
+        )
+    return result
+
+
+def solve_scipy(
+    A: sp.csr_array,
+    b: np.ndarray,
+    *,
+    method: str,
+    preconditioner: str | Preconditioner,
+    x0: np.ndarray | None,
+    rtol: float,
+    atol: float,
+    maxiter: int | None,
+    callback: Callable[[np.ndarray], object] | None,
+    restart: int | None,
+    stagnation: int | None = None,
+    options: Mapping[str, object] | None = None,
+) -> SolveResult:
+    """The scipy backend of :func:`solve` (arguments validated and scaled there, b != 0;
+    `options` is for backends that take them and is empty here)."""
+    func = SOLVERS.get(method)
+    build = PRECONDITIONERS.get(preconditioner) if isinstance(preconditioner, str) else None
+    pc_name = preconditioner if build is not None else getattr(
+        preconditioner, "name", type(preconditioner).__name__
+    )
     bnorm = norm(b)
-    options = {} if restart is None else {"restart": int(restart)}
+    kwargs = {} if restart is None else {"restart": int(restart)}
     with one_blas_thread():
         t0 = time.perf_counter()
         M = build(A) if build is not None else preconditioner
         t1 = time.perf_counter()
         x, info, history = func(
             A, b, x0, rtol=rtol, atol=atol, maxiter=maxiter, M=M, callback=callback,
-            stagnation=stagnation, **options,
+            stagnation=stagnation, **kwargs,
         )  # fmt: skip
         t2 = time.perf_counter()
-    timings.update(preconditioner=t1 - t0, solve=t2 - t1)
     rnorm = norm(b - A @ x)
     converged = bool(rnorm <= max(rtol * bnorm, atol))
     iterations = len(history) - 1
-    message = _message(info, iterations, rnorm / bnorm, converged)
-    if scale != 1.0:
-        x = _unscaled(x, scale)
-    if not converged:
-        warnings.warn(
-            f"method={method!r}, preconditioner={pc_name!r}: {message}",
-            ConvergenceWarning,
-            stacklevel=2,
-        )
     return SolveResult(
         x,
         converged,
@@ -406,8 +467,8 @@ def solve(
         np.asarray(history),
         method,
         pc_name,
-        message,
-        timings,
+        _message(info, iterations, rnorm / bnorm, converged),
+        {"preconditioner": t1 - t0, "solve": t2 - t1},
     )
 
 
@@ -423,10 +484,11 @@ def check_arguments(
     callback: Callable | None = None,
     restart: int | None = None,
     stagnation: int | None = None,
+    backend: str = DEFAULT_BACKEND,
 ) -> tuple[sp.csr_array, np.ndarray, np.ndarray | None]:
     """The checks of :func:`solve`: (A as canonical CSR, b, x0) or an InputError
-    naming the argument."""
-    func = SOLVERS.get(method)
+    naming the argument (`method` is looked up in `backend`'s methods)."""
+    func = BACKENDS.get(backend).methods.get(method)
     A = _check_matrix(A)
     n = A.shape[0]
     b = _vector(b, n, "b")
