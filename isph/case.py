@@ -27,7 +27,7 @@ from typing import Any
 from .driver import Driver, format_summary, run_summary, write_summary
 from .errors import InputError, SolverBreakdownError
 from .output import RunOutput, resume
-from .poisson import PRECONDITIONERS, SOLVERS
+from .poisson import BACKENDS
 from .projection import PAIR_WEIGHTS
 from .scene import Scene
 from .simulation import Simulation
@@ -55,7 +55,7 @@ def load_case(name: str, cases_dir: Path = CASES_DIR):
 
 #: the common options (argparse dest names) whose defaults a case may set
 OPTIONS = (
-    "case", "nx", "t_end", "cfl", "out", "method", "preconditioner", "rtol", "weights",
+    "case", "nx", "t_end", "cfl", "out", "backend", "method", "preconditioner", "rtol", "weights",
     "output_every", "checkpoint_every", "resume", "quiet",
 )  # fmt: skip
 
@@ -90,7 +90,7 @@ def _count(text: str) -> int:
 
 #: options whose None default means "the scene's setting"
 _SCENE_OPTIONS = (
-    "t_end", "cfl", "method", "preconditioner", "rtol", "weights", "output_every",
+    "t_end", "cfl", "backend", "method", "preconditioner", "rtol", "weights", "output_every",
     "checkpoint_every",
 )  # fmt: skip
 
@@ -142,8 +142,10 @@ def case_arguments(description: str, defaults: Mapping[str, Any] | None = None) 
     add("--t-end", type=_number("positive"), metavar="T", help="end time")
     add("--cfl", type=_number("positive"), help="CFL number: dt <= cfl h / max|u|")
     add("--out", metavar="DIR", help="output folder")
-    add("--method", choices=SOLVERS.names(), help="Krylov solver of the pressure equation")
-    add("--preconditioner", choices=PRECONDITIONERS.names(), help="its preconditioner")
+    add("--backend", choices=BACKENDS.names(), help="who solves the pressure equation")
+    add("--method", choices=_names("methods"), help="Krylov solver of the pressure equation")
+    add("--preconditioner", choices=_names("preconditioners"),
+        help="its preconditioner (hypre: petsc backend only)")  # fmt: skip
     add("--rtol", type=_number("positive"), help="relative residual the solve must reach")
     add("--weights", choices=PAIR_WEIGHTS.names(), help="pair weights of the projection")
     add("--output-every", type=_number(">= 0"), metavar="T",
@@ -155,6 +157,13 @@ def case_arguments(description: str, defaults: Mapping[str, Any] | None = None) 
     add("--quiet", action="store_true", help="no progress bar, a one-line summary")
     p.set_defaults(**{"case": case, "out": f"output/{case}", **defaults})
     return p
+
+
+def _names(family: str) -> list[str]:
+    """Every backend's `family` names ("methods" or "preconditioners"), in order: the
+    scene checks them against its own backend."""
+    names = (getattr(BACKENDS.get(b), family).names() for b in BACKENDS)
+    return list(dict.fromkeys(n for group in names for n in group))
 
 
 def apply_arguments(scene: Scene, args: argparse.Namespace) -> Scene:
@@ -172,7 +181,9 @@ def apply_arguments(scene: Scene, args: argparse.Namespace) -> Scene:
     }  # fmt: skip
     return dataclasses.replace(
         scene,
-        solver=dataclasses.replace(scene.solver, **given("method", "preconditioner", "rtol")),
+        solver=dataclasses.replace(
+            scene.solver, **given("backend", "method", "preconditioner", "rtol")
+        ),
         projection=dataclasses.replace(scene.projection, **given("weights")),
         time=dataclasses.replace(scene.time, **given("t_end", "cfl")),
         output=dataclasses.replace(scene.output, **output),

@@ -6,9 +6,11 @@ time, landing exactly on the frame and checkpoint times of its
 memory (:meth:`Simulation.state` without records: a copy of the particle
 arrays and warm starts), so a step that fails loses nothing:
 
-* a Poisson solve that did not converge is taken again from the kept state
-  with the fallback solver settings (:data:`FALLBACK`: GMRES + ILU) for that
-  step only; if that fails too the run stops;
+* a Poisson solve that did not converge, after the step's own fallback chain
+  (``scene.solver.fallback_chain``, tried inside the step, the links used in
+  ``StepRecord.fallbacks``), is taken again from the kept state with the
+  fallback solver settings (:data:`FALLBACK`: GMRES + ILU) for that step only,
+  the last resort; if that fails too the run stops;
 * a :class:`~isph.errors.SolverBreakdownError` (non-finite state, a particle
   jumping more than h) or a non-finite record stops the run.
 
@@ -40,7 +42,7 @@ from tqdm.auto import tqdm
 from .errors import InputError, SolverBreakdownError
 from .io import atomic_write_text
 from .output import RunOutput, _reached
-from .poisson import PRECONDITIONERS, SOLVERS
+from .poisson import BACKENDS
 from .projection import StepRecord
 from .simulation import Simulation
 
@@ -89,8 +91,8 @@ class Driver:
             unknown = set(fallback) - valid
             if unknown:
                 raise InputError(f"fallback: unknown solver settings {sorted(unknown)}")
-            SOLVERS.get(fallback.get("method", sim.scene.solver.method))
-            PRECONDITIONERS.get(fallback.get("preconditioner", sim.scene.solver.preconditioner))
+            solver = dataclasses.replace(sim.scene.solver, **fallback)
+            BACKENDS.get(solver.backend).check(solver.method, solver.preconditioner)
         self.sim, self.output, self.progress = sim, output, progress
         self.fallback = dict(fallback) if fallback is not None else None
         self.status, self.message = "ready", ""
@@ -344,10 +346,12 @@ def format_summary(s: Mapping[str, Any]) -> str:
         f"{s.get('us_per_particle_step', 0):.3g} us/particle-step",
         "  time split  " + "  ".join(f"{k} {100 * v / total:.0f}%" for k, v in split.items()),
         f"  solver      {sol.get('method')} + {sol.get('preconditioner')} "
-        f"({sol.get('weights')} weights, rtol {sol.get('rtol')}): iterations mean "
+        f"({sol.get('backend', 'scipy')}, {sol.get('weights')} weights, rtol {sol.get('rtol')}): "
+        "iterations mean "
         f"{sol.get('iterations_mean', 0):.1f}, max {sol.get('iterations_max')}; "
         f"{sol.get('unconverged_steps', 0)} unconverged, "
-        f"{len(s.get('retried_steps', []))} retried with the fallback",
+        f"{len(s.get('retried_steps', []))} retried with the fallback"
+        + "".join(f"; {n} fell back to {link}" for link, n in sol.get("fallbacks", {}).items()),
         f"  max div u   {s.get('max_div_u', 0):.3g}",
         f"  effects     {', '.join(s.get('active_effects', [])) or '(none)'}",
     ]

@@ -20,6 +20,7 @@ from .errors import InputError
 from .geometry import SIDES
 from .kernels import KERNELS
 from .poisson.backends import get_backend
+from .poisson.fallback import FallbackChain
 
 __all__ = [
     "FluidBlock",
@@ -66,7 +67,10 @@ class SolverSettings:
     backend knows.  With scipy the preconditioner is built by the step and
     reused: rebuilt every `reuse_steps` steps, or when the pressure unknowns
     change; PETSc sets up its own preconditioner from the name in every
-    solve, so `reuse_steps` does not apply to it.
+    solve, so `reuse_steps` does not apply to it.  ``fallback_chain``: the
+    links tried, in order, when the requested solve fails (names as in
+    :meth:`isph.poisson.fallback.FallbackChain.from_names`, the Krylov ones
+    run on `backend`; ``()``: none, an unconverged solve is reported as it is).
     """
 
     method: str = "qmr"
@@ -75,6 +79,15 @@ class SolverSettings:
     maxiter: int | None = None
     reuse_steps: int = 10
     backend: str = "scipy"
+    fallback_chain: tuple[str, ...] = ("gmres+ilu", "direct")
+
+    def __post_init__(self) -> None:
+        if isinstance(self.fallback_chain, list):  # from JSON (Scene.from_dict)
+            self.fallback_chain = tuple(self.fallback_chain)
+
+    def chain(self) -> FallbackChain | None:
+        """The fallback chain of `fallback_chain` (None when it is empty)."""
+        return FallbackChain.from_names(self.fallback_chain) if self.fallback_chain else None
 
 
 @dataclass
@@ -224,6 +237,17 @@ class Scene:
         _positive("scene.time.dt_min", t.dt_min)
         s = self.solver
         get_backend(s.backend).check(s.method, s.preconditioner)
+        if not (
+            isinstance(s.fallback_chain, tuple)
+            and all(isinstance(name, str) for name in s.fallback_chain)
+        ):
+            raise InputError(
+                "scene.solver.fallback_chain must be a list of link names (e.g. "
+                f"['gmres+ilu', 'direct']); got {s.fallback_chain!r}"
+            )
+        chain = s.chain()
+        if chain is not None:
+            chain.plan(s.method, s.preconditioner, s.maxiter, backend=s.backend)
         if not (0 < s.rtol < 1):
             raise InputError(f"scene.solver.rtol must be in (0, 1); got {s.rtol!r}")
         if s.maxiter is not None and s.maxiter < 1:

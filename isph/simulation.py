@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict
 
@@ -160,6 +161,8 @@ class Simulation:
                 "iterations_max": int(its.max()),
                 "unconverged_steps": int(sum(not r.converged for r in self.records)),
                 "max_residual": max((r.residual for r in self.records), default=0.0),
+                "backend": self.scene.solver.backend,
+                "fallbacks": dict(Counter(f for r in self.records for f in r.fallbacks)),
             },
             "max_div_u": max((r.max_div for r in self.records), default=0.0),
             "active_effects": self.active_effects(),
@@ -169,11 +172,8 @@ class Simulation:
         """Per-step records as columns."""
         if not self.records:
             return {}
-        cols = {k: [] for k in asdict(self.records[0]) if k != "timings"}
-        for r in self.records:
-            for k in cols:
-                cols[k].append(getattr(r, k))
-        return {k: np.asarray(v) for k, v in cols.items()}
+        names = [k for k in asdict(self.records[0]) if k != "timings"]
+        return {k: _column(self.records, k) for k in names}
 
     # --- state save / restore (checkpoints, rollback of a failed step) ---------------
 
@@ -247,7 +247,7 @@ class Simulation:
         from dataclasses import fields
 
         names = [f.name for f in fields(StepRecord) if f.name != "timings"]
-        cols = {f"records.{k}": np.asarray([getattr(r, k) for r in records]) for k in names}
+        cols = {f"records.{k}": _column(records, k) for k in names}
         for k in sorted({k for r in records for k in r.timings}):
             cols[f"records.timings.{k}"] = np.asarray([r.timings.get(k, np.nan) for r in records])
         return cols
@@ -259,6 +259,8 @@ class Simulation:
 
         names = [f.name for f in fields(StepRecord) if f.name != "timings"]
         cols = {k: arrays[f"records.{k}"].tolist() for k in names if f"records.{k}" in arrays}
+        if "fallbacks" in cols:
+            cols["fallbacks"] = [_links(v) for v in cols["fallbacks"]]
         pre = "records.timings."
         timings = {k[len(pre) :]: v.tolist() for k, v in arrays.items() if k.startswith(pre)}
         n = len(next(iter(cols.values()))) if cols else 0
@@ -269,6 +271,24 @@ class Simulation:
             )
             for i in range(n)
         ]
+
+
+#: joins a step's fallback links in a record column (link names hold no comma)
+LINK_SEPARATOR = ","
+
+
+def _column(records: list[StepRecord], name: str) -> np.ndarray:
+    """One field of the records as an array; a list of link names as one string
+    per step (``"gmres+ilu,direct"``, ``""`` for none)."""
+    values = [getattr(r, name) for r in records]
+    if name == "fallbacks":
+        values = [LINK_SEPARATOR.join(v) for v in values]
+    return np.asarray(values)
+
+
+def _links(joined: str) -> list[str]:
+    """Inverse of the fallbacks column: the link names of one step."""
+    return joined.split(LINK_SEPARATOR) if joined else []
 
 
 def kinetic_energy(ps: ParticleSet) -> float:

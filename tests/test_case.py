@@ -12,7 +12,7 @@ from tiny_scenes import NU_TG, taylor_green
 import isph.projection
 import isph.simulation
 from isph.case import apply_arguments, case_arguments, run_case
-from isph.errors import InputError, SolverBreakdownError
+from isph.errors import InputError, SolverBreakdownError, UnknownNameError
 from isph.io import read_pvd
 from isph.projection import STAGES
 
@@ -88,6 +88,15 @@ def test_apply_arguments_overrides_only_what_is_given():
         apply_arguments(scene, parse(["--rtol", "2"]))
     slower = apply_arguments(scene, parse(["--cfl", "0.05"]))
     assert slower.time.cfl == 0.05 and slower.time.t_end == scene.time.t_end
+
+
+def test_backend_option_and_names_checked_against_it():
+    scene = taylor_green()
+    new = apply_arguments(scene, parse("--backend scipy --preconditioner ilu".split()))
+    assert (new.solver.backend, new.solver.preconditioner) == ("scipy", "ilu")
+    # BoomerAMG is offered (a petsc name) but the scipy backend refuses it, naming its own
+    with pytest.raises(UnknownNameError, match="valid preconditioner names are: none, jacobi"):
+        apply_arguments(scene, parse(["--preconditioner", "hypre"]))
 
 
 def test_run_case_writes_the_summary(tmp_path, capsys):

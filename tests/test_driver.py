@@ -1,5 +1,6 @@
 """Tests for isph.driver: breakdowns leave the last good frame and checkpoint, unconverged
-solves are retried with the fallback solver, observers see accepted steps only."""
+solves fall back inside the step (the scene's fallback chain) and, failing that, are
+retried with the fallback solver, observers see accepted steps only."""
 
 from __future__ import annotations
 
@@ -114,9 +115,36 @@ def test_a_collapsing_time_step_is_a_breakdown(tmp_path):
     assert meta["t"] == t_good == sim.t
 
 
+def test_the_step_falls_back_through_the_chain_before_any_retry(tmp_path):
+    """maxiter = 2: the requested solve fails in every step, GMRES + ILU (the chain's
+    first link) takes over inside the step, so the driver retries nothing; the
+    records say so, survive a checkpoint, and the summary counts them."""
+    scene = poiseuille(t_end=0.03)
+    scene.solver.maxiter = 2
+    sim = Simulation(scene)
+    driver = Driver(sim, progress=False)
+    driver.run()
+    assert driver.retried_steps == []
+    assert all(r.converged and r.fallbacks == ["gmres+ilu"] for r in sim.records)
+    summary = run_summary(sim, driver)
+    assert summary["solver"]["fallbacks"] == {"gmres+ilu": sim.steps}
+    assert f"{sim.steps} fell back to gmres+ilu" in format_summary(summary)
+    back = Simulation(poiseuille(t_end=0.03)).restore(*sim.state())
+    assert [r.fallbacks for r in back.records] == [r.fallbacks for r in sim.records]
+    # the same flow as a run solved with GMRES + ILU from the start, to the solver tolerance
+    fb = poiseuille(t_end=0.03)
+    fb.solver = dataclasses.replace(fb.solver, method="gmres", preconditioner="ilu")
+    reference = Simulation(fb)
+    reference.run()
+    assert all(r.fallbacks == [] for r in reference.records)
+    v, v_ref = sim.particles.v, reference.particles.v
+    assert np.linalg.norm(v - v_ref) <= 1e-6 * np.linalg.norm(v_ref)
+
+
 def test_unconverged_steps_are_retried_with_the_fallback(tmp_path):
     scene = poiseuille(t_end=0.03)
     scene.solver.maxiter = 2  # qmr + jacobi cannot converge in 2 iterations
+    scene.solver.fallback_chain = ()  # no chain in the step: the driver's retry takes over
     sim = Simulation(scene)
     accepted = []
     sim.observers.append(lambda s, r: accepted.append(r))
@@ -140,6 +168,7 @@ def test_unconverged_steps_are_retried_with_the_fallback(tmp_path):
 def test_a_solve_that_fails_with_the_fallback_too_stops_the_run(tmp_path):
     scene = poiseuille()
     scene.solver.maxiter = 2
+    scene.solver.fallback_chain = ()
     sim = Simulation(scene)
     fallback = {"method": "gmres", "preconditioner": "jacobi", "maxiter": 1}
     driver = Driver(sim, RunOutput(tmp_path), progress=False, fallback=fallback)
@@ -155,6 +184,7 @@ def test_a_solve_that_fails_with_the_fallback_too_stops_the_run(tmp_path):
 def test_no_retry_without_a_fallback():
     scene = poiseuille()
     scene.solver.maxiter = 2
+    scene.solver.fallback_chain = ()
     with pytest.raises(SolverBreakdownError, match="did not converge"):
         Driver(Simulation(scene), progress=False, fallback=None).run()
 

@@ -8,6 +8,7 @@ cannot pass without running these.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import shutil
@@ -20,6 +21,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from isph.case import load_case
 from isph.errors import InputError, UnknownNameError
 from isph.kernels import KERNELS
 from isph.neighbours import find_neighbours
@@ -31,6 +33,7 @@ from isph.poisson.petsc import KSP_TYPES, PC_TYPES, missing
 from isph.poisson.preconditioners import PRECONDITIONERS
 from isph.poisson.problem import solve_on_neighbours
 from isph.scene import Scene, SolverSettings
+from isph.simulation import Simulation
 
 MISSING = missing() or ("" if shutil.which("mpiexec") else "mpiexec is not on PATH")
 if MISSING and os.environ.get("CI"):
@@ -236,6 +239,53 @@ def test_scene_names_the_backend() -> None:
         scene(preconditioner="hypre")
     with pytest.raises(UnknownNameError, match="valid backend names are: scipy, petsc"):
         scene(backend="trilinos")
+
+
+def _cavity_run(steps: int, **solver) -> Simulation:
+    """`steps` steps of the Lagrangian lid-driven cavity (nx = 12, Re = 100)."""
+    scene = load_case("lid_driven_cavity").make_scene(nx=12, re=100.0, t_end=1.0)
+    scene.solver = dataclasses.replace(scene.solver, rtol=CAVITY_RTOL, **solver)
+    sim = Simulation(scene)
+    for _ in range(steps):
+        sim.step()
+    return sim
+
+
+#: the cavity runs' solver tolerance, and how far the scipy and PETSc runs may drift
+#: apart in 8 steps: below the tolerance (measured with GAMG and BoomerAMG alike:
+#: 4e-15 in x, 1.5e-13 in v, 7e-12 in p; each step's operators depend on the
+#: positions, which carry the solves' differences forward)
+CAVITY_RTOL = 1e-10
+CAVITY_AGREE = 1e-9
+
+
+@pytest.mark.parametrize("preconditioner", ["amg", "hypre"])
+def test_a_cavity_run_through_petsc_matches_the_scipy_run(preconditioner: str) -> None:
+    """Eight steps of the Lagrangian cavity with SolverSettings(backend="petsc"): the
+    step's K dp = b goes to PETSc (TFQMR with GAMG or BoomerAMG, built by PETSc; the
+    step's preconditioner cache builds nothing), and the flow matches the scipy run
+    (isph's QMR + AMG) to the solver tolerance."""
+    scipy = _cavity_run(8)
+    petsc = _cavity_run(8, backend="petsc", preconditioner=preconditioner)
+    assert petsc.step_state.preconditioner.matrix is None  # nothing built for PETSc
+    assert scipy.step_state.preconditioner.matrix is not None
+    assert all(r.converged and r.residual <= CAVITY_RTOL for r in petsc.records)
+    assert all(r.fallbacks == [] for r in petsc.records + scipy.records)
+    assert [r.t for r in petsc.records] == pytest.approx([r.t for r in scipy.records])
+    for name in ("x", "v", "p"):
+        a, b = getattr(petsc.particles, name), getattr(scipy.particles, name)
+        assert _relative(a, b) < CAVITY_AGREE, name
+    assert petsc.summary()["solver"]["backend"] == "petsc"
+
+
+def test_a_cavity_step_falls_back_through_petsc() -> None:
+    """maxiter = 2: PETSc's TFQMR cannot converge, the scene's chain hands each step to
+    PETSc's GMRES + ILU, and the flow is the one solved with GMRES + ILU throughout."""
+    chained = _cavity_run(3, backend="petsc", maxiter=2)
+    assert all(r.converged and r.fallbacks == ["gmres+ilu"] for r in chained.records)
+    assert chained.summary()["solver"]["fallbacks"] == {"gmres+ilu": 3}
+    direct = _cavity_run(3, backend="petsc", method="gmres", preconditioner="ilu")
+    assert _relative(chained.particles.v, direct.particles.v) < CAVITY_AGREE
 
 
 def test_the_fallback_chain_runs_its_krylov_links_in_petsc() -> None:

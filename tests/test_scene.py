@@ -87,6 +87,25 @@ def test_unknown_solver_names_list_valid_ones() -> None:
         Scene.from_dict(base(projection={"weights": "fancy"}))
 
 
+def test_solver_backend_and_fallback_chain_are_validated() -> None:
+    """The backend and the chain's links are checked against the backend's names;
+    the chain survives the JSON round trip; () turns it off."""
+    s = Scene.from_dict(base(solver={"fallback_chain": ["bicgstab+ilu", "direct"]}))
+    assert s.solver.fallback_chain == ("bicgstab+ilu", "direct")
+    assert s.solver.chain().names == ("bicgstab+ilu", "direct")
+    assert Scene.from_dict(base(solver=s.to_dict()["solver"])).solver == s.solver
+    assert Scene.from_dict(base(solver={"fallback_chain": []})).solver.chain() is None
+    assert Scene.from_dict(base()).solver.chain().names == ("gmres+ilu", "direct")
+    with pytest.raises(UnknownNameError, match="valid backend names are: scipy, petsc"):
+        Scene.from_dict(base(solver={"backend": "trilinos"}))
+    with pytest.raises(UnknownNameError, match="unknown preconditioner 'ilut'"):
+        Scene.from_dict(base(solver={"fallback_chain": ["gmres+ilut"]}))
+    with pytest.raises(InputError, match="fallback link 'gmres' must be"):
+        Scene.from_dict(base(solver={"fallback_chain": ["gmres"]}))
+    with pytest.raises(InputError, match=r"scene\.solver\.fallback_chain must be a list"):
+        Scene.from_dict(base(solver={"fallback_chain": "gmres+ilu"}))
+
+
 def test_python_scene_validates() -> None:
     s = Scene(
         "s",

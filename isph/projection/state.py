@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ..poisson import PRECONDITIONERS
+from ..poisson import BACKENDS, PRECONDITIONERS
+from ..poisson.backends import DEFAULT_BACKEND
 
 __all__ = ["PreconditionerCache", "StepState"]
 
@@ -27,6 +28,10 @@ class PreconditionerCache:
     The factorisation is not saved; its source matrix is, and a restored cache
     rebuilds the same preconditioner from it, so a resumed run preconditions
     exactly as the uninterrupted one.
+
+    A backend that builds its own preconditioner from a name (petsc: PETSc's
+    PC, set up inside each solve) gets the name back: the cache builds and
+    keeps nothing for it (isph's preconditioner objects do not apply there).
     """
 
     max_age: int = 10
@@ -36,8 +41,13 @@ class PreconditionerCache:
     matrix: sp.csr_matrix | None = None
     preconditioner: Any = None
 
-    def get(self, A: sp.csr_matrix, name: str, key: np.ndarray) -> tuple[Any, bool]:
-        """(preconditioner for A, whether it was built now)."""
+    def get(
+        self, A: sp.csr_matrix, name: str, key: np.ndarray, backend: str = DEFAULT_BACKEND
+    ) -> tuple[Any, bool]:
+        """(preconditioner for A, whether it was built now); for a backend without
+        prebuilt preconditioners, (`name`, False) and the cache is left as it is."""
+        if not BACKENDS.get(backend).prebuilt_preconditioners:
+            return name, False
         fresh = (
             self.matrix is None
             or self.name != name

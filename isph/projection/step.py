@@ -17,8 +17,10 @@ Per step, with the operators built at the positions x^n:
 
    (``projection.form = "standard"``: p^n = 0, Chorin's projection).  K is
    symmetric positive definite once a closed domain's constant is pinned; it goes
-   through the solver registry (QMR by default: its sign-symmetric form costs
-   what CG costs);
+   to the scene's backend (``solver.backend``: isph's methods, QMR by default,
+   whose sign-symmetric form costs what CG costs, or PETSc) through the scene's
+   fallback chain (``solver.fallback_chain``: GMRES + ILU, then a direct solve
+   for a solve that fails; the links used are in ``StepRecord.fallbacks``);
 5. shifting (if named), carrying u and p along to first order;
 6. advection x^{n+1} = x^n + dt u^{n+1} + dx_shift, periodic wrap; fluid
    particles stay at least ``MIN_WALL_GAP`` dx from wall faces.
@@ -41,7 +43,7 @@ from ..neighbours import NeighbourList, find_neighbours
 from ..operators import apply_weights, kernel_gradient_factor, kernel_sums, least_squares_weights
 from ..particles import FLUID, WALL, ParticleSet
 from ..physics import Physics
-from ..poisson import ConvergenceWarning, solve
+from ..poisson import ConvergenceWarning, SolveResult, solve
 from ..scene import Scene
 from ..walls import ghost_velocities, keep_inside, mirror_offsets
 from .galerkin import Projection, build_projection, compact_laplacian, difference_gradient
@@ -75,7 +77,12 @@ MIN_WALL_GAP = 0.25
 
 @dataclass
 class StepRecord:
-    """What one step did and cost."""
+    """What one step did and cost.
+
+    ``iterations`` counts every attempt of the pressure solve; ``fallbacks`` names
+    the links of the fallback chain it needed, in order (empty when the
+    requested method and preconditioner converged).
+    """
 
     t: float
     dt: float
@@ -85,6 +92,7 @@ class StepRecord:
     max_div: float
     kinetic_energy: float
     timings: dict[str, float] = field(default_factory=dict)
+    fallbacks: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -345,6 +353,7 @@ def _advance(
         max_div=float(np.abs(div_after).max()) if div_after.size else 0.0,
         kinetic_energy=float(0.5 * (ps.m[fluid] * (vf**2).sum(axis=1)).sum()),
         timings=timings,
+        fallbacks=list(res.fallbacks),
     )
 
 
@@ -438,22 +447,33 @@ def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timin
     return StepOperators(nl, kgf, weights, space, proj, groups)
 
 
-def _solve(proj: Projection, b, groups, space, scene, state: StepState, timings):
-    """K dp = b through the solver registry, the closed groups pinned (one solve)."""
+def _solve(
+    proj: Projection, b, groups, space, scene, state: StepState, timings
+) -> SolveResult:
+    """K dp = b on the scene's backend, the closed groups pinned (one solve), through
+    the scene's fallback chain.
+
+    With scipy the preconditioner comes from the step state's cache (rebuilt every
+    ``reuse_steps`` steps); PETSc builds its own from the name in every solve (the
+    cache hands the name back).  An unconverged result (every link failed) is
+    returned as it is: the driver's retry is the last resort.
+    """
     s = scene.solver
     t0 = time.perf_counter()
     K, b = pin(proj.K, b, groups)
     reuse = state.preconditioner
     reuse.max_age = s.reuse_steps
-    M, _ = reuse.get(K, s.preconditioner, space.unknowns)
+    M, _ = reuse.get(K, s.preconditioner, space.unknowns, backend=s.backend)
     x0 = None
     if state.increment is not None and state.increment.shape[0] == space.n_particles:
         x0 = state.increment[space.unknowns]
     t1 = time.perf_counter()
+    chain = s.chain()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        res = solve(K, b, method=s.method, preconditioner=M, x0=x0, rtol=s.rtol,
-                    maxiter=s.maxiter)  # fmt: skip
+        run = solve if chain is None else chain.solve
+        res = run(K, b, method=s.method, preconditioner=M, x0=x0, rtol=s.rtol,
+                  maxiter=s.maxiter, backend=s.backend)  # fmt: skip
     timings["assembly"] += t1 - t0
     timings["solve"] = time.perf_counter() - t1
     return res
