@@ -19,7 +19,8 @@ import numpy as np
 from .errors import InputError
 from .geometry import SIDES
 from .kernels import KERNELS
-from .poisson import PRECONDITIONERS, SOLVERS
+from .poisson.backends import get_backend
+from .poisson.fallback import FallbackChain
 
 __all__ = [
     "FluidBlock",
@@ -58,15 +59,35 @@ class TimeSettings:
 
 @dataclass
 class SolverSettings:
-    """The linear solve of the pressure system K dp = b (a registered method and
-    preconditioner; the preconditioner is rebuilt every `reuse_steps` steps, or
-    when the pressure unknowns change)."""
+    """The linear solve of the pressure system K dp = b.
+
+    ``backend`` names who solves it (a name in :data:`isph.poisson.BACKENDS`:
+    ``"scipy"``, isph's own methods in this process, or ``"petsc"``, PETSc's
+    KSP through petsc4py); `method` and `preconditioner` are names that
+    backend knows.  With scipy the preconditioner is built by the step and
+    reused: rebuilt every `reuse_steps` steps, or when the pressure unknowns
+    change; PETSc sets up its own preconditioner from the name in every
+    solve, so `reuse_steps` does not apply to it.  ``fallback_chain``: the
+    links tried, in order, when the requested solve fails (names as in
+    :meth:`isph.poisson.fallback.FallbackChain.from_names`, the Krylov ones
+    run on `backend`; ``()``: none, an unconverged solve is reported as it is).
+    """
 
     method: str = "qmr"
     preconditioner: str = "amg"
     rtol: float = 1e-8
     maxiter: int | None = None
     reuse_steps: int = 10
+    backend: str = "scipy"
+    fallback_chain: tuple[str, ...] = ("gmres+ilu", "direct")
+
+    def __post_init__(self) -> None:
+        if isinstance(self.fallback_chain, list):  # from JSON (Scene.from_dict)
+            self.fallback_chain = tuple(self.fallback_chain)
+
+    def chain(self) -> FallbackChain | None:
+        """The fallback chain of `fallback_chain` (None when it is empty)."""
+        return FallbackChain.from_names(self.fallback_chain) if self.fallback_chain else None
 
 
 @dataclass
@@ -226,8 +247,18 @@ class Scene:
             raise InputError(f"scene.time.scheme must be 'ab2' or 'euler'; got {t.scheme!r}")
         _positive("scene.time.dt_min", t.dt_min)
         s = self.solver
-        SOLVERS.get(s.method)
-        PRECONDITIONERS.get(s.preconditioner)
+        get_backend(s.backend).check(s.method, s.preconditioner)
+        if not (
+            isinstance(s.fallback_chain, tuple)
+            and all(isinstance(name, str) for name in s.fallback_chain)
+        ):
+            raise InputError(
+                "scene.solver.fallback_chain must be a list of link names (e.g. "
+                f"['gmres+ilu', 'direct']); got {s.fallback_chain!r}"
+            )
+        chain = s.chain()
+        if chain is not None:
+            chain.plan(s.method, s.preconditioner, s.maxiter, backend=s.backend)
         if not (0 < s.rtol < 1):
             raise InputError(f"scene.solver.rtol must be in (0, 1); got {s.rtol!r}")
         if s.maxiter is not None and s.maxiter < 1:

@@ -8,38 +8,43 @@ zero-mean gauge.  Every stage is timed.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import InputError, NeighbourError, SingularSystemError, particle_list
+from ..errors import InputError, NeighbourError, particle_list
 from ..kernels import DEFAULT_KERNEL, get_kernel
 from ..neighbours import NeighbourList, find_neighbours
 from ..operators import gradient
 from ..validation import as_field, as_points
+from .backends import BACKENDS, DEFAULT_BACKEND, Backend, get_backend
 from .boundary import (
     ROW_DIRICHLET,
     BoundaryConditions,
     assemble_system,
-    compatibility_defect,
     floating_gauge,
     parse_boundary,
-    pin_residual,
     pinned,
-    pinned_start,
-    shifted,
     source_direction,
-    source_shift,
-    zero_mean,
 )
-from .fallback import FallbackChain
+from .fallback import ChainedSolves, FallbackChain
+from .floating import CsrPinned, solve_floating
 from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS, LaplacianOperators
 from .preconditioners import PRECONDITIONERS
-from .solvers import SOLVERS, SolveResult, safe_norm, solve
+from .solvers import SOLVERS, SolveResult, safe_norm, solve, solve_scipy
 
-__all__ = ["PoissonResult", "solve_on_neighbours", "solve_poisson"]
+__all__ = [
+    "PoissonResult",
+    "PoissonSetup",
+    "check_rows",
+    "lonely_error",
+    "lonely_particles",
+    "solve_on_neighbours",
+    "solve_poisson",
+    "with_dirichlet_values",
+]
 
 
 @dataclass
@@ -66,8 +71,9 @@ class PoissonResult:
     timings : dict
         Seconds spent in ``neighbours``, ``assembly``, ``preconditioner``,
         ``solve`` and the ``total``.
-    matrix : scipy.sparse.csr_matrix (n, n)
-        The full system solved, Dirichlet rows (identity) included.
+    matrix : scipy.sparse.csr_matrix (n, n) or None
+        The full system solved, Dirichlet rows (identity) included.  None from
+        the petsc backend's pipeline, whose matrix lives spread over the ranks.
     rhs : ndarray (n,)
         Its right-hand side (Dirichlet columns eliminated, the incompatible
         part of a floating problem removed).  On floating problems the system
@@ -90,7 +96,7 @@ class PoissonResult:
     residual_norm: float
     residuals: np.ndarray
     timings: dict[str, float]
-    matrix: sp.csr_matrix
+    matrix: sp.csr_matrix | None
     rhs: np.ndarray
     method: str
     preconditioner: str
@@ -112,6 +118,66 @@ class PoissonResult:
             raise InputError("this result holds no neighbour list to take a gradient on")
         w = LAPLACIANS.get(self.laplacian).gradient(self.neighbours, self.volume, self.kernel)
         return gradient(self.neighbours, w, self.u)
+
+
+@dataclass
+class PoissonSetup:
+    """The validated inputs of :func:`solve_poisson`: what a backend's pipeline gets.
+
+    Every array is the caller's, in the caller's particle order, on every rank.
+    """
+
+    points: np.ndarray  # (n, d)
+    f: np.ndarray
+    volume: np.ndarray
+    h: np.ndarray
+    bc: BoundaryConditions
+    kernel: str
+    laplacian: str
+    density: np.ndarray | None
+    method: str
+    preconditioner: str
+    rtol: float
+    atol: float
+    maxiter: int | None
+    x0: np.ndarray | None
+    periodic: Sequence[bool] | None = None
+    box: tuple | None = None
+    callback: Callable[[np.ndarray], None] | None = None
+    options: Mapping[str, object] | None = None
+    fallback: FallbackChain | None = None
+
+    @property
+    def n(self) -> int:
+        return self.points.shape[0]
+
+    @property
+    def support(self) -> float:
+        """The kernel support kappa (in units of h)."""
+        return get_kernel(self.kernel).support
+
+    def solver_settings(self) -> dict:
+        """The Krylov settings, as keywords of :func:`isph.poisson.solve`."""
+        return dict(
+            method=self.method, rtol=self.rtol, atol=self.atol, maxiter=self.maxiter,
+            options=self.options,
+        )  # fmt: skip
+
+
+def lonely_particles(counts: np.ndarray, dirichlet: np.ndarray) -> np.ndarray:
+    """Indices of the particles without neighbours that need them (a Dirichlet row
+    needs none)."""
+    return np.flatnonzero((counts == 0) & ~dirichlet)
+
+
+def lonely_error(lonely: np.ndarray, h: float, support: float) -> NeighbourError:
+    """The error naming the particles `lonely` (caller's indices) alone in their
+    kernel support; `h` is the first one's."""
+    return NeighbourError(
+        f"points: {particle_list(lonely)} without a neighbour within the kernel support "
+        f"(radius {support * h:g} = {support:g} h at particle {int(lonely[0])}); increase h",
+        lonely,
+    )
 
 
 def solve_poisson(
@@ -136,6 +202,8 @@ def solve_poisson(
     box: tuple[Sequence[float], Sequence[float]] | None = None,
     callback: Callable[[np.ndarray], None] | None = None,
     fallback: FallbackChain | None = None,
+    backend: str = DEFAULT_BACKEND,
+    options: Mapping[str, object] | None = None,
 ) -> PoissonResult:
     """Solve Lap u = f on particles with the SPH Laplacian.
 
@@ -154,11 +222,12 @@ def solve_poisson(
     neumann : (mask, normals, values), optional
         grad u . n = values with outward unit normals (n, d).
     kernel, laplacian, method, preconditioner : str
-        Names in ``KERNELS``, ``LAPLACIANS``, ``SOLVERS``, ``PRECONDITIONERS``.
+        Names in ``KERNELS``, ``LAPLACIANS``, and the backend's methods and
+        preconditioners (``SOLVERS``, ``PRECONDITIONERS`` for scipy).
     rtol, atol, maxiter, x0, callback
         As in scipy.sparse.linalg: stop when ||b - A u|| <= max(rtol ||b||, atol).
     robin : (mask, normals, distances, values), optional
-        u + delta n . grad u = values (e.g. p = 0 a distance delta outside a
+        u + delta n . grad u = values (e.g. p = 0 a distance delta beyond a
         free-surface particle).
     density : array_like (n,), optional
         Needed by the ``variable_density`` Laplacian.
@@ -167,7 +236,17 @@ def solve_poisson(
     fallback : FallbackChain, optional
         What to try when the requested solve fails (e.g.
         :data:`isph.poisson.fallback.DEFAULT_CHAIN`); the result's ``fallbacks``
-        and ``message`` say what was used.  None: report the failure.
+        and ``message`` say what was used.  None: report the failure.  Its
+        Krylov links run on `backend`; the petsc pipeline skips the direct link
+        (see :mod:`isph.poisson.fallback`).
+    backend : str
+        ``"scipy"`` (default: this process, isph's Krylov methods) or
+        ``"petsc"``: the particles are split over the MPI ranks (one rank
+        without ``mpiexec``), each rank assembles its own rows and PETSc
+        solves; every rank passes all particles and gets the whole solution
+        (:mod:`isph.poisson.distributed`).
+    options : mapping, optional
+        PETSc options (petsc backend only).
 
     Returns
     -------
@@ -188,39 +267,45 @@ def solve_poisson(
     """
     t_start = time.perf_counter()
     # Resolve names first so a typo fails before any work.
+    engine = get_backend(backend)
     scheme = LAPLACIANS.get(laplacian)
-    k = get_kernel(kernel)
-    SOLVERS.get(method)
-    PRECONDITIONERS.get(preconditioner)
+    get_kernel(kernel)
+    engine.check(method, preconditioner, options)
+    if fallback is not None:
+        fallback.plan(method, preconditioner, maxiter, backend=backend)  # checks its links
     x = as_points(points)
     n, d = x.shape
-    ff = as_field(f, n, "f")
-    v = as_field(volume, n, "volume", positive=True)
-    hh = as_field(h, n, "h", positive=True)
     rho = as_field(density, n, "density", positive=True) if density is not None else None
     if scheme.needs_density and rho is None:
         raise InputError(f"laplacian {laplacian!r} needs density")
-    bc = parse_boundary(n, d, dirichlet, neumann, robin)
-    u0 = None if x0 is None else as_field(x0, n, "x0")
+    setup = PoissonSetup(
+        points=x, f=as_field(f, n, "f"), volume=as_field(volume, n, "volume", positive=True),
+        h=as_field(h, n, "h", positive=True), bc=parse_boundary(n, d, dirichlet, neumann, robin),
+        kernel=kernel, laplacian=laplacian, density=rho, method=method,
+        preconditioner=preconditioner, rtol=rtol, atol=atol, maxiter=maxiter,
+        x0=None if x0 is None else as_field(x0, n, "x0"), periodic=periodic, box=box,
+        callback=callback, options=options, fallback=fallback,
+    )  # fmt: skip
+    res = engine.poisson(setup)
+    res.timings["total"] = time.perf_counter() - t_start
+    return res
 
+
+def _solve_here(setup: PoissonSetup) -> PoissonResult:
+    """The scipy backend's pipeline: global neighbour list, then :func:`solve_on_neighbours`."""
     t0 = time.perf_counter()
-    nl = find_neighbours(x, hh, support=k.support, periodic=periodic, box=box)
+    s = setup
+    nl = find_neighbours(s.points, s.h, support=s.support, periodic=s.periodic, box=s.box)
     t_nl = time.perf_counter() - t0
-    lonely = np.flatnonzero((nl.counts() == 0) & ~bc.dirichlet)
+    lonely = lonely_particles(nl.counts(), s.bc.dirichlet)
     if lonely.size:
-        i = int(lonely[0])
-        raise NeighbourError(
-            f"points: {particle_list(lonely)} without a neighbour within the kernel support "
-            f"(radius {k.support * hh[i]:g} = {k.support:g} h at particle {i}); increase h",
-            lonely,
-        )
+        raise lonely_error(lonely, s.h[lonely[0]], s.support)
     res = solve_on_neighbours(
-        nl, ff, volume=v, bc=bc, laplacian=laplacian, kernel=kernel, density=rho,
-        method=method, preconditioner=preconditioner, rtol=rtol, atol=atol,
-        maxiter=maxiter, x0=u0, callback=callback, fallback=fallback,
+        nl, s.f, volume=s.volume, bc=s.bc, laplacian=s.laplacian, kernel=s.kernel,
+        density=s.density, preconditioner=s.preconditioner, x0=s.x0, callback=s.callback,
+        fallback=s.fallback, **s.solver_settings(),
     )  # fmt: skip
     res.timings = {"neighbours": t_nl, **res.timings}
-    res.timings["total"] = time.perf_counter() - t_start
     return res
 
 
@@ -244,6 +329,8 @@ def solve_on_neighbours(
     aux_x0: np.ndarray | None = None,
     reuse: dict | None = None,
     fallback: FallbackChain | None = None,
+    backend: str = DEFAULT_BACKEND,
+    options: Mapping[str, object] | None = None,
 ) -> PoissonResult:
     """The stages of :func:`solve_poisson` after the neighbour search.
 
@@ -257,7 +344,10 @@ def solve_on_neighbours(
     calls (default 10); a time step's matrix differs little from the last one's,
     so an older factorisation still preconditions it well.
     `fallback` (a :class:`~isph.poisson.fallback.FallbackChain`) takes over a
-    solve that fails; the links used are in ``result.fallbacks``.
+    solve that fails; the links used are in ``result.fallbacks``.  `backend`
+    and `options` choose who solves the assembled system
+    (:func:`isph.poisson.solve`): with ``"petsc"`` under ``mpiexec``, every
+    rank holds the same system and PETSc spreads its rows over the ranks.
 
     The Krylov solve runs on the homogeneous form: Dirichlet rows and their start
     values zeroed (the rows are decoupled identity rows, so their unknowns stay
@@ -271,7 +361,7 @@ def solve_on_neighbours(
     if ops is None:
         ops = scheme.build(nl, volume, density, k, bc, bool(bc.robin.any()))
     A, b = assemble_system(nl, ops, bc, f)
-    _check_rows(A, bc, nl, volume)
+    check_rows(A, bc.kind, nl.h, volume)
     system = _fixed_system(reuse, nl, ops, bc)
     if "gauge" not in system:
         system["gauge"] = floating_gauge(nl, bc)
@@ -281,15 +371,12 @@ def solve_on_neighbours(
     dirichlet = bc.dirichlet
     u0 = np.zeros(nl.n) if x0 is None else np.array(x0, dtype=np.float64)
     u0[dirichlet] = 0.0  # the homogeneous form (see the docstring)
-    if callback is not None and dirichlet.any():
-        user_callback, g = callback, bc.values[dirichlet]
-
-        def callback(xk):  # the iterate with its Dirichlet values, as the caller expects
-            full = xk.copy()
-            full[dirichlet] = g
-            user_callback(full)
-
-    krylov = _Krylov(dict(method=method, rtol=rtol, atol=atol, maxiter=maxiter), fallback)
+    callback = with_dirichlet_values(callback, dirichlet, bc.values[dirichlet])
+    krylov = _Krylov(
+        dict(method=method, rtol=rtol, atol=atol, maxiter=maxiter, backend=backend,
+             options=options),
+        fallback,
+    )  # fmt: skip
     defect = aux = None
     if gauge is None:
         precond, t_pc = krylov.preconditioner(A, preconditioner, reuse)
@@ -300,10 +387,12 @@ def solve_on_neighbours(
     else:
         y = ops.left_null if not bc.neumann[gauge.floating].any() else None
         f_coef = ops.neumann.f_coef if ops.neumann is not None else 0.0
-        u, A, b, res, iterations, defect, aux = _solve_floating(
+        A, sol = _solve_floating(
             A, b, gauge, source_direction(bc, f_coef), y, volume, u0, preconditioner,
             krylov, callback, timings, aux_x0, reuse, system, dirichlet,
         )  # fmt: skip
+        u, b, res, iterations = sol.u, sol.rhs, sol.main, sol.iterations
+        defect, aux = sol.defect, sol.auxiliary
     u[dirichlet] = bc.values[dirichlet]
 
     bnorm = safe_norm(b[~dirichlet])  # ||b||^2 must not overflow nor underflow (see solve)
@@ -339,34 +428,35 @@ class _Krylov:
 
     With a chain, a preconditioner that cannot be built makes the requested
     solve fail like any other link (the chain goes on), and the solves after the
-    first start at the link that solved it (the same matrix: the links before
-    it would fail again).  ``fallbacks`` collects the links used.
+    first start at the link that solved it (:class:`~isph.poisson.fallback.ChainedSolves`).
+    ``fallbacks`` collects the links used.  A backend that builds its own
+    preconditioners (petsc) gets the preconditioner's name, never a built one.
     """
 
     def __init__(self, settings: dict, chain: FallbackChain | None) -> None:
         self.settings, self.chain = settings, chain
-        self.fallbacks: list[str] = []
-        self._start: str | None = None
+        self.chained = None if chain is None else ChainedSolves(chain)
+        self.prebuilt = BACKENDS.get(settings["backend"]).prebuilt_preconditioners
+
+    @property
+    def fallbacks(self) -> list[str]:
+        return [] if self.chained is None else self.chained.fallbacks
 
     def preconditioner(self, A, name, reuse):
-        """(preconditioner or a deferred build, set-up seconds)."""
-        if self.chain is None:
-            return _preconditioner(A, name, reuse)
+        """(preconditioner, a deferred build, or the name; set-up seconds)."""
+        if self.chain is None or not self.prebuilt:
+            return _preconditioner(A, name, reuse, self.prebuilt)
         return _Deferred(A, name, reuse), 0.0
 
     def solve(self, A, b, precond, x0, callback) -> SolveResult:
         if self.chain is None:
             return solve(A, b, preconditioner=precond, x0=x0, callback=callback, **self.settings)
-        res = self.chain.solve(
-            A, b, preconditioner=precond.name, build=precond, x0=x0, callback=callback,
-            start=self._start, **self.settings,
-        )  # fmt: skip
-        for link in res.fallbacks:
-            if link not in self.fallbacks:
-                self.fallbacks.append(link)
-        if res.converged and res.fallbacks:
-            self._start = res.fallbacks[-1]
-        return res
+        deferred = isinstance(precond, _Deferred)
+        return self.chained.record(self.chain.solve(
+            A, b, preconditioner=precond.name if deferred else precond,
+            build=precond if deferred else None, x0=x0, callback=callback,
+            start=self.chained.start, **self.settings,
+        ))  # fmt: skip
 
 
 class _Deferred:
@@ -387,7 +477,24 @@ def _name(preconditioner) -> str:
     return preconditioner if isinstance(preconditioner, str) else "custom"
 
 
-def _check_rows(A: sp.csr_matrix, bc: BoundaryConditions, nl: NeighbourList, volume) -> None:
+def with_dirichlet_values(
+    callback: Callable[[np.ndarray], None] | None, dirichlet: np.ndarray, values: np.ndarray
+) -> Callable[[np.ndarray], None] | None:
+    """`callback` fed the iterates of the homogeneous form with the Dirichlet values
+    put back (as the caller expects them); `callback` itself if there are none."""
+    if callback is None or not dirichlet.any():
+        return callback
+
+    def full(xk: np.ndarray) -> None:
+        out = xk.copy()
+        out[dirichlet] = values
+        callback(out)
+
+    return full
+
+
+def check_rows(A: sp.csr_matrix, kind: np.ndarray, h: np.ndarray, volume: np.ndarray,
+               index: np.ndarray | None = None) -> None:  # fmt: skip
     """Refuse systems that no solver can solve, naming the particles.
 
     * non-finite entries: lengths out of the range of float64 (the Laplacian
@@ -395,29 +502,52 @@ def _check_rows(A: sp.csr_matrix, bc: BoundaryConditions, nl: NeighbourList, vol
     * an empty row (after the zeros are dropped): every neighbour in the support
       coincides with the particle (distance 0) or sits where the kernel gradient
       vanishes, so the row is zero and the matrix singular.
+
+    Parameters
+    ----------
+    A : csr_matrix
+        Rows of the assembled system.
+    kind, h, volume : ndarray
+        Each row's kind and its particle's h and volume.
+    index : ndarray, optional
+        Each row's particle in the caller's numbering (None: the row number),
+        for the petsc pipeline, whose ranks hold a block of rows each.
+
+    Raises
+    ------
+    InputError
+        A non-finite coefficient (naming h and volume).
+    NeighbourError
+        Empty rows, naming the particles (all in ``error.particles``).
     """
+    name = (lambda i: i) if index is None else (lambda i: int(index[i]))
     bad = ~np.isfinite(A.data)
     if bad.any():
         i = int(np.searchsorted(A.indptr, int(np.argmax(bad)), side="right") - 1)
         raise InputError(
-            f"h, volume: the equation of particle {i} has a non-finite coefficient "
-            f"(h = {nl.h[i]:g}, volume = {volume[i]:g}): lengths of this size overflow "
+            f"h, volume: the equation of particle {name(i)} has a non-finite coefficient "
+            f"(h = {h[i]:g}, volume = {volume[i]:g}): lengths of this size overflow "
             "float64; rescale the problem (e.g. to h ~ 1)"
         )
-    empty = np.flatnonzero((np.diff(A.indptr) == 0) & (bc.kind != ROW_DIRICHLET))
+    empty = np.flatnonzero((np.diff(A.indptr) == 0) & (kind != ROW_DIRICHLET))
     if empty.size:
+        named = empty if index is None else index[empty]
         raise NeighbourError(
-            f"points: the equations of {particle_list(empty)} have no non-zero coefficient: "
+            f"points: the equations of {particle_list(named)} have no non-zero coefficient: "
             "their neighbours coincide with them (distance 0) or sit where the kernel "
-            f"gradient vanishes, or the coefficients underflow (h = {nl.h[empty[0]]:g}); "
+            f"gradient vanishes, or the coefficients underflow (h = {h[empty[0]]:g}); "
             "move coincident particles apart or rescale the problem",
-            empty,
+            named,
         )
 
 
-def _preconditioner(M: sp.csr_matrix, name, reuse: dict | None):
-    """(preconditioner, set-up seconds): a name is built, or reused from `reuse`."""
-    if not isinstance(name, str):
+def _preconditioner(M: sp.csr_matrix, name, reuse: dict | None, prebuilt: bool = True):
+    """(preconditioner, set-up seconds): a name is built, or reused from `reuse`.
+
+    A backend that builds its own preconditioners (``prebuilt`` False: petsc)
+    gets the name.
+    """
+    if not isinstance(name, str) or not prebuilt:
         return name, 0.0
     t0 = time.perf_counter()
     if reuse is not None:
@@ -468,10 +598,9 @@ def _solve_floating(
     A, b, gauge, c, y, v, u0, preconditioner, krylov, callback, timings, aux_x0, reuse=None,
     system=None, dirichlet=None,
 ):  # fmt: skip
-    """Pinned solve(s) of a floating problem; see :mod:`isph.poisson.boundary`.
+    """Pinned solve(s) of a floating problem with CSR matrices; see :mod:`.floating`.
 
-    Returns (u, reported matrix, reported rhs, main SolveResult, iterations, defect,
-    the second solve's solution or None).
+    Returns (reported matrix, FloatingSolution).
     """
     t0 = time.perf_counter()
     system = {} if system is None else system
@@ -481,54 +610,22 @@ def _solve_floating(
     t1 = time.perf_counter()
     precond, timings["preconditioner"] = krylov.preconditioner(A_pin, preconditioner, reuse)
     timings["assembly"] += t1 - t0
-    dirichlet = np.zeros(A.shape[0], dtype=bool) if dirichlet is None else dirichlet
-
-    def homogeneous(rhs):
-        rhs = rhs.copy()
-        rhs[gauge.pins] = 0.0
-        rhs[dirichlet] = 0.0
-        return rhs
 
     def pinned_solve(rhs, x0, cb):
-        if x0 is not None:
-            x0 = x0.copy()
-            x0[dirichlet] = 0.0
-        return krylov.solve(A_pin, homogeneous(rhs), precond, x0, cb)
+        return krylov.solve(A_pin, rhs, precond, x0, cb)
 
-    lam = source_shift(gauge, y, b, c) if y is not None else None
-    aux = None
-    main = pinned_solve(
-        b if lam is None else shifted(gauge, b, lam, c), pinned_start(gauge, u0), callback
-    )
-    timings["solve"] = main.timings["solve"]
-    u, iterations = main.x, main.iterations
-    if lam is None:
-        x0 = aux_x0 if aux_x0 is not None and aux_x0.shape == (A.shape[0],) else None
-        aux = pinned_solve(c, x0, None)
-        timings["solve"] += aux.timings["solve"]
-        iterations += aux.iterations
-        r_c = pin_residual(gauge, A, aux.x, c)
-        if np.any(r_c == 0.0):
-            raise SingularSystemError(
-                "a floating component has no row carrying f to absorb the "
-                "compatibility defect; add a Dirichlet particle"
-            )
-        lam = pin_residual(gauge, A, u, b) / r_c
-        u = u - np.where(gauge.floating, lam[gauge.labels] * aux.x, 0.0)
-        # u_b - lambda u_c carries both solves' residuals; polish if that misses rtol
-        rhs = homogeneous(shifted(gauge, b, lam, c))
-        u[dirichlet] = 0.0
-        if np.linalg.norm(rhs - A_pin @ u) > krylov.settings["rtol"] * np.linalg.norm(rhs):
-            polish = pinned_solve(rhs, u, None)
-            timings["solve"] += polish.timings["solve"]
-            iterations += polish.iterations
-            u = polish.x
-    defect = compatibility_defect(gauge, b, lam, c)
-    b = shifted(gauge, b, lam, c)
-    # Report the pinned system with the pin rows as identity rows (no column
-    # elimination): its other rows have zero sums, so the zero-mean shift
-    # leaves their residuals unchanged, and the pin rows hold the final values.
-    u = zero_mean(gauge, u, v)
-    u[dirichlet] = b[dirichlet]  # the Dirichlet values, put back
-    b[gauge.pins] = u[gauge.pins]
-    return u, A_report, b, main, iterations, defect, None if aux is None else aux.x
+    sol = solve_floating(
+        CsrPinned(A, A_pin, gauge, pinned_solve), gauge, b, c, y, v, u0, krylov.settings["rtol"],
+        callback, aux_x0, dirichlet,
+    )  # fmt: skip
+    timings["solve"] = sol.solve_seconds
+    return A_report, sol
+
+
+BACKENDS.add(
+    "scipy",
+    Backend(
+        "scipy", solve=solve_scipy, poisson=_solve_here, methods=SOLVERS,
+        preconditioners=PRECONDITIONERS, prebuilt_preconditioners=True,
+    ),
+)  # fmt: skip
