@@ -55,6 +55,7 @@ __all__ = [
     "kernel_sums",
     "least_squares_weights",
     "neumann_laplacian_weights",
+    "small_adjugate",
 ]
 
 
@@ -139,21 +140,7 @@ def _corrected_gradient(indptr, indices, dx, F, v, todo, out, status):
                 scale += abs(B[a, a])
             # determinant and inverse by cofactors (d <= 3): LAPACK's LU costs more
             # than the whole row for a 2 x 2 or 3 x 3 matrix
-            if d == 1:
-                det = B[0, 0]
-                Binv[0, 0] = 1.0
-            elif d == 2:
-                det = B[0, 0] * B[1, 1] - B[0, 1] * B[1, 0]
-                Binv[0, 0], Binv[0, 1] = B[1, 1], -B[0, 1]
-                Binv[1, 0], Binv[1, 1] = -B[1, 0], B[0, 0]
-            else:
-                for a in range(3):
-                    a1, a2 = (a + 1) % 3, (a + 2) % 3
-                    for b in range(3):
-                        b1, b2 = (b + 1) % 3, (b + 2) % 3
-                        # cofactor C_ab, stored transposed: adj(B) = C^T
-                        Binv[b, a] = B[a1, b1] * B[a2, b2] - B[a1, b2] * B[a2, b1]
-                det = B[0, 0] * Binv[0, 0] + B[0, 1] * Binv[1, 0] + B[0, 2] * Binv[2, 0]
+            det = small_adjugate(B, Binv)
             if scale == 0.0 or not abs(det) > 1e-10 * (scale / d) ** d:
                 status[i] = 1
                 for p in range(indptr[i], indptr[i + 1]):
@@ -179,6 +166,28 @@ def _corrected_gradient(indptr, indices, dx, F, v, todo, out, status):
                     diag[a] -= out[p, a]
             for a in range(d):
                 out[self_p, a] = diag[a]
+
+
+@njit(cache=True)
+def small_adjugate(M, out):
+    """adj(M) into `out` for a 1 x 1, 2 x 2 or 3 x 3 matrix; returns det(M).
+
+    M^-1 = adj(M) / det(M): cofactors beat LAPACK's LU for matrices this small.
+    """
+    d = M.shape[0]
+    if d == 1:
+        out[0, 0] = 1.0
+        return M[0, 0]
+    if d == 2:
+        out[0, 0], out[0, 1] = M[1, 1], -M[0, 1]
+        out[1, 0], out[1, 1] = -M[1, 0], M[0, 0]
+        return M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+    for a in range(3):
+        a1, a2 = (a + 1) % 3, (a + 2) % 3
+        for b in range(3):
+            b1, b2 = (b + 1) % 3, (b + 2) % 3
+            out[b, a] = M[a1, b1] * M[a2, b2] - M[a1, b2] * M[a2, b1]  # cofactor C_ab, transposed
+    return M[0, 0] * out[0, 0] + M[0, 1] * out[1, 0] + M[0, 2] * out[2, 0]
 
 
 def least_squares_weights(

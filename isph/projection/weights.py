@@ -43,6 +43,7 @@ import scipy.sparse.linalg as spla
 from numba import njit
 
 from ..neighbours import NeighbourList
+from ..operators import small_adjugate
 from ..poisson import solve
 from ..registry import Registry
 from .state import PreconditionerCache
@@ -167,24 +168,10 @@ def _smallest_eigenvalue(M):
 
 @njit(cache=True)
 def _inverse(M, out):
-    """Inverse of a 1x1, 2x2 or 3x3 matrix by cofactors (LAPACK costs more than the row)."""
-    d = M.shape[0]
-    if d == 1:
-        out[0, 0] = 1.0 / M[0, 0]
-        return
-    if d == 2:
-        det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
-        out[0, 0], out[0, 1] = M[1, 1] / det, -M[0, 1] / det
-        out[1, 0], out[1, 1] = -M[1, 0] / det, M[0, 0] / det
-        return
-    for a in range(3):
-        a1, a2 = (a + 1) % 3, (a + 2) % 3
-        for b in range(3):
-            b1, b2 = (b + 1) % 3, (b + 2) % 3
-            out[b, a] = M[a1, b1] * M[a2, b2] - M[a1, b2] * M[a2, b1]
-    det = M[0, 0] * out[0, 0] + M[0, 1] * out[1, 0] + M[0, 2] * out[2, 0]
-    for a in range(3):
-        for b in range(3):
+    """Inverse of a 1x1, 2x2 or 3x3 matrix by cofactors."""
+    det = small_adjugate(M, out)
+    for a in range(M.shape[0]):
+        for b in range(M.shape[0]):
             out[a, b] /= det
 
 
