@@ -100,8 +100,8 @@ class ProjectionSettings:
     K = (1 - theta) Q + theta S, in [0, 1/2] (:mod:`isph.projection.galerkin`), or
     "auto": ``CLOSED_THETA`` without a free surface (it leaves particle-scale
     divergence noise alone, which the exact projection dissipates) and
-    ``SURFACE_THETA`` with one (a larger theta let a dam-break front particle
-    pinned in the far corner blow up; see ``docs/projection.md``).  ``carry``: the
+    ``SURFACE_THETA`` with one (theta >= 0.3 left a dam break's particles noisier
+    than 0.1, and 0.01 its pressure; see ``docs/projection.md``).  ``carry``: the
     velocity gradient that carries the fields along a shift, "least_squares",
     "pairs" or "auto" (the first without a free surface, the second with one).
     """
@@ -112,7 +112,7 @@ class ProjectionSettings:
     carry: str = "auto"
 
     CLOSED_THETA: ClassVar[float] = 0.4
-    SURFACE_THETA: ClassVar[float] = 0.01
+    SURFACE_THETA: ClassVar[float] = 0.1
     CARRY_GRADIENTS: ClassVar[tuple[str, ...]] = ("auto", "least_squares", "pairs")
 
     def theta(self, free_surface: bool) -> float:
