@@ -256,3 +256,51 @@ def test_wall_data_is_made_compatible_in_a_closed_cavity():
     (group,) = ops.groups
     proj = ops.projection
     assert abs(proj.c_b[group].sum()) < 1e-13 * np.abs(proj.c_b).sum()
+
+
+@pytest.mark.parametrize("method", ["qmr", "cg", "gmres", "bicg", "cgs", "bicgstab"])
+@pytest.mark.parametrize("preconditioner", ["jacobi", "amg", "ic"])
+def test_every_registered_method_solves_the_pressure_system(method, preconditioner):
+    """The step's K dp = b (a jittered cavity, one pinned group) through the solver
+    registry, against a direct sparse solve."""
+    import scipy.sparse.linalg as spla
+
+    from isph.poisson import solve
+
+    sim = shaken(Simulation(cavity(10)), 0.25)
+    sim.step()  # a flow to project
+    _, ops, _ = operators(sim)
+    proj = ops.projection
+    u = sim.particles.v[proj.fluid]
+    b = -proj.divergence(u)
+    K, b = pin(proj.K, b, ops.groups)
+    exact = spla.spsolve(K.tocsc(), b)
+    res = solve(K, b, method=method, preconditioner=preconditioner, rtol=1e-10)
+    assert res.converged
+    assert np.linalg.norm(res.x - exact) <= 1e-7 * np.linalg.norm(exact)
+
+
+def test_spray_falls_freely_without_a_pressure_system():
+    """Particles too far apart to be neighbours: every one is on the free surface, there
+    are no pressure unknowns, and they fall with g (B = I, no pressure force)."""
+    from isph.particles import FLUID, ParticleSet
+
+    scene = Scene(
+        name="spray", dim=2, dx=0.05, domain=((0.0, 0.0), (1.0, 1.0)),
+        fluid=[FluidBlock((0.4, 0.4), (0.6, 0.6))],
+        effects={"gravity": {"g": (0.0, -G)}, "free_surface": {}},
+        time=TimeSettings(t_end=0.1, dt_max=1e-3),
+    )  # fmt: skip
+    x0 = np.array([[0.2, 0.8], [0.5, 0.8], [0.8, 0.7]])
+    ps = ParticleSet.assemble(2, [(x0, FLUID, None, -1)], scene.rho0, scene.dx**2)
+    sim = Simulation(scene, particles=ps)
+    sim.run()
+    t = sim.t
+    assert np.isfinite(sim.particles.x).all() and np.isfinite(sim.particles.p).all()
+    assert np.all(sim.records[-1].iterations == 0)
+    # symplectic Euler: y = y0 - g dt^2 (k (k + 1) / 2) after k steps of dt
+    k = sim.steps
+    dt = t / k
+    np.testing.assert_allclose(sim.particles.x[:, 1], x0[:, 1] - G * dt**2 * k * (k + 1) / 2,
+                               rtol=0, atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(sim.particles.x[:, 0], x0[:, 0], atol=1e-14)

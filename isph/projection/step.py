@@ -459,6 +459,9 @@ def _solve(
     returned as it is: the driver's retry is the last resort.
     """
     s = scene.solver
+    if b.size == 0:  # every fluid particle on the free surface (spray): nothing to solve
+        return SolveResult(np.zeros(0), True, 0, 0.0, np.zeros(1), s.method, s.preconditioner,
+                           "no pressure unknowns: every fluid particle is on the free surface")
     t0 = time.perf_counter()
     K, b = pin(proj.K, b, groups)
     reuse = state.preconditioner
