@@ -304,3 +304,34 @@ def test_spray_falls_freely_without_a_pressure_system():
     np.testing.assert_allclose(sim.particles.x[:, 1], x0[:, 1] - G * dt**2 * k * (k + 1) / 2,
                                rtol=0, atol=1e-12)  # fmt: skip
     np.testing.assert_allclose(sim.particles.x[:, 0], x0[:, 0], atol=1e-14)
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+def test_active_particles_hold_every_wall_particle_in_reach_of_the_fluid(periodic):
+    """Against brute force: every wall particle within kappa h of a fluid particle is
+    active (a superset is allowed), with the periodic minimum image."""
+    from scipy.spatial import cKDTree
+
+    from isph.projection import active_particles
+
+    scene = tank(16)
+    if periodic:
+        scene.walls = ("y-",)
+        scene.effects = {**scene.effects, "periodic": {"axes": ["x"]}}
+    sim = shaken(Simulation(scene), 0.3)
+    ps = sim.particles
+    active = active_particles(ps, scene, sim.physics)
+    assert active[ps.fluid].all()
+    reach = 2.0 * scene.h
+    box = np.where(sim.physics.periodic_axes(2), scene.hi - scene.lo, 0.0)
+    x = ps.x - scene.lo
+    if periodic:
+        x[:, 0] = np.mod(x[:, 0], box[0])
+        tree = cKDTree(x[ps.fluid], boxsize=np.where(box > 0, box, 1e9))
+    else:
+        tree = cKDTree(x[ps.fluid])
+    near = np.array([len(tree.query_ball_point(p, reach)) > 0 for p in x])
+    wall = ~ps.fluid
+    assert np.all(active[wall & near])
+    if not periodic:  # the side walls above the water are left out
+        assert not np.all(active[wall])

@@ -5,6 +5,7 @@ Data flow: pair weights (:mod:`.weights`) -> the pressure space (:mod:`.pressure
 step (:mod:`.step`), with its step-to-step memory in :mod:`.state`.
 """
 
+from .active import active_particles
 from .galerkin import Projection, build_projection
 from .state import PreconditionerCache, StepState
 from .step import (
@@ -31,6 +32,7 @@ __all__ = [
     "StepOperators",
     "StepRecord",
     "StepState",
+    "active_particles",
     "advance",
     "build_projection",
     "ghost_field",

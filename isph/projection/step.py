@@ -40,17 +40,19 @@ import numpy as np
 from ..errors import SolverBreakdownError
 from ..kernels import get_kernel
 from ..neighbours import NeighbourList, find_neighbours
-from ..operators import apply_weights, kernel_gradient_factor, kernel_sums, least_squares_weights
+from ..operators import apply_weights
 from ..particles import FLUID, WALL, ParticleSet
 from ..physics import Physics
 from ..poisson import ConvergenceWarning, SolveResult, solve
 from ..scene import Scene
 from ..walls import ghost_velocities, keep_inside, mirror_offsets
+from .active import active_particles
+from .context import StepContext
 from .galerkin import Projection, build_projection, compact_laplacian, difference_gradient
 from .gauge import compatible_boundary_flux, floating_groups, pin
 from .pressure_space import PressureSpace, pressure_space, surface_pressure
 from .state import StepState
-from .weights import MIN_NEIGHBOURS, ZeroSumSolver, first_moments, pair_weights
+from .weights import ZeroSumSolver, pair_weights
 
 __all__ = [
     "MIN_WALL_GAP",
@@ -58,7 +60,6 @@ __all__ = [
     "StepContext",
     "StepOperators",
     "StepRecord",
-    "active_particles",
     "advance",
     "ghost_field",
     "step_operators",
@@ -93,101 +94,6 @@ class StepRecord:
     kinetic_energy: float
     timings: dict[str, float] = field(default_factory=dict)
     fallbacks: list[str] = field(default_factory=list)
-
-
-@dataclass
-class StepContext:
-    """What the physics terms of one step see (every array over all particles).
-
-    ``u`` holds the velocities at t^n (wall particles: the wall velocity at t^n);
-    the particle set's wall velocities are already those of t^{n+1}.
-    """
-
-    scene: Scene
-    particles: ParticleSet
-    t: float
-    dt: float
-    nl: NeighbourList
-    wall_acceleration: np.ndarray
-    wall_displacement: np.ndarray
-    u: np.ndarray
-    kgf: np.ndarray | None = None
-    weights: np.ndarray | None = None
-    space: PressureSpace | None = None
-    surface_mask: np.ndarray | None = None
-    surface_normals: np.ndarray | None = None
-    _sums: tuple[np.ndarray, np.ndarray] | None = None
-    _grad_u: np.ndarray | None = None
-    _moments: np.ndarray | None = None
-    _ls: tuple[np.ndarray, np.ndarray] | None = None
-
-    @property
-    def dim(self) -> int:
-        return self.particles.dim
-
-    @property
-    def fluid(self) -> np.ndarray:
-        return self.particles.kind == FLUID
-
-    @property
-    def wall(self) -> np.ndarray:
-        return self.particles.kind == WALL
-
-    def kernel_gradient(self) -> np.ndarray:
-        """F_ij = (1/(h r)) dW/dR of every neighbour pair (cached)."""
-        if self.kgf is None:
-            self.kgf = kernel_gradient_factor(self.nl, self.scene.kernel)
-        return self.kgf
-
-    def kernel_sums(self) -> tuple[np.ndarray, np.ndarray]:
-        """(grad C, div r) of every particle over fluid and wall particles (cached)."""
-        if self._sums is None:
-            ps = self.particles
-            self._sums = kernel_sums(self.nl, ps.volume, self.scene.kernel)
-        return self._sums
-
-    def velocity_gradient(self) -> np.ndarray:
-        """(n, d, d), [i, a, b] = d u_b / d x_a at t^n from the pair weights (cached)."""
-        if self._grad_u is None:
-            self._grad_u = difference_gradient(self.nl, self.weights, self.u, self.particles.volume)
-        return self._grad_u
-
-    def least_squares(self) -> tuple[np.ndarray, np.ndarray]:
-        """(weights (nnz, d + 1), degenerate (n,)) of the least-squares quadratic fit on
-        the fluid rows (:func:`isph.operators.least_squares_weights`; gradient columns,
-        then the Laplacian), cached; a degenerate row (spray) has zero weights."""
-        if self._ls is None:
-            bad = np.zeros(self.particles.n, dtype=np.bool_)
-            w = least_squares_weights(self.nl, self.particles.volume, self.scene.kernel,
-                                      rows=self.fluid, degenerate=bad)  # fmt: skip
-            self._ls = (w, bad)
-        return self._ls
-
-    def mirrored(self, u: np.ndarray) -> np.ndarray:
-        """`u` (n, d) with the wall particles' no-slip ghost velocities, the wall
-        velocity being u's own wall entries (:func:`isph.walls.ghost_velocities`)."""
-        return ghost_velocities(u, self.space.ghost, self.space.wall_weight, self.wall)
-
-    def first_moments(self) -> np.ndarray:
-        """(n, d, d) first moments M1 of the pair weights (:func:`~.weights.first_moments`);
-        the identity off the fluid and on particles with fewer than ``MIN_NEIGHBOURS``."""
-        if self._moments is None:
-            m = first_moments(self.nl, self.weights, self.particles.volume)
-            few = ~self.fluid | (self.nl.counts() < MIN_NEIGHBOURS[self.dim])
-            m[few] = np.eye(self.dim)
-            self._moments = m
-        return self._moments
-
-    def near_surface(self) -> np.ndarray:
-        """Particles with a free-surface particle inside their support."""
-        mask = self.surface_mask.astype(float)
-        return _neighbour_sum(self.nl, mask) > 0
-
-
-def _neighbour_sum(nl: NeighbourList, values: np.ndarray) -> np.ndarray:
-    from ..operators import apply_weights
-
-    return apply_weights(nl, np.ones(nl.nnz), values)
 
 
 def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
@@ -252,34 +158,6 @@ def _timed(rec: StepRecord, t_start: float) -> StepRecord:
     rec.timings["rest"] = 0.0
     rec.timings["rest"] = time.perf_counter() - t_start - sum(rec.timings.values())
     return rec
-
-
-def active_particles(ps: ParticleSet, scene: Scene, physics: Physics) -> np.ndarray:
-    """The fluid and every wall particle with fluid in a neighbouring cell of edge
-    kappa h (a superset of the walls in reach of the fluid's kernel supports)."""
-    fluid = ps.kind == FLUID
-    if fluid.all():
-        return fluid
-    size = get_kernel(scene.kernel).support * scene.h
-    cells = np.floor((ps.x - scene.lo) / size).astype(np.int64)
-    periodic = physics.periodic_axes(scene.dim)
-    counts = np.maximum(np.ceil((scene.hi - scene.lo) / size).astype(np.int64), 1)
-    span = cells.max(axis=0) - cells.min(axis=0) + 3
-    base = cells.min(axis=0) - 1
-
-    def key(c: np.ndarray) -> np.ndarray:
-        c = np.where(periodic, np.mod(c, counts), c) - np.where(periodic, 0, base)
-        k = np.zeros(c.shape[0], dtype=np.int64)
-        for a in range(c.shape[1]):
-            k = k * (span[a] + counts[a]) + c[:, a]
-        return k
-
-    near = [key(cells[fluid] + np.array(o)) for o in np.ndindex(*(3,) * scene.dim)]
-    occupied = np.unique(np.concatenate(near) if near else np.zeros(0, np.int64))
-    out = fluid.copy()
-    wall = ~fluid
-    out[wall] = np.isin(key(cells[wall] + 1), occupied)
-    return out
 
 
 def _advance(
