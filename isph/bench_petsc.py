@@ -117,9 +117,7 @@ def _worker(args: argparse.Namespace) -> int:
             p = _problem(n)
             for method, pc in configs:
                 row = measure(p, "petsc", method, pc, args.rtol, args.repeat, mpi.Barrier)
-                slowest = {
-                    k: mpi.allreduce(row[k], op=_max()) for k in ("total", *STAGES.values())
-                }
+                slowest = {k: mpi.allreduce(row[k], op=_max()) for k in ("total", *STAGES.values())}
                 if mpi.rank == 0:
                     print(json.dumps({**row, **slowest, "ranks": mpi.size}), flush=True)
     return 0

@@ -94,8 +94,13 @@ class SolverSettings:
 class ProjectionSettings:
     """The projection (:mod:`isph.projection`).
 
-    ``form``: "incremental" (p^n carried, only the increment solved; Goda 1979) or
-    "standard" (Chorin's projection of u*).  ``weights``: the pair weights
+    ``form``: "incremental" (p^n carried, only the increment solved; Goda 1979),
+    "standard" (Chorin's projection of u*) or "auto": incremental when the scene
+    names gravity (a pressure that balances a body force must be carried: K differs
+    from Q, so a fluid at rest re-solved from p = 0 each step would drift), standard
+    otherwise (the carried pressure converges towards the exact projection Q at a
+    rate set by the number of steps, which made a cavity's steady state depend on
+    dt; see ``docs/projection.md``).  ``weights``: the pair weights
     (:data:`isph.projection.weights.PAIR_WEIGHTS`).  ``stabilisation``: theta of
     K = (1 - theta) Q + theta S, in [0, 1/2] (:mod:`isph.projection.galerkin`), or
     "auto": ``CLOSED_THETA`` without a free surface (it leaves particle-scale
@@ -106,7 +111,7 @@ class ProjectionSettings:
     "pairs" or "auto" (the first without a free surface, the second with one).
     """
 
-    form: str = "incremental"
+    form: str = "auto"
     weights: str = "bonet0"
     stabilisation: float | str = "auto"
     carry: str = "auto"
@@ -121,6 +126,12 @@ class ProjectionSettings:
             return self.SURFACE_THETA if free_surface else self.CLOSED_THETA
         return float(self.stabilisation)
 
+    def projection_form(self, gravity: bool) -> str:
+        """ "incremental" or "standard" for a scene with or without gravity."""
+        if self.form == "auto":
+            return "incremental" if gravity else "standard"
+        return self.form
+
     def carry_gradient(self, free_surface: bool) -> str:
         """The velocity gradient that carries the fields along a shift
         (:func:`isph.projection.step._carry_fields`)."""
@@ -129,7 +140,7 @@ class ProjectionSettings:
         return self.carry
 
 
-PROJECTION_FORMS = ("incremental", "standard")
+PROJECTION_FORMS = ("auto", "incremental", "standard")
 
 
 @dataclass

@@ -153,7 +153,7 @@ class Simulation:
             "time_split_s": split,
             "solver": {
                 "weights": self.scene.projection.weights,
-                "form": self.scene.projection.form,
+                "form": self.scene.projection.projection_form("gravity" in self.physics),
                 "method": self.scene.solver.method,
                 "preconditioner": self.scene.solver.preconditioner,
                 "rtol": self.scene.solver.rtol,

@@ -56,9 +56,7 @@ def test_blocks_are_equal_and_compact() -> None:
         partition(x, k * k + 1)
 
 
-@pytest.mark.parametrize(
-    ("periodic", "parts"), [(None, 3), ((True, False), 2), ((True, True), 4)]
-)
+@pytest.mark.parametrize(("periodic", "parts"), [(None, 3), ((True, False), 2), ((True, True), 4)])
 def test_local_rows_equal_the_global_neighbour_rows(periodic, parts: int) -> None:
     p = box_problem(2, 24, disorder="jittered")
     box = ((0.0, 0.0), (1.0 + 1 / 24, 1.0 + 1 / 24)) if periodic else None

@@ -136,3 +136,48 @@ def test_physics_periodic_axes() -> None:
     p = Physics(SCENES["poiseuille"])
     np.testing.assert_array_equal(p.periodic_axes(2), [True, False])
     assert not Physics(SCENES["hydrostatic"]).periodic_axes(2).any()
+
+
+def _viscous_operator(name: str, jitter: float, field=None) -> tuple:
+    """(nu Lap u from the operator `name`, exact nu Lap u, interior mask, u) on a free
+    24 x 24 block, nu = 0.5; by default u = (x^2 + 3xy, y^2 - x), nu Lap u = (1, 1)."""
+    from isph.kernels import get_kernel
+    from isph.neighbours import find_neighbours
+    from isph.physics.viscosity import OPERATORS
+    from isph.projection.context import StepContext
+    from isph.scene import FluidBlock, Scene
+
+    block = FluidBlock((0.0, 0.0), (1.0, 1.0))
+    scene = Scene(name="block", dim=2, dx=1 / 24, domain=(block.lo, block.hi), fluid=[block],
+                  effects={"viscosity": {"nu": 0.5}})  # fmt: skip
+    ps = Simulation(scene).particles
+    ps.x += jitter * scene.dx * np.random.default_rng(3).uniform(-1, 1, ps.x.shape)
+    x, y = ps.x.T
+    u = np.c_[x**2 + 3 * x * y, y**2 - x] if field is None else field(ps.x)
+    nl = find_neighbours(ps.x, scene.h, support=get_kernel(scene.kernel).support)
+    zero = np.zeros_like(u)
+    ctx = StepContext(scene, ps, 0.0, 0.0, nl, zero, zero, u)
+    reach = get_kernel(scene.kernel).support * scene.h
+    inner = np.all((ps.x > reach) & (ps.x < 1.0 - reach), axis=1)
+    return OPERATORS[name](ctx, u, 0.5), np.full_like(u, 1.0), inner, u
+
+
+@pytest.mark.parametrize("jitter", [0.0, 0.25])
+def test_consistent_viscosity_is_exact_for_quadratics(jitter: float) -> None:
+    lap, exact, inner, _ = _viscous_operator("consistent", jitter)
+    assert np.abs(lap[inner] - exact[inner]).max() < 1e-9
+
+
+def test_morris_misses_by_the_lattice_moment_on_a_lattice() -> None:
+    # a fixed relative error that refinement at a fixed h / dx keeps (0.967 at 1.3 dx)
+    lap, exact, inner, _ = _viscous_operator("morris", 0.0)
+    ratio = lap[inner] / exact[inner]
+    assert np.ptp(ratio) < 1e-9 and 0.95 < ratio.mean() < 0.99
+
+
+def test_viscosity_auto_takes_morris_only_with_shifting() -> None:
+    from isph.physics.viscosity import Viscosity
+
+    tg, po = SCENES["taylor_green"], SCENES["poiseuille"]
+    assert Viscosity(tg, **tg.effects["viscosity"]).operator == "morris"
+    assert Viscosity(po, **po.effects["viscosity"]).operator == "consistent"

@@ -220,8 +220,11 @@ def aij_matrix(rows: sp.csr_matrix, comm: Any) -> Any:
     it = PETSc.IntType
     return PETSc.Mat().createAIJ(
         size=((m, n), (m, n)),
-        csr=(rows.indptr.astype(it, copy=False), rows.indices.astype(it, copy=False),
-             np.asarray(rows.data, np.float64)),
+        csr=(
+            rows.indptr.astype(it, copy=False),
+            rows.indices.astype(it, copy=False),
+            np.asarray(rows.data, np.float64),
+        ),
         comm=comm,
     )
 

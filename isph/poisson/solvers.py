@@ -415,8 +415,7 @@ def warn_unconverged(result: SolveResult, stacklevel: int = 2) -> SolveResult:
     """Warn with :class:`ConvergenceWarning` if `result` missed its tolerance; return it."""
     if not result.converged:
         warnings.warn(
-            f"method={result.method!r}, preconditioner={result.preconditioner!r}: "
-            f"{result.message}",
+            f"method={result.method!r}, preconditioner={result.preconditioner!r}: {result.message}",
             ConvergenceWarning,
             stacklevel=stacklevel,
         )
@@ -442,8 +441,10 @@ def solve_scipy(
     `options` is for backends that take them and is empty here)."""
     func = SOLVERS.get(method)
     build = PRECONDITIONERS.get(preconditioner) if isinstance(preconditioner, str) else None
-    pc_name = preconditioner if build is not None else getattr(
-        preconditioner, "name", type(preconditioner).__name__
+    pc_name = (
+        preconditioner
+        if build is not None
+        else getattr(preconditioner, "name", type(preconditioner).__name__)
     )
     bnorm = norm(b)
     kwargs = {} if restart is None else {"restart": int(restart)}

@@ -320,7 +320,6 @@ def _taper(s):
     return t * t * t * t * (1.0 + 4.0 * s)
 
 
-
 def surface_pressure(
     normals: np.ndarray, delta: np.ndarray, rho: float, body_force: np.ndarray
 ) -> np.ndarray:

@@ -9,13 +9,14 @@ Per step, with the operators built at the positions x^n:
    C, c_B, K = Q + eps S (:mod:`~isph.projection.galerkin`);
 3. predictor u* = u^n + dt a(u^n), a the sum of the named non-pressure terms
    (Adams-Bashforth 2 by default);
-4. projection, incremental (Goda 1979) by default,
+4. projection, incremental (Goda 1979) in scenes with gravity,
 
        u_hat = u* - (dt/rho) G p^n
        K dp  = -(rho/dt) (C u_hat + c_B)
        u^{n+1} = u_hat - (dt/rho) G dp,   p^{n+1} = p^n + dp
 
-   (``projection.form = "standard"``: p^n = 0, Chorin's projection).  K is
+   and standard (p^n = 0, Chorin's projection) in the others
+   (``projection.form``, :class:`isph.scene.ProjectionSettings`).  K is
    symmetric positive definite once a closed domain's constant is pinned; it goes
    to the scene's backend (``solver.backend``: isph's methods, QMR by default,
    whose sign-symmetric form costs what CG costs, or PETSc) through the scene's
@@ -187,7 +188,7 @@ def _advance(
     u_star = u_old[f_idx] + dt * accel[f_idx]
 
     # --- projection ---------------------------------------------------------------------------
-    form = scene.projection.form
+    form = scene.projection.projection_form("gravity" in physics)
     p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
     u_hat = u_star - dt / rho * proj.gradient(p_old)
     b = -(rho / dt) * proj.divergence(u_hat)
@@ -325,9 +326,7 @@ def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timin
     return StepOperators(nl, kgf, weights, space, proj, groups)
 
 
-def _solve(
-    proj: Projection, b, groups, space, scene, state: StepState, timings
-) -> SolveResult:
+def _solve(proj: Projection, b, groups, space, scene, state: StepState, timings) -> SolveResult:
     """K dp = b on the scene's backend, the closed groups pinned (one solve), through
     the scene's fallback chain.
 
@@ -338,8 +337,16 @@ def _solve(
     """
     s = scene.solver
     if b.size == 0:  # every fluid particle on the free surface (spray): nothing to solve
-        return SolveResult(np.zeros(0), True, 0, 0.0, np.zeros(1), s.method, s.preconditioner,
-                           "no pressure unknowns: every fluid particle is on the free surface")
+        return SolveResult(
+            np.zeros(0),
+            True,
+            0,
+            0.0,
+            np.zeros(1),
+            s.method,
+            s.preconditioner,
+            "no pressure unknowns: every fluid particle is on the free surface",
+        )
     t0 = time.perf_counter()
     K, b = pin(proj.K, b, groups)
     reuse = state.preconditioner
@@ -426,4 +433,3 @@ def wrap(x: np.ndarray, scene: Scene, periodic: np.ndarray) -> None:
         length = hi[a] - lo[a]
         x[:, a] = lo[a] + np.mod(x[:, a] - lo[a], length)
         x[x[:, a] >= hi[a], a] = lo[a]  # round-off of mod at the top face
-

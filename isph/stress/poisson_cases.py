@@ -264,4 +264,3 @@ def scale(quick: bool) -> Measurement:
         ok &= worst <= 1e-6
         notes.append(f"{laplacian}: max deviation {worst:.1e}, 10^+-100 honest {honest}/2")
     return Measurement("; ".join(notes), bool(ok))
-
