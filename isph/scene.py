@@ -95,12 +95,13 @@ class ProjectionSettings:
     """The projection (:mod:`isph.projection`).
 
     ``form``: "incremental" (p^n carried, only the increment solved; Goda 1979),
-    "standard" (Chorin's projection of u*) or "auto": incremental when the scene
-    names gravity (a pressure that balances a body force must be carried: K differs
-    from Q, so a fluid at rest re-solved from p = 0 each step would drift), standard
-    otherwise (the carried pressure converges towards the exact projection Q at a
-    rate set by the number of steps, which made a cavity's steady state depend on
-    dt; see ``docs/projection.md``).  ``weights``: the pair weights
+    "standard" (Chorin's projection of u*) or "auto": standard in a wall-bounded
+    scene without gravity, incremental otherwise.  Measured (``docs/projection.md``):
+    with the incremental form a Lagrangian cavity's steady state moved by 50 % between
+    cfl 0.2 and 0.05, with the standard form by under 10 %; without walls (Taylor-Green)
+    the incremental form was the more accurate and the less dt-sensitive; and a
+    pressure that balances gravity must be carried (K differs from Q, so a fluid at
+    rest re-solved from p = 0 every step would drift).  ``weights``: the pair weights
     (:data:`isph.projection.weights.PAIR_WEIGHTS`).  ``stabilisation``: theta of
     K = (1 - theta) Q + theta S, in [0, 1/2] (:mod:`isph.projection.galerkin`), or
     "auto": ``CLOSED_THETA`` without a free surface (it leaves particle-scale
@@ -126,10 +127,10 @@ class ProjectionSettings:
             return self.SURFACE_THETA if free_surface else self.CLOSED_THETA
         return float(self.stabilisation)
 
-    def projection_form(self, gravity: bool) -> str:
-        """ "incremental" or "standard" for a scene with or without gravity."""
+    def projection_form(self, gravity: bool, walls: bool) -> str:
+        """The form, "incremental" or "standard", of a scene with or without gravity, walls."""
         if self.form == "auto":
-            return "incremental" if gravity else "standard"
+            return "standard" if walls and not gravity else "incremental"
         return self.form
 
     def carry_gradient(self, free_surface: bool) -> str:

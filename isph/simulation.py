@@ -153,7 +153,9 @@ class Simulation:
             "time_split_s": split,
             "solver": {
                 "weights": self.scene.projection.weights,
-                "form": self.scene.projection.projection_form("gravity" in self.physics),
+                "form": self.scene.projection.projection_form(
+                    "gravity" in self.physics, bool(self.scene.walls)
+                ),
                 "method": self.scene.solver.method,
                 "preconditioner": self.scene.solver.preconditioner,
                 "rtol": self.scene.solver.rtol,

@@ -9,14 +9,14 @@ Per step, with the operators built at the positions x^n:
    C, c_B, K = Q + eps S (:mod:`~isph.projection.galerkin`);
 3. predictor u* = u^n + dt a(u^n), a the sum of the named non-pressure terms
    (Adams-Bashforth 2 by default);
-4. projection, incremental (Goda 1979) in scenes with gravity,
+4. projection, incremental (Goda 1979) unless the scene has walls and no gravity,
 
        u_hat = u* - (dt/rho) G p^n
        K dp  = -(rho/dt) (C u_hat + c_B)
        u^{n+1} = u_hat - (dt/rho) G dp,   p^{n+1} = p^n + dp
 
-   and standard (p^n = 0, Chorin's projection) in the others
-   (``projection.form``, :class:`isph.scene.ProjectionSettings`).  K is
+   where it is standard (p^n = 0, Chorin's projection; ``projection.form``,
+   :class:`isph.scene.ProjectionSettings`).  K is
    symmetric positive definite once a closed domain's constant is pinned; it goes
    to the scene's backend (``solver.backend``: isph's methods, QMR by default,
    whose sign-symmetric form costs what CG costs, or PETSc) through the scene's
@@ -188,7 +188,7 @@ def _advance(
     u_star = u_old[f_idx] + dt * accel[f_idx]
 
     # --- projection ---------------------------------------------------------------------------
-    form = scene.projection.projection_form("gravity" in physics)
+    form = scene.projection.projection_form("gravity" in physics, bool(scene.walls))
     p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
     u_hat = u_star - dt / rho * proj.gradient(p_old)
     b = -(rho / dt) * proj.divergence(u_hat)
