@@ -69,8 +69,8 @@ def test_taylor_green_at_nx_50() -> None:
     sim.observers.append(log)
     sim.run()
     err = taylor_green.validate(sim, log)
-    assert err["decay_rate_error"] < 0.02  # measured 0.61 %
-    assert err["l1_velocity"] < 0.01  # measured 0.0055
+    assert err["decay_rate_error"] < 0.02  # measured 0.56 %
+    assert err["l1_velocity"] < 0.01  # measured 0.0081
 
 
 @pytest.mark.slow
