@@ -40,6 +40,12 @@ class FluidBlock:
     hi: tuple[float, ...]
 
 
+#: the largest cfl a scene accepts: a step moves a particle by up to cfl h plus the
+#: largest shift (0.25 dx), and a move of more than h is taken for a blow-up (at
+#: cfl 1 a vortex broke down that way in its first steps)
+MAX_CFL = 0.5
+
+
 @dataclass
 class TimeSettings:
     """End time and time-step limits.
@@ -250,10 +256,10 @@ class Scene:
             PHYSICS.get(name).check(params, self)
         t = self.time
         _positive("scene.time.t_end", t.t_end)
-        for key in ("cfl", "viscous", "force"):
+        for key, top in (("cfl", MAX_CFL), ("viscous", 1.0), ("force", 1.0)):
             value = getattr(t, key)
-            if not (0 < value <= 1):
-                raise InputError(f"scene.time.{key} must be in (0, 1]; got {value!r}")
+            if not (0 < value <= top):
+                raise InputError(f"scene.time.{key} must be in (0, {top:g}]; got {value!r}")
         _positive("scene.time.dt_max", t.dt_max)
         if t.scheme not in ("ab2", "euler"):
             raise InputError(f"scene.time.scheme must be 'ab2' or 'euler'; got {t.scheme!r}")

@@ -61,6 +61,7 @@ def test_unknown_effect_lists_valid_effects() -> None:
         ({"effects": {"viscosity": {"nu": 0.1, "mu": 1}}}, "mu"),
         ({"effects": {"gravity": {"g": [0, 0, -9.81]}}}, "g"),
         ({"time": {"cfl": 0.0}}, "cfl"),
+        ({"time": {"cfl": 0.6}}, "cfl"),
         ({"time": {"t_end": -1.0}}, "t_end"),
         ({"time": {"dt_max": 0.0}}, "dt_max"),
         ({"dx": 2.0}, "dx"),

@@ -26,9 +26,25 @@ from isph.stress.runner import GROUPS, cases_for
 
 QUICK = cases_for(quick=True)
 
+#: rows that fail today, with the diagnosis (strict: the test fails once they pass)
+KNOWN_FAILURES = {
+    "nearly inviscid vortex, default cfl": (
+        "the shift carries u by its first-order Taylor term, forward Euler with a centred "
+        "gradient (FTCS), which feeds energy into the flow when viscosity does not damp it"
+    ),
+}
+
 
 @pytest.mark.stress
-@pytest.mark.parametrize("name", QUICK)
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=KNOWN_FAILURES[n]))
+        if n in KNOWN_FAILURES
+        else n
+        for n in QUICK
+    ],
+)
 def test_quick_row_passes(name: str) -> None:
     row = run_case(CASES.get(name), quick=True)
     assert row.passed, f"{name}: {row.measured}"

@@ -10,7 +10,7 @@ from .report import format_text
 __all__ = ["GROUPS", "cases_for", "run_stress"]
 
 #: table order of the groups; a group not listed (a new one) comes after these
-GROUPS = ("poisson", "breakdown", "scale")
+GROUPS = ("poisson", "breakdown", "scale", "simulator")
 
 
 def cases_for(quick: bool, names: Sequence[str] | None = None) -> list[str]:
