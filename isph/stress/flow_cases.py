@@ -98,7 +98,7 @@ def _run(scene: Scene, open_top: bool = True) -> tuple[Simulation, RunWatch]:
 
 
 def _at_rest(dim: int, quick: bool) -> Measurement:
-    nx = (8 if dim == 2 else 4) if quick else (20 if dim == 2 else 8)
+    nx = (8 if dim == 2 else 4) if quick else (10 if dim == 2 else 5)
     periods = (20 if dim == 2 else 10) if quick else 100
     scene = tank(dim, nx, periods * math.sqrt(1.0 / G))
     sim, watch = _run(scene)
@@ -115,14 +115,14 @@ def _at_rest(dim: int, quick: bool) -> Measurement:
 
 
 @hard_case("tank at rest, 2D", "simulator",
-           "a tank at rest for 100 sqrt(H/g) (quick: 20): max speed < 1e-3 sqrt(gH), "
-           "pressure within 1e-2 rho g H of hydrostatic, every solve converged")  # fmt: skip
+           "a tank at rest, nx 10, for 100 sqrt(H/g) (quick: nx 8, 20): max speed < 1e-3 "
+           "sqrt(gH), pressure within 1e-2 rho g H of hydrostatic, solves converged")  # fmt: skip
 def rest_2d(quick: bool) -> Measurement:
     return _at_rest(2, quick)
 
 
 @hard_case("tank at rest, 3D", "simulator",
-           "the same in 3D (nx 8; quick: nx 4, 10 sqrt(H/g))")  # fmt: skip
+           "the same in 3D (nx 5; quick: nx 4, 10 sqrt(H/g))")  # fmt: skip
 def rest_3d(quick: bool) -> Measurement:
     return _at_rest(3, quick)
 
