@@ -4,8 +4,9 @@ For the lid-driven cavity and the Taylor-Green vortex (the case scripts'
 scenes) at several resolutions: a few warm-up steps (numba compilation,
 preconditioner set-up), then the median over timed steps of the time per
 step, per particle-step, and of its split into neighbours, assembly, solve
-and the rest.  The Lagrangian cavity is included for comparison with the
-Eulerian default.
+and the rest (the stages of :data:`isph.projection.STAGES`); the Eulerian
+cavity (fixed particles) for comparison with the Lagrangian default, and a 3D
+dam break.  ``--out FILE`` also writes the table (``docs/bench/step.txt``).
 """
 
 from __future__ import annotations
@@ -27,14 +28,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sizes", default="50,100,200", help="particles across (nx), comma separated")
     p.add_argument("--steps", type=int, default=10, help="timed steps per run (median)")
     p.add_argument("--warmup", type=int, default=3, help="untimed steps first")
+    p.add_argument("--out", default=None, help="also write the table to this file")
 
 
 def _scenes(nx: int) -> dict:
     cavity, tg = load_case("lid_driven_cavity"), load_case("taylor_green")
+    dam = load_case("dam_break")
     return {
-        "cavity (eulerian)": cavity.make_scene(nx, 100.0, 1e9),
-        "cavity (lagrangian)": cavity.make_scene(nx, 100.0, 1e9, frame="lagrangian"),
+        "cavity (eulerian)": cavity.make_scene(nx, 100.0, 1e9, frame="eulerian"),
+        "cavity (lagrangian)": cavity.make_scene(nx, 100.0, 1e9),
         "taylor-green": tg.make_scene(nx, 100.0, 1e9),
+        # nx / 4 across the column: about the particles of the 2D scenes at nx / 2
+        "dam break (3D)": dam.make_scene(max(4, nx // 4), 1e9, dim=3),
     }
 
 
@@ -65,26 +70,36 @@ def bench_scene(scene, steps: int, warmup: int) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     sizes = [int(s) for s in args.sizes.split(",") if s]
+    lines: list[str] = []
+
+    def say(line: str) -> None:
+        print(line, flush=True)
+        lines.append(line)
+
     header = (
         f"{'scene':22s} {'nx':>4s} {'fluid':>7s} {'ms/step':>9s} {'us/p-step':>9s} "
-        f"{'neigh':>7s} {'assem':>7s} {'solve':>7s} {'rest':>7s} {'iters':>6s}"
+        + " ".join(f"{k:>10s}" for k in STAGES)
+        + f" {'iters':>6s}"
     )
-    print(header)
-    print("-" * len(header))
+    say(header)
+    say("-" * len(header))
     with one_blas_thread():
         for nx in sizes:
             for name, scene in _scenes(nx).items():
                 try:
                     r = bench_scene(scene, args.steps, args.warmup)
                 except Exception as exc:  # a blow-up is a result too
-                    print(f"{name:22s} {nx:4d}  failed: {str(exc)[:60]}")
+                    say(f"{name:22s} {nx:4d}  failed: {str(exc)[:60]}")
                     continue
                 s = r["split_ms"]
-                print(
+                say(
                     f"{name:22s} {nx:4d} {r['fluid_particles']:7d} {r['ms_per_step']:9.1f} "
-                    f"{r['us_per_particle_step']:9.2f} {s['neighbours']:7.1f} {s['assembly']:7.1f} "
-                    f"{s['solve']:7.1f} {s['rest']:7.1f} {r['iterations']:6.0f}",
-                    flush=True,
+                    f"{r['us_per_particle_step']:9.2f} "
+                    + " ".join(f"{s[k]:10.1f}" for k in STAGES)
+                    + f" {r['iterations']:6.0f}"
                 )
-    print(f"(times in ms per step, medians; split = {' / '.join(STAGES)})")
+    say(f"(times in ms per step, medians; split = {' / '.join(STAGES)})")
+    if args.out:
+        with open(args.out, "w") as fh:
+            fh.write("\n".join(lines) + "\n")
     return 0
