@@ -1,0 +1,57 @@
+"""isph: incompressible SPH around a verified SPH pressure Poisson solver.
+
+The public front door.  The package reads in data-flow order: ``kernels``,
+``particles`` / ``geometry``, ``neighbours``, ``operators``, ``poisson/`` (the
+linear solver), ``projection/`` and ``physics/`` (the time step), ``simulation``
+and ``driver`` (the time loop), ``io/`` and ``output`` (what runs write), then
+the applications (``case``, ``cli``, ``studies/``, ``stress/``, benchmarks).
+
+Names are resolved on first use (PEP 562), so ``import isph`` stays cheap and
+importing one submodule does not import the others::
+
+    import isph
+    res = isph.solve_poisson(x, h, f, ...)        # isph.poisson.solve_poisson
+    sim = isph.Simulation(isph.Scene(...))
+"""
+
+from __future__ import annotations
+
+from importlib import import_module
+from importlib.metadata import PackageNotFoundError, version
+from typing import Any
+
+try:
+    __version__ = version("isph")
+except PackageNotFoundError:  # run from a checkout without an install
+    __version__ = "0+unknown"
+
+#: public name -> the module that defines it
+_EXPORTS = {
+    "solve_poisson": "isph.poisson.problem",
+    "PoissonResult": "isph.poisson.problem",
+    "Scene": "isph.scene",
+    "Simulation": "isph.simulation",
+    "run_case": "isph.case",
+    # the registries: name -> implementation, errors list the valid names
+    "KERNELS": "isph.kernels",
+    "LAPLACIANS": "isph.poisson.laplacian",
+    "SOLVERS": "isph.poisson.solvers",
+    "PRECONDITIONERS": "isph.poisson.preconditioners",
+    "BACKENDS": "isph.poisson.backends",
+    "PHYSICS": "isph.physics.base",
+    "PAIR_WEIGHTS": "isph.projection.weights",
+}
+
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(import_module(_EXPORTS[name]), name)
+        globals()[name] = value  # resolved once
+        return value
+    raise AttributeError(f"module 'isph' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
