@@ -26,6 +26,7 @@ from typing import Any
 
 from .driver import Driver, format_summary, run_summary, write_summary
 from .errors import InputError, SolverBreakdownError
+from .invariants import InvariantCheck
 from .output import RunOutput, resume
 from .poisson import BACKENDS
 from .projection import PAIR_WEIGHTS
@@ -56,7 +57,7 @@ def load_case(name: str, cases_dir: Path = CASES_DIR):
 #: the common options (argparse dest names) whose defaults a case may set
 OPTIONS = (
     "case", "nx", "t_end", "cfl", "out", "backend", "method", "preconditioner", "rtol", "weights",
-    "output_every", "checkpoint_every", "resume", "quiet",
+    "output_every", "checkpoint_every", "resume", "quiet", "check_invariants",
 )  # fmt: skip
 
 Validate = Callable[[Simulation], Mapping[str, Any]]
@@ -155,6 +156,8 @@ def case_arguments(description: str, defaults: Mapping[str, Any] | None = None) 
     add("--resume", metavar="DIR",
         help="continue the run in DIR from its latest checkpoint (output goes to DIR)")  # fmt: skip
     add("--quiet", action="store_true", help="no progress bar, a one-line summary")
+    add("--check-invariants", action="store_true",
+        help="check mass, finiteness and walls after every step (isph.invariants)")  # fmt: skip
     p.set_defaults(**{"case": case, "out": f"output/{case}", **defaults})
     return p
 
@@ -236,6 +239,8 @@ def run_case(
         sim = Simulation(scene)
         settings = scene.output
         output = RunOutput(settings.directory, settings.every, settings.checkpoint_every)
+    if getattr(args, "check_invariants", False):
+        sim.observers.append(InvariantCheck(sim))
     sim.observers.extend(observers)
     out_dir = output.directory
     driver = Driver(sim, output, progress=not quiet)
