@@ -228,7 +228,9 @@ class Scene:
         lo, hi = self.lo, self.hi
         if lo.shape != (self.dim,) or hi.shape != (self.dim,) or not (hi > lo).all():
             raise InputError(f"scene.domain must be (lo, hi) with {self.dim} numbers, hi > lo")
-        _positive("scene.dx", self.dx)
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            raise InputError(f"scene.domain must be finite; got lo = {lo}, hi = {hi}")
+        _positive("scene.dx", self.dx, finite=True)
         if self.dx >= float((hi - lo).min()):
             raise InputError(
                 f"scene.dx = {self.dx:g} is not smaller than the domain ({(hi - lo).min():g})"
@@ -255,7 +257,7 @@ class Scene:
         for name, params in self.effects.items():
             PHYSICS.get(name).check(params, self)
         t = self.time
-        _positive("scene.time.t_end", t.t_end)
+        _positive("scene.time.t_end", t.t_end)  # inf allowed: the caller stops the run
         for key, top in (("cfl", MAX_CFL), ("viscous", 1.0), ("force", 1.0)):
             value = getattr(t, key)
             if not (0 < value <= top):
@@ -359,9 +361,10 @@ def _strict(data: Mapping[str, Any], cls: type, where: str) -> Mapping[str, Any]
     return data
 
 
-def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and value > 0 and not math.isnan(value)):
-        raise InputError(f"{name} must be > 0; got {value!r}")
+def _positive(name: str, value: float, finite: bool = False) -> None:
+    ok = isinstance(value, int | float) and value > 0 and not math.isnan(value)
+    if not ok or (finite and math.isinf(value)):
+        raise InputError(f"{name} must be {'finite and ' if finite else ''}> 0; got {value!r}")
 
 
 def _inf(obj: Any) -> Any:
