@@ -49,7 +49,7 @@ class InvariantCheck:
         ps, scene = sim.particles, sim.scene
         where = f"after step {sim.steps} (t = {sim.t:.6g})"
         fluid = np.flatnonzero(ps.kind == FLUID)
-        if fluid.shape != self.fluid.shape or not np.array_equal(fluid, self.fluid):
+        if not np.array_equal(fluid, self.fluid):
             raise InvariantError(
                 f"mass not conserved {where}: {fluid.size} fluid particles, {self.fluid.size} "
                 "at the start"

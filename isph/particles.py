@@ -70,6 +70,11 @@ class ParticleSet:
     def fluid(self) -> np.ndarray:
         return self.kind == FLUID
 
+    def kinetic_energy(self) -> float:
+        """Kinetic energy of the fluid particles, sum_i m_i |v_i|^2 / 2."""
+        f = self.fluid
+        return float(0.5 * (self.m[f] * (self.v[f] ** 2).sum(axis=1)).sum())
+
     def counts(self) -> dict[str, int]:
         """Particles of each kind."""
         return {name: int((self.kind == k).sum()) for k, name in KIND_NAMES.items()}

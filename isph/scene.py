@@ -230,7 +230,7 @@ class Scene:
             raise InputError(f"scene.domain must be (lo, hi) with {self.dim} numbers, hi > lo")
         if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
             raise InputError(f"scene.domain must be finite; got lo = {lo}, hi = {hi}")
-        _positive("scene.dx", self.dx, finite=True)
+        _positive("scene.dx", self.dx)  # an infinite dx fails the domain test below
         if self.dx >= float((hi - lo).min()):
             raise InputError(
                 f"scene.dx = {self.dx:g} is not smaller than the domain ({(hi - lo).min():g})"
@@ -361,10 +361,9 @@ def _strict(data: Mapping[str, Any], cls: type, where: str) -> Mapping[str, Any]
     return data
 
 
-def _positive(name: str, value: float, finite: bool = False) -> None:
-    ok = isinstance(value, int | float) and value > 0 and not math.isnan(value)
-    if not ok or (finite and math.isinf(value)):
-        raise InputError(f"{name} must be {'finite and ' if finite else ''}> 0; got {value!r}")
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and value > 0 and not math.isnan(value)):
+        raise InputError(f"{name} must be > 0; got {value!r}")
 
 
 def _inf(obj: Any) -> Any:

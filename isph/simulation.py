@@ -13,7 +13,7 @@ from .errors import SolverBreakdownError
 from .geometry import SIDES, box_walls, jitter, lattice, side_axis
 from .particles import FLUID, WALL, ParticleSet
 from .physics import Physics
-from .projection import STAGES, StepRecord, StepState, advance, time_step
+from .projection import STAGES, StepRecord, StepState, advance, projection_form, time_step
 from .scene import Scene
 
 __all__ = ["Simulation", "build_particles"]
@@ -153,9 +153,7 @@ class Simulation:
             "time_split_s": split,
             "solver": {
                 "weights": self.scene.projection.weights,
-                "form": self.scene.projection.projection_form(
-                    "gravity" in self.physics, bool(self.scene.walls)
-                ),
+                "form": projection_form(self.scene, self.physics),
                 "method": self.scene.solver.method,
                 "preconditioner": self.scene.solver.preconditioner,
                 "rtol": self.scene.solver.rtol,
@@ -291,9 +289,3 @@ def _column(records: list[StepRecord], name: str) -> np.ndarray:
 def _links(joined: str) -> list[str]:
     """Inverse of the fallbacks column: the link names of one step."""
     return joined.split(LINK_SEPARATOR) if joined else []
-
-
-def kinetic_energy(ps: ParticleSet) -> float:
-    """Kinetic energy of the fluid particles."""
-    f = ps.kind == FLUID
-    return float(0.5 * (ps.m[f] * (ps.v[f] ** 2).sum(axis=1)).sum())

@@ -63,6 +63,7 @@ __all__ = [
     "StepRecord",
     "advance",
     "ghost_field",
+    "projection_form",
     "step_operators",
     "time_step",
     "wrap",
@@ -188,7 +189,7 @@ def _advance(
     u_star = u_old[f_idx] + dt * accel[f_idx]
 
     # --- projection ---------------------------------------------------------------------------
-    form = scene.projection.projection_form("gravity" in physics, bool(scene.walls))
+    form = projection_form(scene, physics)
     p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
     u_hat = u_star - dt / rho * proj.gradient(p_old)
     b = -(rho / dt) * proj.divergence(u_hat)
@@ -222,7 +223,6 @@ def _advance(
     if periodic is not None:
         wrap(ps.x, scene, periodic)
     _check_step(ps, scene, t, moves if lagrangian else np.zeros((0, ps.dim)))
-    vf = ps.v[fluid]
     return StepRecord(
         t=t + dt,
         dt=dt,
@@ -230,10 +230,16 @@ def _advance(
         residual=res.residual_norm,
         converged=res.converged,
         max_div=float(np.abs(div_after).max()) if div_after.size else 0.0,
-        kinetic_energy=float(0.5 * (ps.m[fluid] * (vf**2).sum(axis=1)).sum()),
+        kinetic_energy=ps.kinetic_energy(),
         timings=timings,
         fallbacks=list(res.fallbacks),
     )
+
+
+def projection_form(scene: Scene, physics: Physics) -> str:
+    """The scene's projection form, "incremental" or "standard" (its "auto" resolved
+    from whether the scene names gravity and has walls)."""
+    return scene.projection.projection_form("gravity" in physics, bool(scene.walls))
 
 
 def step_operators(

@@ -14,7 +14,7 @@ grows.  Quick sizes run in CI; the full sizes are the stress issue's
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -68,10 +68,7 @@ class RunWatch:
     max_speed: float = 0.0
     unconverged: int = 0
     outside: int = 0
-    steps: int = 0
-
-    def __post_init__(self) -> None:
-        self.energy: list[float] = []  # after every step; [0]: the initial state
+    energy: list[float] = field(default_factory=list)  # [0]: the initial state, then each step
 
     def __call__(self, sim: Simulation, record) -> None:
         ps = sim.particles
@@ -79,7 +76,6 @@ class RunWatch:
         self.max_speed = max(self.max_speed, float(np.linalg.norm(v, axis=1).max()))
         self.energy.append(record.kinetic_energy)
         self.unconverged += not record.converged
-        self.steps += 1
         out = (x < self.lo - 1e-12).any(axis=1) | (x > self.hi + 1e-12).any(axis=1)
         self.outside = max(self.outside, int(out.sum()))
 
@@ -90,8 +86,7 @@ def _run(scene: Scene, open_top: bool = True) -> tuple[Simulation, RunWatch]:
     if open_top:
         hi[-1] = np.inf  # a splash may rise above the domain box; it may not leave sideways
     watch = RunWatch(np.array(scene.lo, dtype=float), hi)
-    ps = sim.particles
-    watch.energy.append(float(0.5 * (ps.m[ps.fluid] * (ps.v[ps.fluid] ** 2).sum(axis=1)).sum()))
+    watch.energy.append(sim.particles.kinetic_energy())
     sim.observers.append(watch)
     sim.run()
     return sim, watch
@@ -108,7 +103,7 @@ def _at_rest(dim: int, quick: bool) -> Measurement:
     speed = watch.max_speed / math.sqrt(G)
     ok = speed < 1e-3 and p_err < 1e-2 and watch.unconverged == 0 and watch.outside == 0
     return Measurement(
-        f"nx {nx}, t = {periods} sqrt(H/g), {watch.steps} steps: max speed {speed:.1e} "
+        f"nx {nx}, t = {periods} sqrt(H/g), {sim.steps} steps: max speed {speed:.1e} "
         f"sqrt(gH), pressure error {p_err:.1e} rho g H, {watch.unconverged} unconverged",
         bool(ok),
     )
@@ -137,7 +132,7 @@ def _dam_break(layer: float | None, quick: bool) -> Measurement:
     p_max = float(np.abs(ps.p[ps.fluid]).max() / (RHO * G * 2.0))
     ok = finite and watch.outside == 0 and watch.unconverged == 0
     return Measurement(
-        f"nx {nx} to T = {t_T:g}, {watch.steps} steps: {watch.outside} particles outside, "
+        f"nx {nx} to T = {t_T:g}, {sim.steps} steps: {watch.outside} particles outside, "
         f"{watch.unconverged} unconverged solves, finite {finite}, final max |p| "
         f"{p_max:.2f} rho g 2L",
         ok,
@@ -184,7 +179,7 @@ def _inviscid_vortex(cfl: float, quick: bool) -> Measurement:
     grow = float(e.max() / e[0] - 1.0)
     ok = finite and watch.unconverged == 0 and grow <= 1e-9
     return Measurement(
-        f"nx {nx}, t = {t_end:g}, {watch.steps} steps: finite {finite}, {watch.unconverged} "
+        f"nx {nx}, t = {t_end:g}, {sim.steps} steps: finite {finite}, {watch.unconverged} "
         f"unconverged, max energy / initial - 1 = {grow:.1e}, final {e[-1] / e[0]:.3f}",
         ok,
     )
