@@ -535,12 +535,14 @@ def kernel_sums(
     volume: float | np.ndarray,
     kernel: str | Kernel = "quartic",
     contributes: np.ndarray | None = None,
+    kgf: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Concentration gradient and position divergence from plain kernel sums.
 
         grad C_i = sum_j V_j grad_i W_ij,      div r_i = -sum_j V_j (x_i - x_j) . grad_i W_ij,
 
-    over the neighbours j with ``contributes[j]`` (all by default).  grad C
+    over the neighbours j with ``contributes[j]`` (all by default; `kgf`, the
+    :func:`kernel_gradient_factor` of `nl` if the caller has it).  grad C
     drives Fickian particle shifting (Lind et al. 2012); div r (~ d inside the
     fluid, ~ d/2 at a free surface) detects free surfaces (Lee et al. 2008).
 
@@ -551,7 +553,7 @@ def kernel_sums(
     """
     v = as_field(volume, nl.n, "volume", positive=True)
     threads_for(nl.n)
-    F = kernel_gradient_factor(nl, kernel)
+    F = kernel_gradient_factor(nl, kernel) if kgf is None else kgf
     use = (
         np.ones(nl.n, dtype=np.bool_) if contributes is None else np.asarray(contributes, np.bool_)
     )

@@ -66,7 +66,8 @@ class StepContext:
         """(grad C, div r) of every particle over fluid and wall particles (cached)."""
         if self._sums is None:
             ps = self.particles
-            self._sums = kernel_sums(self.nl, ps.volume, self.scene.kernel)
+            self._sums = kernel_sums(self.nl, ps.volume, self.scene.kernel,
+                                     kgf=self.kernel_gradient())  # fmt: skip
         return self._sums
 
     def velocity_gradient(self) -> np.ndarray:

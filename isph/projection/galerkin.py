@@ -45,9 +45,9 @@ import scipy.sparse as sp
 from numba import njit
 
 from ..neighbours import NeighbourList
-from ..operators import kernel_gradient_factor
 from ..poisson.laplacian import ETA2
 from .pressure_space import PressureSpace
+from .sparse import gram_product, transpose, weighted_product
 from .weights import row_sums
 
 __all__ = [
@@ -154,13 +154,12 @@ def build_projection(
     f_col[f_idx] = np.arange(f_idx.size)
     indptr, indices, data = _fluid_rows(nl.indptr, nl.indices, F, f_col)
     C0 = sp.csr_matrix((data, indices, indptr), shape=(nl.n, d * f_idx.size))
-    C = (space.R.T.tocsr() @ C0).tocsr()
-    v2 = np.repeat(volume[f_idx], d)
-    Cs = C @ sp.diags(1.0 / np.sqrt(v2))
-    K = (Cs @ Cs.T).tocsr()
+    C = weighted_product(transpose(space.R), C0)
+    inverse_volume = 1.0 / np.repeat(volume[f_idx], d)
     if S is not None and stabilisation:
-        K = ((1.0 - stabilisation) * K + stabilisation * S).tocsr()
-    K.sort_indices()
+        K = gram_product(C, inverse_volume, 1.0 - stabilisation, S, stabilisation)
+    else:
+        K = gram_product(C, inverse_volume)
     return Projection(f_idx, space, C0, C, K, volume[f_idx])
 
 
@@ -224,27 +223,63 @@ def _boundary_rows(indptr, indices, F, f_col, ub):
 
 
 def compact_laplacian(
-    nl: NeighbourList, volume: np.ndarray, kernel: str, unknown: np.ndarray, fluid: np.ndarray
+    nl: NeighbourList, kgf: np.ndarray, volume: np.ndarray, unknown: np.ndarray, fluid: np.ndarray
 ) -> sp.csr_matrix:
     """S on the unknowns: (S p)_i = sum_j c_ij (p_i - p_j) over fluid neighbours,
 
     c_ij = -2 V_i V_j (1/(h r)) dW/dR r^2 / (r^2 + 0.01 h^2) >= 0 (Brookshaw 1985),
     p = 0 on free-surface particles (their pairs add to the diagonal), no pairs
     with boundary particles (a Neumann wall).  Symmetric positive semi-definite.
+    `kgf` is :func:`isph.operators.kernel_gradient_factor` of `nl`.
     """
-    kgf = kernel_gradient_factor(nl, kernel)
-    h2 = (nl.pair_h() ** 2) * ETA2
-    row = nl.rows()
-    c = -2.0 * volume[row] * volume[nl.indices] * kgf * nl.r**2 / (nl.r**2 + h2)
-    c[~(fluid[row] & fluid[nl.indices])] = 0.0
-    diag = np.bincount(row, weights=c, minlength=nl.n)
     idx = np.flatnonzero(unknown)
     col = np.full(nl.n, -1, dtype=np.int64)
     col[idx] = np.arange(idx.size)
-    keep = unknown[row] & unknown[nl.indices]
-    data = np.where(row == nl.indices, diag[row], -c)[keep]
-    S = sp.csr_matrix((data, (col[row[keep]], col[nl.indices[keep]])), shape=(idx.size,) * 2)
-    return S
+    ptr, ind, val = _compact_rows(
+        nl.indptr, nl.indices, nl.r, nl.h, kgf, volume, np.asarray(fluid, np.bool_), col, ETA2
+    )
+    return sp.csr_matrix((val, ind, ptr), shape=(idx.size,) * 2)
+
+
+@njit(cache=True)
+def _compact_rows(indptr, indices, r, h, kgf, vol, fluid, col, eta2):
+    """The rows of S (see :func:`compact_laplacian`) in CSR, in the list's column order."""
+    n_rows = 0
+    nnz = 0
+    for i in range(indptr.shape[0] - 1):
+        if col[i] >= 0:
+            n_rows += 1
+            for p in range(indptr[i], indptr[i + 1]):
+                nnz += col[indices[p]] >= 0
+    ptr = np.zeros(n_rows + 1, dtype=np.int64)
+    ind = np.empty(nnz, dtype=np.int32)
+    val = np.empty(nnz)
+    k = 0
+    for i in range(indptr.shape[0] - 1):
+        row = col[i]
+        if row < 0:
+            continue
+        diag = -1
+        s = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j != i and fluid[j]:
+                hij = 0.5 * (h[i] + h[j])
+                r2 = r[p] * r[p]
+                c = -2.0 * vol[i] * vol[j] * kgf[p] * r2 / (r2 + eta2 * hij * hij)
+                s += c
+                if col[j] >= 0:
+                    ind[k] = col[j]
+                    val[k] = -c
+                    k += 1
+            elif j == i:
+                diag = k
+                ind[k] = row
+                k += 1
+        if diag >= 0:
+            val[diag] = s
+        ptr[row + 1] = k
+    return ptr, ind, val
 
 
 def symmetric_gradient(nl: NeighbourList, F: np.ndarray, p: np.ndarray, volume: np.ndarray):

@@ -50,11 +50,14 @@ def pin(K: sp.csr_matrix, b: np.ndarray, groups: list[np.ndarray]):
         return K, b
     K = K.copy()
     b = b.copy()
-    diag = K.diagonal()
-    pins = np.array([g[0] for g in groups])
-    add = np.zeros(K.shape[0])
-    add[pins] = np.mean(diag)
-    K = (K + sp.diags(add)).tocsr()
+    penalty = np.mean(K.diagonal())
+    for i in (g[0] for g in groups):
+        row = slice(K.indptr[i], K.indptr[i + 1])
+        at = np.flatnonzero(K.indices[row] == i)
+        if at.size:
+            K.data[row][at[0]] += penalty
+        else:  # no stored diagonal: insert one
+            K = (K + sp.csr_matrix(([penalty], ([i], [i])), shape=K.shape)).tocsr()
     for g in groups:
         b[g] -= b[g].mean()
     return K, b

@@ -324,7 +324,7 @@ def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timin
                            mirror_offsets=mirror_offsets(ps, scene.walls, scene.dx))  # fmt: skip
     t1 = time.perf_counter()
     eps = scene.projection.theta(ctx.surface_mask is not None)
-    S = compact_laplacian(nl, V, scene.kernel, unknown, fluid) if eps > 0 else None
+    S = compact_laplacian(nl, kgf, V, unknown, fluid) if eps > 0 else None
     proj = build_projection(nl, weights, space, fluid, V, eps, S)
     groups = floating_groups(proj.K)
     timings["operators"] = t1 - t0
