@@ -29,6 +29,7 @@ from .errors import InputError, SolverBreakdownError
 from .invariants import InvariantCheck
 from .output import RunOutput, resume
 from .poisson import BACKENDS
+from .poisson.tolerance import AUTO
 from .projection import PAIR_WEIGHTS
 from .scene import Scene
 from .simulation import Simulation
@@ -147,7 +148,9 @@ def case_arguments(description: str, defaults: Mapping[str, Any] | None = None) 
     add("--method", choices=_names("methods"), help="Krylov solver of the pressure equation")
     add("--preconditioner", choices=_names("preconditioners"),
         help="its preconditioner (hypre: petsc backend only)")  # fmt: skip
-    add("--rtol", type=_number("positive"), help="relative residual the solve must reach")
+    add("--rtol", type=_rtol, metavar="RTOL",
+        help="relative residual the solve must reach, or 'auto' (matched to the "
+        "discretisation error, isph.poisson.tolerance)")  # fmt: skip
     add("--weights", choices=PAIR_WEIGHTS.names(), help="pair weights of the projection")
     add("--output-every", type=_number(">= 0"), metavar="T",
         help="simulated time between frames, 0: no frames")  # fmt: skip
@@ -160,6 +163,14 @@ def case_arguments(description: str, defaults: Mapping[str, Any] | None = None) 
         help="check mass, finiteness and walls after every step (isph.invariants)")  # fmt: skip
     p.set_defaults(**{"case": case, "out": f"output/{case}", **defaults})
     return p
+
+
+def _rtol(text: str) -> float | str:
+    """--rtol: "auto" or a positive number."""
+    return AUTO if text == AUTO else _number("positive")(text)
+
+
+_rtol.__name__ = "rtol"  # argparse names the type in its error message
 
 
 def _names(family: str) -> list[str]:

@@ -254,6 +254,12 @@ class Driver:
         return SolverBreakdownError(msg)
 
 
+def _resolved_rtol(sol: Mapping) -> str:
+    """" = 3.2e-05" after an "auto" rtol (the median solved to), else ""."""
+    used = sol.get("rtol_used")
+    return f" = {used['median']:.2g}" if used and sol.get("rtol") == "auto" else ""
+
+
 def _settings(s: Any) -> str:
     get = s.get if isinstance(s, Mapping) else lambda k, d=None: getattr(s, k, d)
     return f"{get('method')} + {get('preconditioner')}, maxiter {get('maxiter')}"
@@ -262,7 +268,7 @@ def _settings(s: Any) -> str:
 def _unconverged(rec: StepRecord, solver: Any) -> str:
     return (
         f"the Poisson solve did not converge ({_settings(solver)}: relative residual "
-        f"{rec.residual:.3g} > rtol {solver.rtol:g} after {rec.iterations} iterations)"
+        f"{rec.residual:.3g} > rtol {rec.rtol:.3g} after {rec.iterations} iterations)"
     )
 
 
@@ -346,7 +352,9 @@ def format_summary(s: Mapping[str, Any]) -> str:
         f"{s.get('us_per_particle_step', 0):.3g} us/particle-step",
         "  time split  " + "  ".join(f"{k} {100 * v / total:.0f}%" for k, v in split.items()),
         f"  solver      {sol.get('method')} + {sol.get('preconditioner')} "
-        f"({sol.get('backend', 'scipy')}, {sol.get('weights')} weights, rtol {sol.get('rtol')}): "
+        f"({sol.get('backend', 'scipy')}, {sol.get('weights')} weights, rtol {sol.get('rtol')}"
+        + _resolved_rtol(sol)
+        + "): "
         "iterations mean "
         f"{sol.get('iterations_mean', 0):.1f}, max {sol.get('iterations_max')}; "
         f"{sol.get('unconverged_steps', 0)} unconverged, "

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -21,6 +22,7 @@ from .geometry import SIDES
 from .kernels import KERNELS
 from .poisson.backends import get_backend
 from .poisson.fallback import FallbackChain
+from .poisson.tolerance import AUTO
 
 __all__ = [
     "FluidBlock",
@@ -81,7 +83,7 @@ class SolverSettings:
 
     method: str = "qmr"
     preconditioner: str = "amg"
-    rtol: float = 1e-8
+    rtol: float | str = 1e-8
     maxiter: int | None = None
     reuse_steps: int = 10
     backend: str = "scipy"
@@ -279,8 +281,10 @@ class Scene:
         chain = s.chain()
         if chain is not None:
             chain.plan(s.method, s.preconditioner, s.maxiter, backend=s.backend)
-        if not (0 < s.rtol < 1):
-            raise InputError(f"scene.solver.rtol must be in (0, 1); got {s.rtol!r}")
+        if s.rtol != AUTO and not (
+            isinstance(s.rtol, numbers.Real) and not isinstance(s.rtol, bool) and 0 < s.rtol < 1
+        ):
+            raise InputError(f"scene.solver.rtol must be in (0, 1) or {AUTO!r}; got {s.rtol!r}")
         if s.maxiter is not None and s.maxiter < 1:
             raise InputError(f"scene.solver.maxiter must be >= 1; got {s.maxiter!r}")
         if not (isinstance(s.reuse_steps, int) and s.reuse_steps >= 1):

@@ -157,6 +157,8 @@ class Simulation:
                 "method": self.scene.solver.method,
                 "preconditioner": self.scene.solver.preconditioner,
                 "rtol": self.scene.solver.rtol,
+                # the tolerances solved to ("auto" resolved): median and range over the steps
+                "rtol_used": _spread([r.rtol for r in self.records]),
                 "iterations_mean": float(its.mean()),
                 "iterations_max": int(its.max()),
                 "unconverged_steps": int(sum(not r.converged for r in self.records)),
@@ -284,6 +286,14 @@ def _column(records: list[StepRecord], name: str) -> np.ndarray:
     if name == "fallbacks":
         values = [LINK_SEPARATOR.join(v) for v in values]
     return np.asarray(values)
+
+
+def _spread(values: list[float]) -> dict[str, float]:
+    """{median, min, max} of finite values (empty: {})."""
+    v = np.asarray([x for x in values if x == x], dtype=float)
+    if not v.size:
+        return {}
+    return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
 
 
 def _links(joined: str) -> list[str]:

@@ -16,7 +16,7 @@ live in ``docs/figures``); ``--report-only`` rebuilds the report from an
 existing ``runs.csv``.  ``--quick`` finishes in about a minute.
 
 The solver tolerance rule ``rtol = "auto"`` is :func:`auto_rtol`
-(:mod:`isph.studies.tolerance`).
+(:mod:`isph.poisson.tolerance`).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import sys
 import time
 from pathlib import Path
 
-from .studies import AutoTolerance, auto_rtol, discretisation_error, rtol_for_error
+from .poisson.tolerance import AutoTolerance, auto_rtol, discretisation_error, rtol_for_error
 
 __all__ = [
     "STUDIES",

@@ -34,6 +34,7 @@ from .floating import CsrPinned, solve_floating
 from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS, LaplacianOperators
 from .preconditioners import PRECONDITIONERS
 from .solvers import SOLVERS, SolveResult, safe_norm, solve, solve_scipy
+from .tolerance import auto_rtol, resolve_rtol
 
 __all__ = [
     "PoissonResult",
@@ -109,6 +110,7 @@ class PoissonResult:
     neighbours: NeighbourList | None = field(default=None, repr=False)
     volume: np.ndarray | None = field(default=None, repr=False)
     auxiliary: np.ndarray | None = field(default=None, repr=False)  # gauge solve, for warm starts
+    rtol: float | None = None  # the tolerance solved to (rtol="auto" resolved)
 
     def gradient(self) -> np.ndarray:
         """Gradient of u, shape (n, d) (e.g. E = -grad phi), with the Laplacian's own
@@ -192,7 +194,7 @@ def solve_poisson(
     laplacian: str = DEFAULT_LAPLACIAN,
     method: str = "qmr",
     preconditioner: str = "jacobi",
-    rtol: float = 1e-8,
+    rtol: float | str = 1e-8,
     atol: float = 0.0,
     maxiter: int | None = None,
     x0: np.ndarray | None = None,
@@ -226,6 +228,9 @@ def solve_poisson(
         preconditioners (``SOLVERS``, ``PRECONDITIONERS`` for scipy).
     rtol, atol, maxiter, x0, callback
         As in scipy.sparse.linalg: stop when ||b - A u|| <= max(rtol ||b||, atol).
+        ``rtol="auto"``: the tolerance matched to the discretisation error
+        estimated from the points, f and the Dirichlet data
+        (:func:`isph.poisson.tolerance.auto_rtol`); the result's ``rtol`` holds it.
     robin : (mask, normals, distances, values), optional
         u + delta n . grad u = values (e.g. p = 0 a distance delta beyond a
         free-surface particle).
@@ -275,6 +280,10 @@ def solve_poisson(
         fallback.plan(method, preconditioner, maxiter, backend=backend)  # checks its links
     x = as_points(points)
     n, d = x.shape
+    if isinstance(rtol, str):
+        resolve_rtol(rtol, 1.0, n)  # a string other than "auto" fails here
+        rtol = auto_rtol(x, f, h=h, dirichlet=dirichlet, laplacian=laplacian, kernel=kernel,
+                         periodic=periodic, box=box).rtol  # fmt: skip
     rho = as_field(density, n, "density", positive=True) if density is not None else None
     if scheme.needs_density and rho is None:
         raise InputError(f"laplacian {laplacian!r} needs density")
@@ -287,6 +296,7 @@ def solve_poisson(
         callback=callback, options=options, fallback=fallback,
     )  # fmt: skip
     res = engine.poisson(setup)
+    res.rtol = rtol
     res.timings["total"] = time.perf_counter() - t_start
     return res
 

@@ -76,6 +76,7 @@ from .krylov import (
     run,
 )
 from .preconditioners import PRECONDITIONERS, Preconditioner, as_square_csr, is_symmetric
+from .tolerance import resolve_rtol
 
 __all__ = [
     "BREAKDOWNS",
@@ -212,6 +213,8 @@ class SolveResult:
         The links of a :class:`~isph.poisson.fallback.FallbackChain` tried after
         the requested solve failed, in order (e.g. ``["gmres+ilu"]``); empty if
         the requested solve was kept.  The last one produced `x`.
+    rtol : float or None
+        The relative tolerance solved to (``rtol="auto"`` resolved).
     """
 
     x: np.ndarray
@@ -224,6 +227,7 @@ class SolveResult:
     message: str
     timings: dict = field(default_factory=dict)
     fallbacks: list[str] = field(default_factory=list)
+    rtol: float | None = None
 
 
 def _vector(v: object, n: int, name: str) -> np.ndarray:
@@ -286,7 +290,7 @@ def solve(
     method: str = "qmr",
     preconditioner: str | Preconditioner = "jacobi",
     x0: object = None,
-    rtol: float = 1e-8,
+    rtol: float | str = 1e-8,
     atol: float = 0.0,
     maxiter: int | None = None,
     callback: Callable[[np.ndarray], object] | None = None,
@@ -294,6 +298,7 @@ def solve(
     stagnation: int | None = None,
     backend: str = DEFAULT_BACKEND,
     options: Mapping[str, object] | None = None,
+    error: float | None = None,
 ) -> SolveResult:
     """Solve A x = b with a registered Krylov method and preconditioner.
 
@@ -309,7 +314,9 @@ def solve(
         built here, timed) or a prebuilt one (scipy backend only).
     x0 : array_like, shape (n,), optional
     rtol, atol : float
-        Converged when ``||b - A x|| <= max(rtol ||b||, atol)``.
+        Converged when ``||b - A x|| <= max(rtol ||b||, atol)``.  ``rtol="auto"``
+        takes the tolerance that keeps the algebraic error below an estimated
+        relative discretisation error `error` (:mod:`isph.poisson.tolerance`).
     maxiter : int, optional
         Default ``default_maxiter(n) = min(max(10 n, 100), 20000)``.
     callback : callable, optional
@@ -331,6 +338,8 @@ def solve(
     options : mapping, optional
         PETSc options database entries (``{"pc_hypre_boomeramg_strong_threshold":
         0.5}``); petsc backend only.
+    error : float, optional
+        The estimated relative discretisation error, for ``rtol="auto"`` (required then).
 
     Returns
     -------
@@ -352,6 +361,7 @@ def solve(
     engine = get_backend(backend)
     engine.check(method, preconditioner, options)
     pc_name = _preconditioner_name(preconditioner, engine)
+    rtol = resolve_rtol(rtol, error, _rows(A))
     A, b, x0 = check_arguments(
         A, b, x0, method=method, rtol=rtol, atol=atol, maxiter=maxiter, callback=callback,
         restart=restart, stagnation=stagnation, backend=backend,
@@ -371,6 +381,7 @@ def solve(
             pc_name,
             "b = 0: x = 0 is the solution",
             {"preconditioner": 0.0, "solve": 0.0},
+            rtol=rtol,
         )
     a = rhs_scale(A.data)  # A / a x = b / a: the same x
     if a != 1.0:
@@ -391,7 +402,16 @@ def solve(
     )  # fmt: skip
     if scale != 1.0:
         result.x = _unscaled(result.x, scale)
+    result.rtol = rtol
     return warn_unconverged(result, stacklevel=3)
+
+
+def _rows(A: object) -> int:
+    """The number of rows of a matrix argument (0 if it has no shape: the checks say why)."""
+    shape = getattr(A, "shape", None)
+    if shape is None:
+        shape = np.shape(A)
+    return int(shape[0]) if len(shape) else 0
 
 
 def _preconditioner_name(preconditioner: object, engine: Backend) -> str:

@@ -8,6 +8,7 @@ left out of it by accident: every field is either saved or declared transient
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,7 +18,7 @@ import scipy.sparse as sp
 from ..poisson import BACKENDS, PRECONDITIONERS
 from ..poisson.backends import DEFAULT_BACKEND
 
-__all__ = ["PreconditionerCache", "StepState"]
+__all__ = ["PreconditionerCache", "StepState", "ToleranceCache"]
 
 
 @dataclass
@@ -88,6 +89,31 @@ class PreconditionerCache:
 
 
 @dataclass
+class ToleranceCache:
+    """The pressure solve's ``rtol = "auto"`` resolved, re-estimated after `max_age` uses
+    (the pressure's length scale changes slowly; see
+    :func:`isph.poisson.tolerance.step_rtol`)."""
+
+    max_age: int = 10
+    value: float | None = None
+    age: int = 0
+
+    def get(self, estimate: Callable[[], float]) -> float:
+        """The kept value, or a new one from `estimate()` when there is none or it is old."""
+        if self.value is None or self.age >= self.max_age:
+            self.value, self.age = float(estimate()), 0
+        self.age += 1
+        return self.value
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"max_age": self.max_age, "value": self.value, "age": self.age}
+
+    def load_state_dict(self, meta: dict[str, Any]) -> None:
+        self.max_age = int(meta.get("max_age", 10))
+        self.value, self.age = meta.get("value"), int(meta.get("age", 0))
+
+
+@dataclass
 class StepState:
     """Step-to-step memory of the projection step.
 
@@ -98,6 +124,8 @@ class StepState:
     acceleration, acceleration_dt
         The last explicit accelerations (n, d) and their dt (Adams-Bashforth 2).
     preconditioner : PreconditionerCache
+    tolerance : ToleranceCache
+        The resolved ``rtol = "auto"`` of the pressure solve.
     geometry : object
         Transient: a fixed frame's neighbours and operators (never saved; rebuilt
         identically from the positions).
@@ -107,6 +135,7 @@ class StepState:
     acceleration: np.ndarray | None = None
     acceleration_dt: float | None = None
     preconditioner: PreconditionerCache = field(default_factory=PreconditionerCache)
+    tolerance: ToleranceCache = field(default_factory=ToleranceCache)
     zero_sums: Any = None  # weights.ZeroSumSolver, made by the step (imports run one way)
     geometry: Any = None
 
@@ -121,6 +150,7 @@ class StepState:
             acceleration=None if self.acceleration is None else self.acceleration[idx],
             acceleration_dt=self.acceleration_dt,
             preconditioner=self.preconditioner,
+            tolerance=self.tolerance,
             zero_sums=zs,
             geometry=self.geometry,
         )
@@ -137,6 +167,7 @@ class StepState:
 
         self.increment, self.acceleration = full(part.increment), full(part.acceleration)
         self.acceleration_dt, self.preconditioner = part.acceleration_dt, part.preconditioner
+        self.tolerance = part.tolerance
         self.zero_sums, self.geometry = part.zero_sums, part.geometry
         if self.zero_sums is not None and self.zero_sums.last is not None:
             self.zero_sums.last = full(self.zero_sums.last)
@@ -151,7 +182,8 @@ class StepState:
         pc_arrays, pc_meta = self.preconditioner.state_dict()
         arrays.update({f"preconditioner.{k}": v for k, v in pc_arrays.items()})
         meta = {"acceleration_dt": self.acceleration_dt, "preconditioner": pc_meta,
-                "max_age": self.preconditioner.max_age}  # fmt: skip
+                "max_age": self.preconditioner.max_age,
+                "tolerance": self.tolerance.state_dict()}  # fmt: skip
         if self.zero_sums is not None:
             zs_arrays, meta["zero_sums"] = self.zero_sums.state_dict()
             arrays.update({f"zero_sums.{k}": v for k, v in zs_arrays.items()})
@@ -167,6 +199,8 @@ class StepState:
             {k[len(pre) :]: v for k, v in arrays.items() if k.startswith(pre)},
             meta.get("preconditioner") or {},
         )
+        self.tolerance = ToleranceCache()
+        self.tolerance.load_state_dict(meta.get("tolerance") or {})
         self.zero_sums = None
         if "zero_sums" in meta:
             from .weights import ZeroSumSolver

@@ -32,6 +32,7 @@ with spectrum in [0, 1] for any positions: it cannot amplify.
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -45,6 +46,7 @@ from ..operators import apply_weights
 from ..particles import FLUID, WALL, ParticleSet
 from ..physics import Physics
 from ..poisson import ConvergenceWarning, SolveResult, solve
+from ..poisson.tolerance import AUTO, step_rtol
 from ..scene import Scene
 from ..walls import ghost_velocities, keep_inside, mirror_offsets
 from .active import active_particles
@@ -84,7 +86,8 @@ class StepRecord:
 
     ``iterations`` counts every attempt of the pressure solve; ``fallbacks`` names
     the links of the fallback chain it needed, in order (empty when the
-    requested method and preconditioner converged).
+    requested method and preconditioner converged); ``rtol`` is the tolerance it
+    was solved to (the scene's, its "auto" resolved).
     """
 
     t: float
@@ -96,6 +99,7 @@ class StepRecord:
     kinetic_energy: float
     timings: dict[str, float] = field(default_factory=dict)
     fallbacks: list[str] = field(default_factory=list)
+    rtol: float = math.nan
 
 
 def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
@@ -193,7 +197,8 @@ def _advance(
     p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
     u_hat = u_star - dt / rho * proj.gradient(p_old)
     b = -(rho / dt) * proj.divergence(u_hat)
-    res = _solve(proj, b, geo.groups, space, scene, state, timings)
+    rtol = _rtol(scene, state, geo.nl, ps.p, space.unknowns)
+    res = _solve(proj, b, geo.groups, space, scene, state, rtol, timings)
     dp = res.x
     u_new = proj.correct(u_hat, dp, dt, rho)
     p_unknown = p_old + dp
@@ -233,6 +238,7 @@ def _advance(
         kinetic_energy=ps.kinetic_energy(),
         timings=timings,
         fallbacks=list(res.fallbacks),
+        rtol=rtol,
     )
 
 
@@ -332,7 +338,21 @@ def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timin
     return StepOperators(nl, kgf, weights, space, proj, groups)
 
 
-def _solve(proj: Projection, b, groups, space, scene, state: StepState, timings) -> SolveResult:
+def _rtol(scene: Scene, state: StepState, nl: NeighbourList, p: np.ndarray, unknowns) -> float:
+    """The scene's rtol, its "auto" resolved from the last pressure (kept ``reuse_steps``)."""
+    s = scene.solver
+    if s.rtol != AUTO:
+        return float(s.rtol)
+    state.tolerance.max_age = s.reuse_steps
+    extent = float((scene.hi - scene.lo).max())
+    return state.tolerance.get(
+        lambda: step_rtol(nl, p, unknowns, h=scene.h, kernel=scene.kernel, extent=extent)
+    )
+
+
+def _solve(
+    proj: Projection, b, groups, space, scene, state: StepState, rtol: float, timings
+) -> SolveResult:
     """K dp = b on the scene's backend, the closed groups pinned (one solve), through
     the scene's fallback chain.
 
@@ -366,7 +386,7 @@ def _solve(proj: Projection, b, groups, space, scene, state: StepState, timings)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         run = solve if chain is None else chain.solve
-        res = run(K, b, method=s.method, preconditioner=M, x0=x0, rtol=s.rtol,
+        res = run(K, b, method=s.method, preconditioner=M, x0=x0, rtol=rtol,
                   maxiter=s.maxiter, backend=s.backend)  # fmt: skip
     timings["assembly"] += t1 - t0
     timings["solve"] = time.perf_counter() - t1

@@ -14,7 +14,7 @@ the scene's solver settings and the viscous term's Laplacian (the row's
 pressure system is the projection's own, :mod:`isph.projection`).
 ``rtol = "auto"`` updates the scene's tolerance after every step from the latest
 pressure field
-(:func:`isph.studies.tolerance.auto_rtol` with ``solution=p``); the time it
+(:func:`isph.poisson.tolerance.auto_rtol` with ``solution=p``); the time it
 takes is added to the run's wall time.
 """
 
@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from ..case import load_case
+from ..poisson.tolerance import auto_rtol
 from ..simulation import Simulation
 from .records import RunTable, add_orders
-from .tolerance import auto_rtol
 
 __all__ = ["CASES", "FlowRun", "flow_runs", "run_flow", "run_flow_study"]
 

@@ -41,8 +41,8 @@ from ..errors import InputError
 from ..kernels import KERNELS
 from ..poisson import PRECONDITIONERS, SOLVERS, ConvergenceWarning, solve_poisson
 from ..poisson.gallery import PoissonProblem, annulus_problem, box_problem, gaussian_charge_problem
+from ..poisson.tolerance import auto_rtol
 from .records import RunTable, add_orders
-from .tolerance import auto_rtol
 
 __all__ = ["LEVELS", "PoissonRun", "run_poisson_study", "solve_run", "sweeps"]
 

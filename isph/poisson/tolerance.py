@@ -37,6 +37,12 @@ error:
   walls), and the resolution-independent floor C_0 = 2e-3 of plain Brookshaw
   (measured 9e-3 - 1e-1: the scheme is inconsistent, its error does not fall).
 
+Where it is accepted: ``solve_poisson(..., rtol="auto")`` (the estimate from
+its points and data), ``solve(A, b, rtol="auto", error=e)`` (a matrix carries no
+geometry: the caller gives the estimated error e) and the simulator's
+``SolverSettings(rtol="auto")`` (the estimate from the pressure field,
+:func:`step_rtol`).
+
 A problem whose data do not vary (f constant, no Dirichlet data) has
 :math:`\\ell` = L / pi; a linear solution, which the consistent scheme
 reproduces exactly, is not detected and is solved as any other.
@@ -45,18 +51,20 @@ reproduces exactly, is not detected and is solved as any other.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ..kernels import DEFAULT_KERNEL, get_kernel
-from ..neighbours import find_neighbours
-from ..poisson import LAPLACIANS
-from ..poisson.laplacian import DEFAULT_LAPLACIAN
+from ..neighbours import NeighbourList, find_neighbours
 from ..validation import as_field, as_mask, as_points
+from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS
 
 __all__ = [
+    "AUTO",
     "ERROR_MODELS",
     "RTOL_CEILING",
     "RTOL_FLOOR",
@@ -65,9 +73,13 @@ __all__ = [
     "auto_rtol",
     "discretisation_error",
     "length_scale",
+    "resolve_rtol",
     "rtol_for_error",
+    "step_rtol",
 ]
 
+#: the rtol value that asks for the rule
+AUTO = "auto"
 RTOL_FLOOR = 1e-11  # below this the residual is round-off
 RTOL_CEILING = 1e-3  # above this the Krylov iterates are not yet smooth
 
@@ -118,15 +130,40 @@ def rtol_for_error(error: float, n: int) -> float:
     return float(np.clip(error / math.sqrt(max(n, 1)), RTOL_FLOOR, RTOL_CEILING))
 
 
+def resolve_rtol(rtol: float | str, error: float | None, n: int) -> float:
+    """`rtol` itself, or for ``rtol = "auto"`` the rule's tolerance for the estimated
+    relative discretisation error `error` of a system of n unknowns.
+
+    Raises
+    ------
+    InputError
+        For a string other than "auto", or "auto" without a positive finite `error`.
+    """
+    if not isinstance(rtol, str):
+        return rtol
+    if rtol != AUTO:
+        raise InputError(f"rtol must be a number or {AUTO!r}; got {rtol!r}")
+    if error is None:
+        raise InputError(
+            "rtol='auto' needs error=, the estimated relative discretisation error of the "
+            "solution (isph.poisson.tolerance.discretisation_error); solve_poisson "
+            "estimates it from the points"
+        )
+    if not (isinstance(error, numbers.Real) and math.isfinite(error) and error > 0):
+        raise InputError(f"error must be a finite number > 0; got {error!r}")
+    return rtol_for_error(float(error), n)
+
+
 def discretisation_error(laplacian: str, support_radius: float, length: float) -> float:
     """Estimated relative L2 discretisation error of `laplacian` (see the module notes)."""
     model = ERROR_MODELS.get(LAPLACIANS.get(laplacian).name, DEFAULT_MODEL)
     return model(support_radius / length)
 
 
-def _pairs(nl):
+def _pairs(nl, reach: float = math.inf):
+    """(i, j, r) of the pairs i != j of `nl` closer than `reach`."""
     rows = np.repeat(np.arange(nl.n), np.diff(nl.indptr))
-    keep = rows != nl.indices
+    keep = (rows != nl.indices) & (nl.r < reach)
     return rows[keep], nl.indices[keep], nl.r[keep]
 
 
@@ -234,3 +271,23 @@ def auto_rtol(
         laplacian=LAPLACIANS.get(laplacian).name,
         seconds=time.perf_counter() - t0,
     )
+
+
+def step_rtol(
+    nl: NeighbourList, pressure: np.ndarray, unknowns: np.ndarray, *, h: float, kernel: str,
+    extent: float,
+) -> float:  # fmt: skip
+    """The simulator's ``rtol = "auto"``: the rule for the pressure system of a step.
+
+    The length scale is that of the last pressure over the unknowns (pairs of the
+    step's neighbour list closer than h, as :func:`length_scale` takes them),
+    capped at `extent` / pi (the domain's largest extent); the error model is the
+    consistent Laplacian's (the projection's K is second order on smooth fields
+    as it is); n is the number of unknowns.  A pressure at rest or zero (the
+    first step) has the cap as its length: the tightest tolerance.
+    """
+    mask = np.zeros(nl.n, dtype=bool)
+    mask[unknowns] = True
+    length = min(extent / math.pi, _variation_length(pressure, mask, _pairs(nl, h), nl.dim))
+    error = discretisation_error("consistent", get_kernel(kernel).support * h, length)
+    return rtol_for_error(error, int(unknowns.size))
