@@ -1,161 +1,20 @@
 """Lid-driven cavity: unit square, lid u = 1 at y = 1, compared with Ghia et al. (1982).
 
-Lagrangian particles with shifting (``--frame eulerian``: fixed particles with
-the convective term, Lind & Stansby 2016).  The centrelines are time-averaged
-over a stated window of the settled run (default the last third,
-``--average-from``), sampled every ``SAMPLE_EVERY``, and compared with Ghia's
-17 points; the spread of the instantaneous errors over the window is reported
-with them.  The interpolation reads every particle, wall particles carrying
-their no-slip ghost velocities, so the lid and the walls are seen as they are.
-Writes ``centerline_u.csv`` (y, u along x = 0.5), ``centerline_v.csv`` (x, v
-along y = 0.5), a PNG of both against Ghia's tables, frames and
-``summary.json`` with the errors.
+The scene, the centreline window, the comparison with Ghia and the figures are
+:mod:`isph.scenes.cavity`; this script adds the options ``--re``, ``--frame``
+and ``--average-from`` (the start of the averaging window, default the last
+third) and writes ``centerline_u.csv``, ``centerline_v.csv``, a PNG of both
+against Ghia's tables, frames and ``summary.json`` with the errors.
 """
 
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import plot_panels, render_field
-from isph.io import write_csv
-from isph.operators import interpolate
-from isph.projection import ghost_field
-from isph.scene import FluidBlock, OutputSettings, Scene, TimeSettings
-
-REFERENCE = Path(__file__).resolve().parent / "reference"  # published tables, sources in README
-GHIA = {100: "ghia_re100.csv", 1000: "ghia_re1000.csv"}
-SAMPLE_EVERY = 0.25  # simulated time between centreline samples in the averaging window
-PROFILE_POINTS = 65
-
-
-def make_scene(
-    nx: int = 50, re: float = 100.0, t_end: float = 15.0, frame: str = "lagrangian"
-) -> Scene:
-    """The cavity scene: walls on all sides, the top one sliding at u = 1."""
-    effects = {
-        "viscosity": {"nu": 1.0 / re},
-        "moving_walls": {"velocity": {"y+": (1.0, 0.0)}},
-    }
-    if frame == "eulerian":
-        effects["eulerian"] = {}
-    else:
-        effects["shifting"] = {"A": 4.0, "max_shift": 0.25}
-    return Scene(
-        name="lid_driven_cavity",
-        dim=2,
-        dx=1.0 / nx,
-        domain=((0.0, 0.0), (1.0, 1.0)),
-        fluid=[FluidBlock((0.0, 0.0), (1.0, 1.0))],
-        walls=("x-", "x+", "y-", "y+"),
-        effects=effects,
-        time=TimeSettings(t_end=t_end, cfl=0.1),
-        output=OutputSettings(every=0.5),
-    )
-
-
-def ghia(re: float) -> np.ndarray | None:
-    """Ghia's table (columns y, u, x, v) for this Reynolds number, if published here."""
-    name = GHIA.get(round(re))
-    path = REFERENCE / name if name else None
-    return np.loadtxt(path, delimiter=",", skiprows=1) if path and path.exists() else None
-
-
-def probe(sim, y_for_u: np.ndarray, x_for_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """u on x = 0.5 at heights `y_for_u` and v on y = 0.5 at `x_for_v`, interpolated
-    (quadratic MLS) from every particle, wall particles with their ghost velocities."""
-    ps = sim.particles
-    v_all = ghost_field(ps, sim.scene, sim.physics)
-    u = interpolate(ps.x, np.c_[np.full(y_for_u.size, 0.5), y_for_u], v_all[:, 0], sim.scene.h)
-    v = interpolate(ps.x, np.c_[x_for_v, np.full(x_for_v.size, 0.5)], v_all[:, 1], sim.scene.h)
-    return u, v
-
-
-class CenterlineWindow:
-    """Observer: centreline samples every SAMPLE_EVERY from `start` on (at Ghia's
-    points and on PROFILE_POINTS-point lines); see :func:`validate`."""
-
-    def __init__(self, re: float, start: float) -> None:
-        self.ref = ghia(re)
-        self.start = start
-        self.line = np.linspace(0.0, 1.0, PROFILE_POINTS)
-        self.samples: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-
-    def times(self, t_end: float) -> list[float]:
-        """The sampling times (the run lands on them)."""
-        n = int(np.floor((t_end - self.start) / SAMPLE_EVERY + 1e-9))
-        return [self.start + k * SAMPLE_EVERY for k in range(max(n, 0) + 1)]
-
-    def take(self, sim) -> None:
-        ys = self.ref[:, 0] if self.ref is not None else np.zeros(0)
-        xs = self.ref[:, 2] if self.ref is not None else np.zeros(0)
-        u, v = probe(sim, np.r_[ys, self.line], np.r_[xs, self.line])
-        k = ys.size
-        self.samples.append((sim.t, u[:k], v[:k], u[k:], v[k:]))
-
-    def __call__(self, sim, record) -> None:
-        t = sim.t
-        if t >= self.start - 1e-9 and abs(t / SAMPLE_EVERY - round(t / SAMPLE_EVERY)) < 1e-6:
-            self.take(sim)
-
-    def mean_profiles(self, sim) -> tuple[np.ndarray, np.ndarray]:
-        """(y, u) and (x, v) on the lines, averaged over the window (the last state
-        if no sample fell in it)."""
-        if not self.samples:
-            self.take(sim)
-        u = np.mean([s[3] for s in self.samples], axis=0)
-        v = np.mean([s[4] for s in self.samples], axis=0)
-        return np.c_[self.line, u], np.c_[self.line, v]
-
-
-def _rms(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.sqrt(np.mean((a - b) ** 2)))
-
-
-def validate(sim, window: CenterlineWindow) -> dict:
-    """RMS and max errors of the window-averaged centrelines against Ghia at his 17
-    points, with the window, the number of samples and the spread (mean and
-    standard deviation) of the instantaneous RMS errors."""
-    ref = window.ref
-    if ref is None:
-        return {}
-    if not window.samples:
-        window.take(sim)
-    u = np.mean([s[1] for s in window.samples], axis=0)
-    v = np.mean([s[2] for s in window.samples], axis=0)
-    inst_u = [_rms(s[1], ref[:, 1]) for s in window.samples]
-    inst_v = [_rms(s[2], ref[:, 3]) for s in window.samples]
-    return {
-        "rms_u_vs_ghia": _rms(u, ref[:, 1]),
-        "rms_v_vs_ghia": _rms(v, ref[:, 3]),
-        "max_u_vs_ghia": float(np.abs(u - ref[:, 1]).max()),
-        "max_v_vs_ghia": float(np.abs(v - ref[:, 3]).max()),
-        "window": [float(window.samples[0][0]), float(window.samples[-1][0])],
-        "samples": len(window.samples),
-        "instantaneous_rms_u": [float(np.mean(inst_u)), float(np.std(inst_u))],
-        "instantaneous_rms_v": [float(np.mean(inst_v)), float(np.std(inst_v))],
-    }
-
-
-def figures(sim, out: Path, re: float, window: CenterlineWindow) -> None:
-    """centerline_u.csv, centerline_v.csv (window averages) and their plot against Ghia."""
-    render_field(sim, "speed", out / "field_speed.png")
-    cu, cv = window.mean_profiles(sim)
-    write_csv(out / "centerline_u.csv", {"y": cu[:, 0], "u": cu[:, 1]})
-    write_csv(out / "centerline_v.csv", {"x": cv[:, 0], "v": cv[:, 1]})
-    ref = window.ref
-    label = "Ghia et al. 1982"
-    plot_panels(out / "centerlines.png", [
-        {"computed": {"isph": (cu[:, 1], cu[:, 0])},
-         "reference": {label: (ref[:, 1], ref[:, 0])} if ref is not None else None,
-         "xlabel": "u", "ylabel": "y", "title": f"u on x = 0.5, Re = {re:g}"},
-        {"computed": {"isph": (cv[:, 0], cv[:, 1])},
-         "reference": {label: (ref[:, 2], ref[:, 3])} if ref is not None else None,
-         "xlabel": "x", "ylabel": "v", "title": f"v on y = 0.5, Re = {re:g}"},
-    ], dpi=120)  # fmt: skip
+from isph.scenes.cavity import SAMPLE_EVERY, CenterlineWindow, figures, make_scene, validate
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -164,8 +23,13 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--re", type=float, default=100.0, help="Reynolds number U L / nu")
     parser.add_argument("--frame", choices=["lagrangian", "eulerian"], default="lagrangian")
-    parser.add_argument("--average-from", type=float, default=None, metavar="T",
-                        help="start of the averaging window (default: 2/3 of the end time)")
+    parser.add_argument(
+        "--average-from",
+        type=float,
+        default=None,
+        metavar="T",
+        help="start of the averaging window (default: 2/3 of the end time)",
+    )
     args = parser.parse_args(argv)
     t_end = args.t_end or 15.0
     scene = make_scene(args.nx, args.re, t_end, args.frame)

@@ -1,11 +1,8 @@
 """Taylor-Green vortex: periodic unit square, Re = 100, against the analytic decay.
 
-u = -e^{bt} cos(2 pi x) sin(2 pi y), v = e^{bt} sin(2 pi x) cos(2 pi y),
-b = -8 pi^2 / Re; the kinetic energy decays as e^{2bt}.  Lagrangian particles
-with Fickian shifting; the initial lattice is perturbed by +-dx/20 (a perfect
-lattice is a symmetric equilibrium that no pairwise shifting law can move, so
-the uniform strain at the hyperbolic points would align it and the run would
-break down near t = 0.17).  Writes
+The scene (Lagrangian particles with Fickian shifting on a jittered lattice),
+the energy log, the comparison with the analytic solution and the figures are
+:mod:`isph.scenes.taylor_green`; this script adds ``--re`` and writes
 ``energy.csv`` (t, ke, ke_exact, l1_velocity), a plot and ``summary.json``
 with the L1 velocity error at the end and the decay-rate error.
 """
@@ -13,108 +10,9 @@ with the L1 velocity error at the end and the decay-rate error.
 from __future__ import annotations
 
 import sys
-from pathlib import Path
-
-import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import plot_panels, render_field
-from isph.io import write_csv
-from isph.scene import FluidBlock, OutputSettings, Scene, TimeSettings
-
-PERTURBATION = 0.1  # jitter amplitude in dx (uniform in +-0.05 dx)
-
-
-def exact_velocity(x: np.ndarray, t: float, re: float) -> np.ndarray:
-    b = -8.0 * np.pi**2 / re
-    c = np.exp(b * t)
-    return (
-        c
-        * np.c_[
-            -np.cos(2 * np.pi * x[:, 0]) * np.sin(2 * np.pi * x[:, 1]),
-            np.sin(2 * np.pi * x[:, 0]) * np.cos(2 * np.pi * x[:, 1]),
-        ]
-    )
-
-
-def exact_pressure(x: np.ndarray, t: float, re: float) -> np.ndarray:
-    b = -8.0 * np.pi**2 / re
-    return -0.25 * np.exp(2 * b * t) * (np.cos(4 * np.pi * x[:, 0]) + np.cos(4 * np.pi * x[:, 1]))
-
-
-def make_scene(nx: int = 50, re: float = 100.0, t_end: float = 2.0) -> Scene:
-    def velocity(x):
-        return exact_velocity(x, 0.0, re)
-
-    def pressure(x):
-        return exact_pressure(x, 0.0, re)
-
-    return Scene(
-        name="taylor_green",
-        dim=2,
-        dx=1.0 / nx,
-        domain=((0.0, 0.0), (1.0, 1.0)),
-        fluid=[FluidBlock((0.0, 0.0), (1.0, 1.0))],
-        effects={
-            "viscosity": {"nu": 1.0 / re},
-            "periodic": {"axes": ["x", "y"]},
-            "shifting": {"A": 6.0, "max_shift": 0.25, "speed": "local"},
-        },
-        time=TimeSettings(t_end=t_end),
-        output=OutputSettings(every=0.1),
-        initial_velocity=velocity,
-        initial_pressure=pressure,
-        jitter=PERTURBATION,
-    )
-
-
-def l1_error(sim, re: float) -> float:
-    """PySPH's measure: mean | |u| - |u_exact| | / max |u_exact|."""
-    ps = sim.particles
-    speed = np.linalg.norm(ps.v, axis=1)
-    exact = np.linalg.norm(exact_velocity(ps.x, sim.t, re), axis=1)
-    return float(np.abs(speed - exact).mean() / exact.max())
-
-
-class EnergyLog:
-    """Observer: t, ke, ke_exact, l1 after every step."""
-
-    def __init__(self, re: float) -> None:
-        self.re = re
-        self.rows: list[tuple[float, float, float, float]] = []
-
-    def __call__(self, sim, record) -> None:
-        ke0 = 0.25  # (1/2) int |u|^2 over the unit square
-        exact = ke0 * np.exp(-16 * np.pi**2 * sim.t / self.re)
-        self.rows.append((sim.t, record.kinetic_energy, exact, l1_error(sim, self.re)))
-
-
-def validate(sim, log: EnergyLog) -> dict:
-    t, ke = np.array([r[0] for r in log.rows]), np.array([r[1] for r in log.rows])
-    late = t >= 0.1 * t[-1]
-    rate = float(np.polyfit(t[late], np.log(ke[late]), 1)[0])
-    exact = -16 * np.pi**2 / log.re
-    return {
-        "l1_velocity": l1_error(sim, log.re),
-        "decay_rate": rate,
-        "decay_rate_exact": exact,
-        "decay_rate_error": abs(rate / exact - 1.0),
-    }
-
-
-def figures(sim, out: Path, log: EnergyLog) -> None:
-    render_field(sim, "speed", out / "field_speed.png")
-    rows = np.array(log.rows)
-    write_csv(out / "energy.csv", {"t": rows[:, 0], "ke": rows[:, 1], "ke_exact": rows[:, 2],
-                                   "l1_velocity": rows[:, 3]})  # fmt: skip
-    t = rows[:, 0]
-    plot_panels(out / "energy.png", [
-        {"computed": {"isph": (t, rows[:, 1])}, "reference": {"exact": (t, rows[:, 2])},
-         "reference_lines": True, "logy": True, "xlabel": "t", "ylabel": "kinetic energy",
-         "title": "Taylor-Green decay"},
-        {"computed": {"isph": (t, rows[:, 3])}, "xlabel": "t", "ylabel": "L1 velocity error",
-         "title": "error"},
-    ], size=(10, 4), dpi=120)  # fmt: skip
+from isph.scenes.taylor_green import EnergyLog, figures, make_scene, validate
 
 
 def main(argv: list[str] | None = None) -> dict:
