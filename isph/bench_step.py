@@ -1,7 +1,7 @@
 """``isph bench step``: time per step of the simulator, split by stage.
 
-For the lid-driven cavity and the Taylor-Green vortex (the case scripts'
-scenes) at several resolutions: a few warm-up steps (numba compilation,
+For the lid-driven cavity and the Taylor-Green vortex (the scenes of
+:mod:`isph.scenes`) at several resolutions: a few warm-up steps (numba compilation,
 preconditioner set-up), then the median over timed steps of the time per
 step, per particle-step, and of its split into neighbours, assembly, solve
 and the rest (the stages of :data:`isph.projection.STAGES`); the Eulerian
@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from .case import load_case
 from .config import one_blas_thread
 from .projection import STAGES
+from .scenes import cavity, dam_break, taylor_green
 from .simulation import Simulation
 
 __all__ = ["add_arguments", "run"]
@@ -32,14 +32,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _scenes(nx: int) -> dict:
-    cavity, tg = load_case("lid_driven_cavity"), load_case("taylor_green")
-    dam = load_case("dam_break")
     return {
         "cavity (eulerian)": cavity.make_scene(nx, 100.0, 1e9, frame="eulerian"),
         "cavity (lagrangian)": cavity.make_scene(nx, 100.0, 1e9),
-        "taylor-green": tg.make_scene(nx, 100.0, 1e9),
+        "taylor-green": taylor_green.make_scene(nx, 100.0, 1e9),
         # nx / 4 across the column: about the particles of the 2D scenes at nx / 2
-        "dam break (3D)": dam.make_scene(max(4, nx // 4), 1e9, dim=3),
+        "dam break (3D)": dam_break.make_scene(max(4, nx // 4), 1e9, dim=3),
     }
 
 

@@ -12,13 +12,14 @@ A case script builds its scene and hands it over::
 checkpoints, a progress bar and breakdown handling (:class:`isph.driver.Driver`),
 resumes it with ``--resume DIR``, calls ``validate(sim) -> {name: error}`` and
 ``figures(sim, out_dir)``, and writes ``summary.json`` into the output folder.
+The scenes of the repository's scripts (``cases/``), with their validations and
+figures, are in :mod:`isph.scenes`.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib
 import sys
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
@@ -34,25 +35,12 @@ from .scene import Scene
 from .simulation import Simulation
 
 __all__ = [
-    "CASES_DIR",
     "OPTIONS",
     "CaseParser",
     "apply_arguments",
     "case_arguments",
-    "load_case",
     "run_case",
 ]
-
-#: the repository's case scripts (studies and benchmarks build their scenes)
-CASES_DIR = Path(__file__).resolve().parents[1] / "cases"
-
-
-def load_case(name: str, cases_dir: Path = CASES_DIR):
-    """Import a case script of ``cases/`` as a module."""
-    if str(cases_dir) not in sys.path:
-        sys.path.insert(0, str(cases_dir))
-    return importlib.import_module(name)
-
 
 #: the common options (argparse dest names) whose defaults a case may set
 OPTIONS = (

@@ -17,6 +17,7 @@ from isph.errors import InputError
 from isph.io import list_checkpoints, load_checkpoint, read_frame, read_pvd
 from isph.kernels import get_kernel
 from isph.output import SERIES, RunOutput, frame_fields, load_simulation, resume
+from isph.scenes import hydrostatic
 from isph.simulation import Simulation
 
 FIELDS = {"velocity", "speed", "pressure", "density", "mass", "volume", "kind", "wall", "normal",
@@ -89,12 +90,6 @@ def test_extra_particle_arrays_become_fields(tmp_path):
 def test_divergence_and_free_surface_fields(tmp_path):
     """divergence is the step's post-projection div u (its max is the record's
     max_div); free_surface flags the top layer of a tank and nothing deep."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "cases"))
-    import hydrostatic
-
     sim = Simulation(hydrostatic.make_scene(10, 0.05))
     assert set(frame_fields(sim, neighbours=False)) >= {"divergence", "free_surface"}
     rec = sim.step()

@@ -21,7 +21,6 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from isph.case import load_case
 from isph.errors import InputError, UnknownNameError
 from isph.kernels import KERNELS
 from isph.neighbours import find_neighbours
@@ -33,6 +32,7 @@ from isph.poisson.petsc import KSP_TYPES, PC_TYPES, missing
 from isph.poisson.preconditioners import PRECONDITIONERS
 from isph.poisson.problem import solve_on_neighbours
 from isph.scene import Scene, SolverSettings
+from isph.scenes import cavity
 from isph.simulation import Simulation
 
 MISSING = missing() or ("" if shutil.which("mpiexec") else "mpiexec is not on PATH")
@@ -243,7 +243,7 @@ def test_scene_names_the_backend() -> None:
 
 def _cavity_run(steps: int, **solver) -> Simulation:
     """`steps` steps of the Lagrangian lid-driven cavity (nx = 12, Re = 100)."""
-    scene = load_case("lid_driven_cavity").make_scene(nx=12, re=100.0, t_end=1.0)
+    scene = cavity.make_scene(nx=12, re=100.0, t_end=1.0)
     scene.solver = dataclasses.replace(scene.solver, rtol=CAVITY_RTOL, **solver)
     sim = Simulation(scene)
     for _ in range(steps):

@@ -2,29 +2,22 @@
 
 from __future__ import annotations
 
-import importlib
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from isph.errors import InputError
 from isph.physics import PHYSICS, Physics
 from isph.physics.base import HOOKS
+from isph.scenes import cavity as cav
+from isph.scenes import dam_break as dam
+from isph.scenes import hydrostatic as hy
+from isph.scenes import poiseuille as po
+from isph.scenes import taylor_green as tg
 from isph.simulation import Simulation
-
-CASES = Path(__file__).resolve().parents[1] / "cases"
-sys.path.insert(0, str(CASES))
 
 
 def tiny_scenes() -> dict:
     """The scene of every case script, at a tiny resolution."""
-    cav = importlib.import_module("lid_driven_cavity")
-    tg = importlib.import_module("taylor_green")
-    po = importlib.import_module("poiseuille")
-    hy = importlib.import_module("hydrostatic")
-    dam = importlib.import_module("dam_break")
     return {
         "lid_driven_cavity": cav.make_scene(12, 100.0, 1.0),
         "lid_driven_cavity_lagrangian": cav.make_scene(12, 100.0, 1.0, frame="lagrangian"),

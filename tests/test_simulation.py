@@ -5,24 +5,14 @@ Full-resolution validations are the case scripts (numbers in the closing notes).
 
 from __future__ import annotations
 
-import importlib
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from isph.errors import SolverBreakdownError
 from isph.particles import FLUID
 from isph.projection import STAGES
+from isph.scenes import cavity, dam_break, hydrostatic, poiseuille, taylor_green
 from isph.simulation import Simulation
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "cases"))
-cavity = importlib.import_module("lid_driven_cavity")
-taylor_green = importlib.import_module("taylor_green")
-poiseuille = importlib.import_module("poiseuille")
-hydrostatic = importlib.import_module("hydrostatic")
-dam_break = importlib.import_module("dam_break")
 
 
 def test_hydrostatic_pressure_and_rest() -> None:

@@ -4,16 +4,12 @@ distribution with the walls included, reproduces a prescribed smooth field.
 The field vanishes on the side walls and the bottom and follows a smooth lid profile;
 the wall particles carry its value on the face, as a moving wall's particles carry
 the wall velocity.  Read through the wall particles' ghost velocities (what
-``cases/lid_driven_cavity.py`` interpolates) it is recovered at Ghia's 17 points to
+``isph.scenes.cavity`` interpolates) it is recovered at Ghia's 17 points to
 1e-4 at nx 25 and to second order beyond; read with the wall velocity itself behind
 the face it would be biased by 1e-2 near the walls, more than the cavity's error.
 """
 
 from __future__ import annotations
-
-import importlib
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,10 +17,8 @@ from test_projection import shaken
 
 from isph.operators import interpolate
 from isph.projection import ghost_field
+from isph.scenes import cavity
 from isph.simulation import Simulation
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "cases"))
-cavity = importlib.import_module("lid_driven_cavity")
 
 
 def field(x: np.ndarray) -> np.ndarray:

@@ -7,8 +7,8 @@ Resolution x viscous Laplacian x solver settings on two cases with reference dat
 * Taylor-Green vortex, Re = 100: the L1 velocity error against the analytic
   solution at the end time (and the error of the energy decay rate).
 
-The cost is the wall time per simulated second.  The case scripts in
-``cases/`` build the scenes and measure the errors; the study only replaces
+The cost is the wall time per simulated second.  The package's scenes
+(:mod:`isph.scenes`) build them and measure the errors; the study only replaces
 the scene's solver settings and the viscous term's Laplacian (the row's
 ``laplacian``: ``consistent``, the least-squares Laplacian, or ``morris``; the
 pressure system is the projection's own, :mod:`isph.projection`).
@@ -25,10 +25,11 @@ import time
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
-from ..case import load_case
+from ..scenes import cavity, taylor_green
 from ..simulation import Simulation
 from .records import RunTable, add_orders
 from .tolerance import auto_rtol
@@ -53,7 +54,7 @@ VISCOUS = ("consistent", "morris")
 
 @dataclass(frozen=True)
 class CaseSpec:
-    module: str
+    module: ModuleType
     levels: dict[str, tuple[int, ...]]
     t_end: dict[str, float]
     presets: dict[str, tuple[str, ...]]
@@ -61,7 +62,7 @@ class CaseSpec:
 
 CASES = {
     "cavity": CaseSpec(
-        "lid_driven_cavity",
+        cavity,
         # nx < 16 is unstable by t ~ 2 (the time step collapses); t = 10 is near steady
         {"quick": (12, 16), "medium": (16, 20, 24), "full": (16, 24, 32)},
         {"quick": 0.5, "medium": 6.0, "full": 10.0},
@@ -72,7 +73,7 @@ CASES = {
         },
     ),
     "taylor-green": CaseSpec(
-        "taylor_green",
+        taylor_green,
         {"quick": (12, 16, 24), "medium": (16, 24, 32, 48), "full": (16, 24, 32, 48, 64, 96)},
         {"quick": 0.2, "medium": 1.0, "full": 1.0},
         {
@@ -148,7 +149,7 @@ def _errors(case: str, module, sim: Simulation, log) -> dict:
 def run_flow(run: FlowRun) -> dict:
     """Run one flow; return its row (errors, wall time per simulated second, split)."""
     spec = CASES[run.case]
-    module = load_case(spec.module)
+    module = spec.module
     method, preconditioner, rtol = PRESETS[run.preset]
     scene = module.make_scene(run.nx, RE, run.t_end)
     viscosity = {**scene.effects["viscosity"], "operator": run.laplacian}
