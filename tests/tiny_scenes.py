@@ -7,18 +7,15 @@ import math
 import numpy as np
 
 from isph.scene import FluidBlock, Scene, TimeSettings
+from isph.scenes.taylor_green import exact_velocity
 
 DX = 1 / 16
 NU_TG = 0.01
 
 
 def taylor_green_velocity(x: np.ndarray) -> np.ndarray:
-    """u = -cos(2 pi x) sin(2 pi y), v = sin(2 pi x) cos(2 pi y)."""
-    k = 2 * math.pi
-    return np.stack(
-        [-np.cos(k * x[:, 0]) * np.sin(k * x[:, 1]), np.sin(k * x[:, 0]) * np.cos(k * x[:, 1])],
-        axis=1,
-    )
+    """u = -cos(2 pi x) sin(2 pi y), v = sin(2 pi x) cos(2 pi y): the vortex at t = 0."""
+    return exact_velocity(x, 0.0, re=1.0)
 
 
 def taylor_green(t_end: float = 0.2) -> Scene:

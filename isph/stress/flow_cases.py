@@ -2,9 +2,10 @@
 floor, a nearly inviscid vortex at the default cfl and at the largest accepted,
 and time steps forced past their limits.
 
-Each row runs :class:`isph.simulation.Simulation` on a scene built here (the
-case scripts' scenes are not imported: the suite runs from an installed package)
-and checks the run against what must hold exactly: a fluid at rest stays at rest
+Each row runs :class:`isph.simulation.Simulation` on a scene built here (tanks
+with or without a floor layer, a vortex started from the exact Taylor-Green
+velocity of :mod:`isph.scenes.taylor_green` without the case's jitter) and
+checks the run against what must hold exactly: a fluid at rest stays at rest
 with the hydrostatic pressure, no particle leaves a closed tank, every pressure
 solve converges, the state stays finite, kinetic energy without forcing never
 grows.  Quick sizes run in CI; the full sizes are the stress issue's
@@ -20,6 +21,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..scene import MAX_CFL, FluidBlock, Scene, TimeSettings
+from ..scenes import taylor_green
 from ..simulation import Simulation
 from .base import Measurement, hard_case
 
@@ -154,11 +156,8 @@ def dam_wet(quick: bool) -> Measurement:
 
 
 def _vortex(nx: int, re: float, t_end: float) -> Scene:
-    k = 2 * math.pi
-
     def velocity(x: np.ndarray) -> np.ndarray:
-        return np.stack([-np.cos(k * x[:, 0]) * np.sin(k * x[:, 1]),
-                         np.sin(k * x[:, 0]) * np.cos(k * x[:, 1])], axis=1)  # fmt: skip
+        return taylor_green.exact_velocity(x, 0.0, re)
 
     return Scene(
         name="stress_vortex", dim=2, dx=1.0 / nx, domain=((0.0, 0.0), (1.0, 1.0)),
