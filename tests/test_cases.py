@@ -1,24 +1,48 @@
-"""Every case script runs a few steps from its command line, validates and writes
-its table (the scripts are thin wrappers around :mod:`isph.scenes`)."""
+"""Every case script runs a few steps from its command line: its options reach the
+scene, its validation reads the run and it writes its table (the scripts are thin
+wrappers around :mod:`isph.scenes`)."""
 
 from __future__ import annotations
-
-import math
 
 import pytest
 from conftest import CASES
 
-#: script -> (options of a run of a few steps, validation keys, the table it writes)
+#: script -> (options of a run of a few steps, fluid particles those options make,
+#: bounds on validation entries (measured well inside), the table it writes)
 SMOKE = {
-    "lid_driven_cavity": (["--nx", "10", "--t-end", "0.02"], "rms_u_vs_ghia", "centerline_u.csv"),
-    "taylor_green": (["--nx", "10", "--t-end", "0.05"], "decay_rate_error", "energy.csv"),
-    "poiseuille": (["--nx", "8", "--t-end", "0.025"], "max_error_over_umax_t0.0225",
-                   "profiles.csv"),
-    "hydrostatic": (["--nx", "6", "--t-end", "0.1"], "max_speed_over_sqrt_gH", "pressure.csv"),
-    "hydrostatic_3d": (["--nx", "4", "--t-end", "0.05"], "max_speed_over_sqrt_gH",
-                       "pressure.csv"),
-    "dam_break": (["--nx", "6", "--T-end", "0.3"], "front_rms_error", "front.csv"),
-    "dam_break_3d": (["--nx", "4", "--T-end", "0.1"], "front_rms_error", "front.csv"),
+    "lid_driven_cavity": (  # a still cavity scores 0.46 in u: the lid has moved
+        ["--nx", "10", "--t-end", "0.02"], 10 * 10, {"rms_u_vs_ghia": 0.4},  # 0.30
+        "centerline_u.csv",
+    ),
+    "taylor_green": (
+        ["--nx", "10", "--t-end", "0.05"], 10 * 10, {"decay_rate_error": 0.1},  # 0.031
+        "energy.csv",
+    ),
+    "poiseuille": (  # the periodic length is 8 dx
+        ["--nx", "8", "--t-end", "0.025"], 8 * 8,
+        {"max_error_over_umax_t0.0225": 0.02, "max_error_over_umax_final": 0.02},  # 0.005
+        "profiles.csv",
+    ),
+    "hydrostatic": (
+        ["--nx", "6", "--t-end", "0.1"], 6 * 6,
+        {"max_pressure_error_over_rho_g_H": 1e-3, "max_speed_over_sqrt_gH": 1e-3},  # 1e-15
+        "pressure.csv",
+    ),
+    "hydrostatic_3d": (
+        ["--nx", "4", "--t-end", "0.05"], 4**3,
+        {"max_pressure_error_over_rho_g_H": 5e-3, "max_speed_over_sqrt_gH": 2e-3},  # 5e-4, 2e-4
+        "pressure.csv",
+    ),
+    "dam_break": (  # a column nx wide and 2 nx high
+        ["--nx", "6", "--T-end", "0.3"], 6 * 12,
+        {"front_rms_error": 0.2, "particles_outside_tank": 1},  # 0.083, 0
+        "front.csv",
+    ),
+    "dam_break_3d": (  # and nx / 2 across
+        ["--nx", "4", "--T-end", "0.1"], 4 * 2 * 8,
+        {"front_rms_error": 0.3, "particles_outside_tank": 1},  # 0.12, 0
+        "front.csv",
+    ),
 }  # fmt: skip
 
 
@@ -28,9 +52,10 @@ def test_every_case_script_has_a_smoke_test() -> None:
 
 @pytest.mark.parametrize("name", SMOKE)
 def test_case_script_runs_validates_and_writes_its_table(run_case_script, name: str) -> None:
-    options, key, table = SMOKE[name]
+    options, particles, bounds, table = SMOKE[name]
     summary = run_case_script(name, *options)
     assert summary["status"] == "completed" and summary["steps"] > 0
-    assert summary["case"] == name
-    assert math.isfinite(summary["validation"][key])
+    assert summary["case"] == name and summary["particles"] == particles
+    errors = summary["validation"]
+    assert {k: errors[k] for k in bounds if not 0 <= errors[k] < bounds[k]} == {}
     assert (summary["out"] / table).is_file()
