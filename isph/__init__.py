@@ -4,7 +4,8 @@ The public front door.  The package reads in data-flow order: ``kernels``,
 ``particles`` / ``geometry``, ``neighbours``, ``operators``, ``poisson/`` (the
 linear solver), ``projection/`` and ``physics/`` (the time step), ``simulation``
 and ``driver`` (the time loop), ``io/`` and ``output`` (what runs write), then
-the applications (``case``, ``cli``, ``studies/``, ``stress/``, benchmarks).
+the applications (``case``, ``scenes/``, ``cli``, ``studies/``, ``stress/``,
+benchmarks).
 
 Names are resolved on first use (PEP 562), so ``import isph`` stays cheap and
 importing one submodule does not import the others::
