@@ -1,4 +1,5 @@
-"""Tests for isph.figures: off-screen renderings and line plots, read back as PNG files."""
+"""Tests for isph.figures: particle renders, streamlines, strips, animations and line plots,
+read back as images."""
 
 from __future__ import annotations
 
@@ -9,9 +10,19 @@ from tiny_scenes import poiseuille, taylor_green
 
 from isph.driver import Driver
 from isph.errors import InputError
-from isph.figures import plot_comparison, plot_history, plot_profile, render_field
+from isph.figures import (
+    ParticleFrame,
+    figure_image,
+    load_frame,
+    particle_figure,
+    plot_comparison,
+    plot_history,
+    plot_profile,
+    render_field,
+)
 from isph.io import read_pvd
 from isph.output import RunOutput
+from isph.particles import FLUID, WALL
 from isph.simulation import Simulation
 
 
@@ -67,3 +78,71 @@ def test_line_plots_hold_the_data(tmp_path):
     fig = plot_comparison(tmp_path / "c.png", {"a": (t, t), "b": (t, 2 * t)}, size=(4, 3), dpi=50)
     assert imread(tmp_path / "c.png").shape[:2] == (150, 200)
     assert [ln.get_label() for ln in fig.axes[0].lines] == ["a", "b"]
+
+
+# --- particles as discs, streamlines, strips and animations -----------------------------------
+
+
+def lattice(n: int, spacing: float, layers: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A square lattice of n x n fluid centres in [0, n spacing]^2 and `layers` wall layers
+    around it: (points, kind)."""
+    c = (np.arange(-layers, n + layers) + 0.5) * spacing
+    x, y = (a.ravel() for a in np.meshgrid(c, c))
+    inside = (x > 0) & (x < n * spacing) & (y > 0) & (y < n * spacing)
+    return np.c_[x, y], np.where(inside, FLUID, WALL).astype(np.int8)
+
+
+def test_discs_are_one_spacing_across():
+    # centres 0.2 apart, volume 0.1^2: discs 0.1 across with gaps between them
+    points, kind = lattice(5, 0.2)
+    volume = np.full(25, 0.01)
+    frame = ParticleFrame(points, {"speed": points[:, 0], "kind": kind, "volume": volume})
+    assert frame.spacing == pytest.approx(0.1)
+    fig = particle_figure([frame], "speed")
+    image = figure_image(fig)
+    ax = fig.axes[0]
+    box = ax.get_window_extent()
+    px_per_unit = box.width / np.ptp(ax.get_xlim())
+    # the image row through the centres of the lowest row of discs, inside the axes
+    _, y = ax.transData.transform((0.1, 0.1))
+    row = image[image.shape[0] - round(y), round(box.x0) + 2 : round(box.x1) - 2]
+    inked = (row < 250).any(axis=1).astype(int)
+    edges = np.flatnonzero(np.diff(np.r_[0, inked, 0]))
+    runs = edges[1::2] - edges[::2]
+    assert len(runs) == 5  # five separate discs
+    np.testing.assert_allclose(runs, 0.1 * px_per_unit, atol=2.0)
+    # without a volume field the spacing is the nearest-neighbour distance
+    assert ParticleFrame(points, {"speed": points[:, 0]}).spacing == pytest.approx(0.2)
+
+
+def test_render_is_the_domain_not_a_blank_page():
+    sim = Simulation(poiseuille())
+    fig = particle_figure([load_frame(sim)], "speed")
+    image = figure_image(fig)
+    box = fig.axes[0].get_window_extent()
+    h = image.shape[0]
+    panel = image[int(h - box.y1) : int(h - box.y0), int(box.x0) : int(box.x1)]
+    # the axes fill most of the figure, the discs most of the axes (pi/4 on a lattice)
+    assert box.width * box.height > 0.55 * image.shape[0] * image.shape[1]
+    assert (panel < 250).any(axis=2).mean() > 0.7
+    # odd pixel sizes are honoured, the colour bar is labelled with the unit
+    assert render_field(sim, "speed", window_size=(333, 251)).shape == (251, 333, 3)
+    assert fig.axes[1].get_ylabel() == "speed [m/s]"
+
+
+def test_render_3d_spheres_fill_the_view():
+    c = np.arange(10) * 0.1 + 0.05
+    points = np.stack([a.ravel() for a in np.meshgrid(c, c, c)], axis=1)
+    kind = np.where(points[:, 2] > 0.9, WALL, FLUID).astype(np.int8)  # the top layer, in view
+    fields = {"speed": points[:, 0], "kind": kind, "volume": np.full(len(points), 1e-3)}
+    image = render_field((points, fields), "speed", window_size=(400, 300), fluid_only=False)
+    assert image.shape == (300, 400, 3)
+    assert (image < 250).any(axis=2).mean() > 0.3  # spheres one spacing across, not dots
+    hidden = render_field((points, fields), "speed", window_size=(400, 300))  # 3D: no walls
+
+    def grey(im: np.ndarray) -> int:
+        rgb = im.reshape(-1, 3).astype(int)
+        neutral = np.ptp(rgb, axis=1) < 6
+        return int((neutral & (rgb.min(axis=1) > 110) & (rgb.max(axis=1) < 235)).sum())
+
+    assert grey(image) > grey(hidden) + 1000

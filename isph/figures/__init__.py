@@ -1,0 +1,51 @@
+"""Figures of a run: particle renders and line plots.
+
+One plotting stack: every figure is a matplotlib ``Figure`` on its own Agg
+canvas (:mod:`isph.figures.canvas`; no pyplot, no display).  Only 3D particle
+renders use pyvista (:mod:`isph.figures.spheres` says why).
+
+* :func:`render_field`: particles as filled discs one spacing across,
+  coloured by a field (walls grey), the image fitted to the domain;
+* :func:`plot_comparison`, :func:`plot_panels`, :func:`plot_profile`,
+  :func:`plot_history`: lines against reference data.
+"""
+
+from .canvas import figure_image, new_figure, save_image, save_png, subplots
+from .lines import Curve, plot_comparison, plot_history, plot_panels, plot_profile
+from .particles import (
+    WALL_COLOUR,
+    ParticleFrame,
+    add_discs,
+    draw_particles,
+    field_label,
+    load_frame,
+    panel_figure,
+    particle_fields,
+    particle_figure,
+    render_field,
+    value_range,
+)
+
+__all__ = [
+    "WALL_COLOUR",
+    "Curve",
+    "ParticleFrame",
+    "add_discs",
+    "draw_particles",
+    "field_label",
+    "figure_image",
+    "load_frame",
+    "new_figure",
+    "panel_figure",
+    "particle_fields",
+    "particle_figure",
+    "plot_comparison",
+    "plot_history",
+    "plot_panels",
+    "plot_profile",
+    "render_field",
+    "save_image",
+    "save_png",
+    "subplots",
+    "value_range",
+]
