@@ -18,7 +18,9 @@ from isph.figures import (
     plot_comparison,
     plot_history,
     plot_profile,
+    plot_streamlines,
     render_field,
+    velocity_on_grid,
 )
 from isph.io import read_pvd
 from isph.output import RunOutput
@@ -146,3 +148,32 @@ def test_render_3d_spheres_fill_the_view():
         return int((neutral & (rgb.min(axis=1) > 110) & (rgb.max(axis=1) < 235)).sum())
 
     assert grey(image) > grey(hidden) + 1000
+
+
+def test_interpolated_velocity_of_a_solid_body_rotation():
+    points, kind = lattice(20, 0.05, layers=3)
+    omega = 2.0
+    rotation = omega * np.c_[-(points[:, 1] - 0.5), points[:, 0] - 0.5]
+    grid = velocity_on_grid((points, {"velocity": rotation, "kind": kind}), resolution=25)
+    X, Y = np.meshgrid(grid.x, grid.y)
+    assert grid.x[0] == pytest.approx(0.0) and grid.x[-1] == pytest.approx(1.0)
+    assert np.isfinite(grid.u).all() and np.isfinite(grid.v).all()
+    np.testing.assert_allclose(grid.u, -omega * (Y - 0.5), atol=1e-9)
+    np.testing.assert_allclose(grid.v, omega * (X - 0.5), atol=1e-9)
+    fig = plot_streamlines((points, {"velocity": rotation, "kind": kind}), resolution=25)
+    assert fig.axes[0].collections  # walls, and the streamlines
+
+
+def test_a_simulation_interpolates_with_its_ghost_velocities():
+    from isph.projection import ghost_field
+
+    sim = Simulation(poiseuille())
+    ps = sim.particles
+    ps.v[ps.fluid] = np.c_[4 * ps.x[ps.fluid, 1] * (1 - ps.x[ps.fluid, 1]), 0 * ps.x[ps.fluid, 0]]
+    ghosts = ghost_field(ps, sim.scene, sim.physics)
+    frame = (ps.x, {"velocity": ghosts, "kind": ps.kind, "volume": ps.volume})
+    a = velocity_on_grid(sim, resolution=17)
+    b = velocity_on_grid(frame, resolution=17, h=sim.scene.h)
+    np.testing.assert_array_equal(a.u, b.u)
+    walls_at_rest = velocity_on_grid((ps.x, {**frame[1], "velocity": ps.v}), resolution=17)
+    assert not np.allclose(a.u, walls_at_rest.u)  # the walls' own velocity is another field

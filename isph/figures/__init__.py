@@ -1,4 +1,4 @@
-"""Figures of a run: particle renders and line plots.
+"""Figures of a run: particle renders, streamlines and line plots.
 
 One plotting stack: every figure is a matplotlib ``Figure`` on its own Agg
 canvas (:mod:`isph.figures.canvas`; no pyplot, no display).  Only 3D particle
@@ -6,11 +6,14 @@ renders use pyvista (:mod:`isph.figures.spheres` says why).
 
 * :func:`render_field`: particles as filled discs one spacing across,
   coloured by a field (walls grey), the image fitted to the domain;
+* :func:`plot_streamlines`: the velocity interpolated onto a grid
+  (:func:`velocity_on_grid`), its speed and streamlines;
 * :func:`plot_comparison`, :func:`plot_panels`, :func:`plot_profile`,
   :func:`plot_history`: lines against reference data.
 """
 
 from .canvas import figure_image, new_figure, save_image, save_png, subplots
+from .flow import GridVelocity, plot_streamlines, velocity_on_grid
 from .lines import Curve, plot_comparison, plot_history, plot_panels, plot_profile
 from .particles import (
     WALL_COLOUR,
@@ -29,6 +32,7 @@ from .particles import (
 __all__ = [
     "WALL_COLOUR",
     "Curve",
+    "GridVelocity",
     "ParticleFrame",
     "add_discs",
     "draw_particles",
@@ -43,9 +47,11 @@ __all__ = [
     "plot_history",
     "plot_panels",
     "plot_profile",
+    "plot_streamlines",
     "render_field",
     "save_image",
     "save_png",
     "subplots",
     "value_range",
+    "velocity_on_grid",
 ]
