@@ -1,5 +1,5 @@
 """The ``isph`` command line: ``isph run CASE``, ``isph verify``, ``isph stress``,
-``isph study``, ``isph bench``.
+``isph study``, ``isph bench``, ``isph figures RUN_DIR``.
 
 ``isph run cases/lid_driven_cavity.py [case options]`` runs the script exactly
 as ``python cases/lid_driven_cavity.py [case options]`` does: as ``__main__``,
@@ -133,6 +133,38 @@ def _study(argv: list[str]) -> int:
 
 # add_arguments None: a pass-through command, run(argv) gets its arguments unparsed
 COMMANDS.add("study", ("accuracy-versus-time studies (isph study --help)", None, _study))
+
+
+def _figures_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run's output folder (particles.pvd)")
+    p.add_argument("--field", default="speed", help="the colouring field (default: speed)")
+    p.add_argument("--strip", type=int, default=4, metavar="N",
+                   help="snapshots in strip_FIELD.png, 0: none (default: 4)")  # fmt: skip
+    p.add_argument("--format", choices=["gif", "mp4"], default="gif",
+                   help="of the animation (mp4 needs ffmpeg; default: gif)")  # fmt: skip
+    p.add_argument("--fps", type=float, default=4.0, help="animation frames per second")
+
+
+def _figures(args: argparse.Namespace) -> int:
+    from .errors import InputError
+    from .figures import run_figures, run_frames
+
+    try:
+        run_frames(args.run_dir)  # a folder without frames is an error here, not a warning
+        paths = run_figures(args.run_dir, args.field, strip=args.strip, animation=args.format,
+                            fps=args.fps)  # fmt: skip
+    except InputError as exc:
+        print(f"isph figures: {exc}", file=sys.stderr)
+        return 2
+    for path in paths:
+        print(f"wrote {path}")
+    return 0
+
+
+COMMANDS.add(
+    "figures",
+    ("an animation and a strip of snapshots of a run's frames", _figures_arguments, _figures),
+)
 
 
 #: ``isph bench NAME``: name -> (help, module with add_arguments(p) and run(args))

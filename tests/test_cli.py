@@ -49,7 +49,7 @@ def test_help_lists_the_commands():
     proc = subprocess.run([*isph_command(), "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0
     listed = re.findall(r"^    (\w+)", proc.stdout, flags=re.MULTILINE)
-    assert listed == ["run", "verify", "stress", "study", "bench"]
+    assert listed == ["run", "verify", "stress", "study", "figures", "bench"]
 
 
 def test_isph_run_equals_python_script(tmp_path):

@@ -12,6 +12,7 @@ from isph.driver import Driver
 from isph.errors import InputError
 from isph.figures import (
     ParticleFrame,
+    animate,
     figure_image,
     load_frame,
     particle_figure,
@@ -19,10 +20,12 @@ from isph.figures import (
     plot_history,
     plot_profile,
     plot_streamlines,
+    plot_strip,
     render_field,
+    run_figures,
     velocity_on_grid,
 )
-from isph.io import read_pvd
+from isph.io import FrameWriter, read_pvd
 from isph.output import RunOutput
 from isph.particles import FLUID, WALL
 from isph.simulation import Simulation
@@ -177,3 +180,53 @@ def test_a_simulation_interpolates_with_its_ghost_velocities():
     np.testing.assert_array_equal(a.u, b.u)
     walls_at_rest = velocity_on_grid((ps.x, {**frame[1], "velocity": ps.v}), resolution=17)
     assert not np.allclose(a.u, walls_at_rest.u)  # the walls' own velocity is another field
+
+
+def write_series(folder, times=(0.0, 0.1, 0.2, 0.3, 0.4)) -> None:
+    """A run folder with one frame per time: a lattice drifting right, walls below."""
+    points, kind = lattice(8, 0.125, layers=1)
+    frames = FrameWriter(folder, "particles")
+    for t in times:
+        x = points + np.where(kind[:, None] == FLUID, [t, 0.0], 0.0)
+        v = np.where(kind[:, None] == FLUID, [1.0 + t, 0.0], 0.0)
+        frames.write(t, x, {"velocity": v, "speed": np.abs(v[:, 0]), "kind": kind})
+
+
+def test_strip_has_one_panel_per_snapshot(tmp_path):
+    write_series(tmp_path)
+    fig = plot_strip(tmp_path, tmp_path / "strip.png", count=3, time_label=lambda t: f"T = {t:g}")
+    panels = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in panels] == ["T = 0", "T = 0.2", "T = 0.4"]
+    assert len(fig.axes) == 4  # and one colour bar
+    assert {ax.collections[-1].get_clim() for ax in panels} == {(1.0, 1.4)}  # one colour scale
+    assert {ax.get_xlim() for ax in panels} == {panels[0].get_xlim()}  # one region
+    assert imread(tmp_path / "strip.png").shape[1] > 2 * imread(tmp_path / "strip.png").shape[0]
+
+
+def test_animation_has_one_image_per_frame(tmp_path, monkeypatch):
+    from PIL import Image
+
+    write_series(tmp_path)
+    with pytest.warns(UserWarning, match="no frame series"):
+        assert run_figures(tmp_path / "elsewhere") == []
+    paths = run_figures(tmp_path, strip=2)
+    assert [p.name for p in paths] == ["animation_speed.gif", "strip_speed.png"]
+    with Image.open(paths[0]) as gif:
+        assert gif.n_frames == len(read_pvd(tmp_path / "particles.pvd")) == 5
+        assert gif.info["duration"] == 250
+    monkeypatch.setattr("shutil.which", lambda name: None)
+    with pytest.raises(InputError, match="ffmpeg"):
+        animate(tmp_path, path=tmp_path / "a.mp4")
+    with pytest.raises(InputError, match="gif or mp4"):
+        animate(tmp_path, path=tmp_path / "a.avi")
+
+
+def test_isph_figures_command(tmp_path, capsys):
+    from isph.cli import main
+
+    write_series(tmp_path, times=(0.0, 0.5))
+    assert main(["figures", str(tmp_path), "--strip", "2", "--field", "velocity"]) == 0
+    assert (tmp_path / "animation_velocity.gif").is_file()
+    assert (tmp_path / "strip_velocity.png").is_file()
+    assert main(["figures", str(tmp_path / "none")]) == 2
+    assert "no frame series" in capsys.readouterr().err

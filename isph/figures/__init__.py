@@ -1,4 +1,4 @@
-"""Figures of a run: particle renders, streamlines and line plots.
+"""Figures of a run: particle renders, streamlines, snapshot strips, animations, line plots.
 
 One plotting stack: every figure is a matplotlib ``Figure`` on its own Agg
 canvas (:mod:`isph.figures.canvas`; no pyplot, no display).  Only 3D particle
@@ -8,6 +8,8 @@ renders use pyvista (:mod:`isph.figures.spheres` says why).
   coloured by a field (walls grey), the image fitted to the domain;
 * :func:`plot_streamlines`: the velocity interpolated onto a grid
   (:func:`velocity_on_grid`), its speed and streamlines;
+* :func:`plot_strip`, :func:`animate`, :func:`run_figures`: snapshots side by
+  side and a GIF of a run's frames (``isph figures RUN_DIR``);
 * :func:`plot_comparison`, :func:`plot_panels`, :func:`plot_profile`,
   :func:`plot_history`: lines against reference data.
 """
@@ -28,6 +30,7 @@ from .particles import (
     render_field,
     value_range,
 )
+from .series import animate, plot_strip, run_figures, run_frames
 
 __all__ = [
     "WALL_COLOUR",
@@ -35,6 +38,7 @@ __all__ = [
     "GridVelocity",
     "ParticleFrame",
     "add_discs",
+    "animate",
     "draw_particles",
     "field_label",
     "figure_image",
@@ -48,7 +52,10 @@ __all__ = [
     "plot_panels",
     "plot_profile",
     "plot_streamlines",
+    "plot_strip",
     "render_field",
+    "run_figures",
+    "run_frames",
     "save_image",
     "save_png",
     "subplots",
