@@ -1,8 +1,9 @@
 """Figures of a run: particle renders, streamlines, snapshot strips, animations, line plots.
 
 One plotting stack: every figure is a matplotlib ``Figure`` on its own Agg
-canvas (:mod:`isph.figures.canvas`; no pyplot, no display).  Only 3D particle
-renders use pyvista (:mod:`isph.figures.spheres` says why).
+canvas (:mod:`isph.figures.canvas`; no pyplot, no display), the study plots
+of :mod:`isph.studies.plots` included.  Only 3D particle renders use pyvista
+(:mod:`isph.figures.spheres` says why).
 
 * :func:`render_field`: particles as filled discs one spacing across,
   coloured by a field (walls grey), the image fitted to the domain;

@@ -1,4 +1,4 @@
-"""PNG plots of a study's rows (matplotlib, Agg canvas, no display needed).
+"""PNG plots of a study's rows (the figures of :mod:`isph.figures.canvas`: no pyplot).
 
 * :func:`plot_error_vs_time`: error against cost, one line per series, the
   Pareto front of each panel drawn over them;
@@ -10,29 +10,21 @@
 
 from __future__ import annotations
 
-import io
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from ..figures.canvas import save_png, subplots
 from .records import group_by, pareto_front
 
-__all__ = ["plot_against_n", "plot_convergence", "plot_error_vs_time", "style_cycle"]
+__all__ = ["plot_against_n", "plot_convergence", "plot_error_vs_time", "save_plot", "style_cycle"]
 
 MARKERS = "osD^vP*Xh<>"
 COLOURS = [f"C{i}" for i in range(10)]
 DPI = 100  # the README's figures stay under ~200 KB
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def style_cycle(values: Sequence) -> dict:
@@ -53,19 +45,10 @@ def _panels(rows, panel_key):
     return [(k[0], g) for k, g in groups.items()]
 
 
-def _save(fig, path: Path) -> Path:
-    """Save as a PNG of at most 256 colours (line plots need no more: a third of the size)."""
-    from PIL import Image
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, dpi=DPI, format="png")
-    _pyplot().close(fig)
-    buffer.seek(0)
-    with Image.open(buffer) as image:
-        image.convert("RGB").quantize(colors=256).save(path, optimize=True)
-    return path
+def save_plot(fig: Any, path: Path) -> Path:
+    """Save a study plot: laid out tight, a PNG of at most 256 colours (line plots need
+    no more: a third of the size)."""
+    return save_png(fig, path, dpi=DPI, colours=256, tight=True)
 
 
 def plot_error_vs_time(
@@ -88,14 +71,13 @@ def plot_error_vs_time(
 ) -> Path:
     """Error against cost; one line per series (sorted by `order`), Pareto front in black
     (one panel per `panel_key` value, `columns` panels a row)."""
-    plt = _pyplot()
     rows = _finite(rows, cost, error)
     panels = _panels(rows, panel_key)
     ncol = min(columns or len(panels), len(panels))
     nrow = math.ceil(len(panels) / ncol)
     size = (6.5, 5.2) if nrow == 1 and ncol <= 2 else (3.9, 3.3)
-    fig, axes = plt.subplots(
-        nrow, ncol, figsize=(size[0] * ncol, size[1] * nrow), squeeze=False, sharey="row"
+    fig, axes = subplots(
+        nrow, ncol, size=(size[0] * ncol, size[1] * nrow), squeeze=False, sharey="row"
     )
     colours = style_cycle([colour(r) for r in rows])
     markers = style_cycle([marker(r) for r in rows])
@@ -133,7 +115,7 @@ def plot_error_vs_time(
     for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
     _legend(axes[0][0], colours, markers, front=True)
-    return _save(fig, path)
+    return save_plot(fig, path)
 
 
 def _legend(ax, colours: dict, markers: dict, front: bool = False, extra=()) -> None:
@@ -169,10 +151,9 @@ def plot_convergence(
 
     One line per (colour, marker) series.
     """
-    plt = _pyplot()
     rows = _finite(rows, spacing, error)
     panels = _panels(rows, panel_key)
-    fig, axes = plt.subplots(2, len(panels), figsize=(6.5 * len(panels), 8.5), squeeze=False)
+    fig, axes = subplots(2, len(panels), size=(6.5 * len(panels), 8.5), squeeze=False)
     colours = style_cycle([colour(r) for r in rows])
     markers = style_cycle([marker(r) for r in rows])
     for col, (key, group) in enumerate(panels):
@@ -199,7 +180,7 @@ def plot_convergence(
         for ax in (top, bottom):
             ax.grid(alpha=0.3, which="both")
         _legend(bottom, colours, markers, extra=guide)
-    return _save(fig, path)
+    return save_plot(fig, path)
 
 
 def plot_against_n(
@@ -219,13 +200,12 @@ def plot_against_n(
     """`quantity` against n, one line per series, one panel per `panel` value
     (`ylabel` may depend on the panel; `linestyle_label` names the line styles
     in the legend)."""
-    plt = _pyplot()
     rows = _finite(rows, n, quantity)
     groups = group_by([{**r, "_p": panel(r)} for r in rows], "_p")
     k = max(len(groups), 1)
     ncol = min(columns, k)
     nrow = math.ceil(k / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.8 * ncol, 3.9 * nrow), squeeze=False)
+    fig, axes = subplots(nrow, ncol, size=(4.8 * ncol, 3.9 * nrow), squeeze=False)
     styles = style_cycle([series(r) for r in rows])
     for ax, (key, group) in zip(axes.flat, groups.items(), strict=False):
         lines = group_by([{**r, "_s": series(r), "_l": linestyle(r)} for r in group], "_s", "_l")
@@ -251,4 +231,4 @@ def plot_against_n(
         ax.legend(fontsize=7, loc="best")
     for ax in list(axes.flat)[len(groups) :]:
         ax.set_visible(False)
-    return _save(fig, path)
+    return save_plot(fig, path)

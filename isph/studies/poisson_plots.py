@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .plots import _pyplot, _save, plot_against_n, plot_convergence, plot_error_vs_time, style_cycle
+from ..figures.canvas import subplots
+from .plots import plot_against_n, plot_convergence, plot_error_vs_time, save_plot, style_cycle
 from .records import group_by
 
 __all__ = ["poisson_plots", "preconditioner_plot", "tolerance_plot"]
@@ -117,8 +118,7 @@ def preconditioner_plot(solvers: list[dict], path: Path, method: str = "qmr") ->
 
 
 def tolerance_plot(rows: list[dict], path: Path) -> Path:
-    plt = _pyplot()
-    fig, (a, b) = plt.subplots(1, 2, figsize=(13, 5))
+    fig, (a, b) = subplots(1, 2, size=(13, 5))
     groups = group_by(rows, "dim", "m", "problem", "particles", "laplacian")
     styles = style_cycle(list(groups))
     for key, group in groups.items():
@@ -179,4 +179,4 @@ def tolerance_plot(rows: list[dict], path: Path) -> Path:
         ax.grid(alpha=0.3, which="both")
     if groups:
         a.legend(fontsize=7)
-    return _save(fig, path)
+    return save_plot(fig, path)
