@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import plot_comparison, render_field
+from isph.figures import plot_comparison, render_field, run_figures
 from isph.io import write_csv
 from isph.neighbours import find_neighbours
 from isph.scene import FluidBlock, OutputSettings, Scene, TimeSettings
@@ -117,6 +117,7 @@ def validate(sim, log: FrontLog) -> dict:
 
 def figures(sim, out: Path, log: FrontLog) -> None:
     render_field(sim, "speed", out / "field_speed.png")
+    run_figures(out, strip=5, time_label=lambda t: f"T = {t / T_SCALE:.2f}")
     rows = np.array(log.rows) if log.rows else np.zeros((0, 2))
     write_csv(out / "front.csv", {"T": rows[:, 0], "Z": rows[:, 1]})
     ref = reference()

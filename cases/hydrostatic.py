@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import plot_comparison, render_field
+from isph.figures import plot_comparison, render_field, run_figures
 from isph.io import write_csv
 from isph.scene import FluidBlock, OutputSettings, Scene, TimeSettings
 
@@ -73,6 +73,7 @@ def validate(sim, speed: MaxSpeed) -> dict:
 
 def figures(sim, out: Path) -> None:
     render_field(sim, "pressure", out / "field_pressure.png")
+    run_figures(out, "pressure")
     ps = sim.particles
     f = ps.fluid
     y, p = ps.x[f, -1], ps.p[f]

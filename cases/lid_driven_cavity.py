@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import plot_panels, render_field
+from isph.figures import plot_panels, plot_streamlines, render_field, run_figures
 from isph.io import write_csv
 from isph.operators import interpolate
 from isph.projection import ghost_field
@@ -141,8 +141,11 @@ def validate(sim, window: CenterlineWindow) -> dict:
 
 
 def figures(sim, out: Path, re: float, window: CenterlineWindow) -> None:
-    """centerline_u.csv, centerline_v.csv (window averages) and their plot against Ghia."""
+    """centerline_u.csv, centerline_v.csv (window averages) and their plot against Ghia;
+    the speed, the streamlines and an animation of the frames."""
     render_field(sim, "speed", out / "field_speed.png")
+    plot_streamlines(sim, out / "streamlines.png", title=f"Re = {re:g}, t = {sim.t:.3g}")
+    run_figures(out)
     cu, cv = window.mean_profiles(sim)
     write_csv(out / "centerline_u.csv", {"y": cu[:, 0], "u": cu[:, 1]})
     write_csv(out / "centerline_v.csv", {"x": cv[:, 0], "v": cv[:, 1]})

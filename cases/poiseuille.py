@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import plot_comparison, render_field
+from isph.figures import plot_comparison, render_field, run_figures
 from isph.io import write_csv
 from isph.scene import FluidBlock, OutputSettings, Scene, TimeSettings
 
@@ -75,6 +75,7 @@ def validate(sim, prof: Profiles) -> dict:
 
 def figures(sim, out: Path, prof: Profiles) -> None:
     render_field(sim, "speed", out / "field_speed.png")
+    run_figures(out)
     cols: dict[str, np.ndarray] = {}
     computed, series_lines = {}, {}
     yy = np.linspace(0, L, 200)

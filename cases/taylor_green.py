@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from isph.case import case_arguments, run_case
-from isph.figures import plot_panels, render_field
+from isph.figures import plot_panels, render_field, run_figures
 from isph.io import write_csv
 from isph.scene import FluidBlock, OutputSettings, Scene, TimeSettings
 
@@ -104,6 +104,7 @@ def validate(sim, log: EnergyLog) -> dict:
 
 def figures(sim, out: Path, log: EnergyLog) -> None:
     render_field(sim, "speed", out / "field_speed.png")
+    run_figures(out)
     rows = np.array(log.rows)
     write_csv(out / "energy.csv", {"t": rows[:, 0], "ke": rows[:, 1], "ke_exact": rows[:, 2],
                                    "l1_velocity": rows[:, 3]})  # fmt: skip
