@@ -70,7 +70,7 @@ def render_spheres(
         lo, hi = bounds if bounds is not None else frame.bounds(walls)
         plotter.reset_camera(bounds=[lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]])
         camera = plotter.camera
-        camera.zoom(0.9)  # room for the colour bar and the title
+        camera.zoom(0.8)  # room for the colour bar, the title, the nearest spheres
         # a sphere as wide on screen as the particle spacing
         per_unit = window_size[1] / (
             2 * camera.distance * np.tan(np.radians(camera.view_angle) / 2)
