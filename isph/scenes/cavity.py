@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..figures import plot_panels, render_field
+from ..figures import plot_panels, plot_streamlines, render_field, run_figures
 from ..io import write_csv
 from ..operators import interpolate
 from ..projection import ghost_field
@@ -217,8 +217,11 @@ def validate(sim: Simulation, window: CenterlineWindow) -> dict[str, Any]:
 
 def figures(sim: Simulation, out: Path, re: float, window: CenterlineWindow) -> None:
     """Write centerline_u.csv, centerline_v.csv (window averages), their plot
-    against Ghia and the speed field into `out`."""
+    against Ghia, the speed field, the streamlines and an animation of the frames
+    into `out`."""
     render_field(sim, "speed", out / "field_speed.png")
+    plot_streamlines(sim, out / "streamlines.png", title=f"Re = {re:g}, t = {sim.t:.3g}")
+    run_figures(out)
     cu, cv = window.mean_profiles(sim)
     write_csv(out / "centerline_u.csv", {"y": cu[:, 0], "u": cu[:, 1]})
     write_csv(out / "centerline_v.csv", {"x": cv[:, 0], "v": cv[:, 1]})

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..figures import plot_comparison, render_field
+from ..figures import plot_comparison, render_field, run_figures
 from ..io import write_csv
 from ..neighbours import find_neighbours
 from ..scene import FluidBlock, OutputSettings, Scene, TimeSettings
@@ -168,6 +168,7 @@ def validate(sim: Simulation, log: FrontLog) -> dict[str, Any]:
 def figures(sim: Simulation, out: Path, log: FrontLog) -> None:
     """Write front.csv, its plot against the experiment and the speed field into `out`."""
     render_field(sim, "speed", out / "field_speed.png")
+    run_figures(out, strip=5, time_label=lambda t: f"T = {t / T_SCALE:.2f}")
     rows = np.array(log.rows) if log.rows else np.zeros((0, 2))
     write_csv(out / "front.csv", {"T": rows[:, 0], "Z": rows[:, 1]})
     ref = reference()

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..figures import plot_comparison, render_field
+from ..figures import plot_comparison, render_field, run_figures
 from ..io import write_csv
 from ..scene import FluidBlock, OutputSettings, Scene, TimeSettings
 
@@ -119,6 +119,7 @@ def validate(sim: Simulation, speed: MaxSpeed) -> dict[str, float]:
 def figures(sim: Simulation, out: Path) -> None:
     """Write pressure.csv, its plot against rho g (H - y) and the pressure field into `out`."""
     render_field(sim, "pressure", out / "field_pressure.png")
+    run_figures(out, "pressure")
     ps = sim.particles
     f = ps.fluid
     y, p = ps.x[f, -1], ps.p[f]

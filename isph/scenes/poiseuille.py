@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..figures import plot_comparison, render_field
+from ..figures import plot_comparison, render_field, run_figures
 from ..io import write_csv
 from ..scene import FluidBlock, OutputSettings, Scene, TimeSettings
 
@@ -135,6 +135,7 @@ def validate(sim: Simulation, prof: Profiles) -> dict[str, float]:
 def figures(sim: Simulation, out: Path, prof: Profiles) -> None:
     """Write profiles.csv, their plot against the series and the speed field into `out`."""
     render_field(sim, "speed", out / "field_speed.png")
+    run_figures(out)
     cols: dict[str, np.ndarray] = {}
     computed, series_lines = {}, {}
     yy = np.linspace(0, L, 200)

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..figures import plot_panels, render_field
+from ..figures import plot_panels, render_field, run_figures
 from ..io import write_csv
 from ..scene import FluidBlock, OutputSettings, Scene, TimeSettings
 
@@ -157,6 +157,7 @@ def validate(sim: Simulation, log: EnergyLog) -> dict[str, Any]:
 def figures(sim: Simulation, out: Path, log: EnergyLog) -> None:
     """Write energy.csv, its plot against the exact decay and the speed field into `out`."""
     render_field(sim, "speed", out / "field_speed.png")
+    run_figures(out)
     rows = np.array(log.rows)
     write_csv(out / "energy.csv", {"t": rows[:, 0], "ke": rows[:, 1], "ke_exact": rows[:, 2],
                                    "l1_velocity": rows[:, 3]})  # fmt: skip
