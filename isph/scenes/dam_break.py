@@ -166,7 +166,8 @@ def validate(sim: Simulation, log: FrontLog) -> dict[str, Any]:
 
 
 def figures(sim: Simulation, out: Path, log: FrontLog) -> None:
-    """Write front.csv, its plot against the experiment and the speed field into `out`."""
+    """Write front.csv, its plot against the experiment, the speed field, a strip of
+    five snapshots and an animation of the frames into `out`."""
     render_field(sim, "speed", out / "field_speed.png")
     run_figures(out, strip=5, time_label=lambda t: f"T = {t / T_SCALE:.2f}")
     rows = np.array(log.rows) if log.rows else np.zeros((0, 2))

@@ -117,7 +117,8 @@ def validate(sim: Simulation, speed: MaxSpeed) -> dict[str, float]:
 
 
 def figures(sim: Simulation, out: Path) -> None:
-    """Write pressure.csv, its plot against rho g (H - y) and the pressure field into `out`."""
+    """Write pressure.csv, its plot against rho g (H - y), the pressure field and an
+    animation of the frames into `out`."""
     render_field(sim, "pressure", out / "field_pressure.png")
     run_figures(out, "pressure")
     ps = sim.particles

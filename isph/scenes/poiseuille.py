@@ -133,7 +133,8 @@ def validate(sim: Simulation, prof: Profiles) -> dict[str, float]:
 
 
 def figures(sim: Simulation, out: Path, prof: Profiles) -> None:
-    """Write profiles.csv, their plot against the series and the speed field into `out`."""
+    """Write profiles.csv, their plot against the series, the speed field and an
+    animation of the frames into `out`."""
     render_field(sim, "speed", out / "field_speed.png")
     run_figures(out)
     cols: dict[str, np.ndarray] = {}

@@ -155,7 +155,8 @@ def validate(sim: Simulation, log: EnergyLog) -> dict[str, Any]:
 
 
 def figures(sim: Simulation, out: Path, log: EnergyLog) -> None:
-    """Write energy.csv, its plot against the exact decay and the speed field into `out`."""
+    """Write energy.csv, its plot against the exact decay, the speed field and an
+    animation of the frames into `out`."""
     render_field(sim, "speed", out / "field_speed.png")
     run_figures(out)
     rows = np.array(log.rows)
