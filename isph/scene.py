@@ -79,11 +79,16 @@ class SolverSettings:
     links tried, in order, when the requested solve fails (names as in
     :meth:`isph.poisson.fallback.FallbackChain.from_names`, the Krylov ones
     run on `backend`; ``()``: none, an unconverged solve is reported as it is).
+    ``rtol``: the relative residual of the solve, or "auto" (the default): matched to
+    the discretisation error from the last pressure field
+    (:func:`isph.poisson.tolerance.step_rtol`).  Measured (``docs/bench/step.md``):
+    the Taylor-Green error at nx 50 the same to three digits as with 1e-8, and the
+    Lagrangian cavity's within its run-to-run spread.
     """
 
     method: str = "qmr"
     preconditioner: str = "amg"
-    rtol: float | str = 1e-8
+    rtol: float | str = "auto"
     maxiter: int | None = None
     reuse_steps: int = 10
     backend: str = "scipy"

@@ -27,6 +27,7 @@ def test_products_equal_scipy_to_round_off(seed):
     np.testing.assert_allclose(AB.toarray(), (A @ sp.diags(w) @ B).toarray(), atol=1e-14)
     np.testing.assert_array_equal(transpose(A).toarray(), A.T.toarray())
     S = _random(40, 40, 0.1, seed + 20)
+    S = (S + S.T).tocsr()  # K's S is symmetric, and only its upper triangle is read
     K = gram_product(A, w, 0.7, S, 0.3)
     ref = 0.7 * A @ sp.diags(w) @ A.T + 0.3 * S
     assert K.has_sorted_indices

@@ -139,7 +139,7 @@ def pressure_space(
     col[idx] = np.arange(idx.size)
     surface = np.flatnonzero(fluid & ~unknown)
     radius = nl.support * FIT_RANGE * h
-    args = (nl.indptr, nl.indices, nl.dx, boundary, fluid)
+    args = (*_gather_all(nl.indptr, nl.indices, nl.dx, boundary, fluid, radius), boundary)
     b_rows, b_cols, b_vals, offset, linear, _ = _fit(
         *args, np.zeros((n, d)), 1, h, radius, MIN_FIT[d], MAX_CONDITION
     )
@@ -199,7 +199,39 @@ def _gather(i, indptr, indices, dx, fluid, radius, stamp, js, dxs):
 
 
 @njit(cache=True)
-def _fit(indptr, indices, dx, target, fluid, shift, order, scale, radius, nmin, maxcond):
+def _gather_all(indptr, indices, dx, target, fluid, radius):
+    """The fluid within `radius` of every `target` row (:func:`_gather`) as CSR:
+    (ptr (n + 1,), particle indices, x_b - x_j (m, d))."""
+    n = indptr.shape[0] - 1
+    d = dx.shape[1]
+    width = 0
+    for i in range(n):
+        width = max(width, indptr[i + 1] - indptr[i])
+    cap = width * width + width
+    stamp = np.full(n, -1, dtype=np.int64)
+    js = np.empty(cap, dtype=np.int64)
+    dxs = np.empty((cap, d))
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    size = 16
+    out_j = np.empty(size, dtype=np.int64)
+    out_dx = np.empty((size, d))
+    for i in range(n):
+        c = _gather(i, indptr, indices, dx, fluid, radius, stamp, js, dxs) if target[i] else 0
+        if ptr[i] + c > size:
+            size = max(2 * size, ptr[i] + c)
+            grown_j = np.empty(size, dtype=np.int64)
+            grown_j[: ptr[i]] = out_j[: ptr[i]]
+            grown_dx = np.empty((size, d))
+            grown_dx[: ptr[i]] = out_dx[: ptr[i]]
+            out_j, out_dx = grown_j, grown_dx
+        out_j[ptr[i] : ptr[i] + c] = js[:c]
+        out_dx[ptr[i] : ptr[i] + c] = dxs[:c]
+        ptr[i + 1] = ptr[i] + c
+    return ptr, out_j[: ptr[n]].copy(), out_dx[: ptr[n]].copy()
+
+
+@njit(cache=True)
+def _fit(g_ptr, g_idx, g_dx, target, shift, order, scale, radius, nmin, maxcond):
     """Weights (row, fluid column, weight) that evaluate the kernel-weighted
     least-squares polynomial fit (degree `order`, 1 or 2) of the fluid around every
     `target` row b at x_b, falling back to a Shepard (constant) fit, and the offsets
@@ -208,26 +240,15 @@ def _fit(indptr, indices, dx, target, fluid, shift, order, scale, radius, nmin, 
     Where shift_b != 0 the fit is constrained to pass through a wall value at
     x_b + shift_b / 2 (the face point between b and its mirror image); the weight of
     that value is returned per row (n,), zero elsewhere."""
-    n = indptr.shape[0] - 1
-    d = dx.shape[1]
+    n = g_ptr.shape[0] - 1
+    d = g_dx.shape[1]
     m = 1 + d + (d * (d + 1) // 2 if order == 2 else 0)
-    width = 0
-    for i in range(n):
-        width = max(width, indptr[i + 1] - indptr[i])
-    cap = width * width + width
-    stamp = np.full(n, -1, dtype=np.int64)
-    js = np.empty(cap, dtype=np.int64)
-    dxs = np.empty((cap, d))
-    count = 0
-    for i in range(n):
-        if target[i]:
-            count += _gather(i, indptr, indices, dx, fluid, radius, stamp, js, dxs)
+    count = g_ptr[n]
     out_r = np.empty(count, dtype=np.int64)
     out_c = np.empty(count, dtype=np.int64)
     out_v = np.empty(count)
     off = np.zeros((n, d))
     wall_coef = np.zeros(n)
-    stamp[:] = -1
     M = np.empty((m, m))
     P = np.empty(m)
     at = np.zeros(m)
@@ -239,9 +260,11 @@ def _fit(indptr, indices, dx, target, fluid, shift, order, scale, radius, nmin, 
     for i in range(n):
         if not target[i]:
             continue
-        c = _gather(i, indptr, indices, dx, fluid, radius, stamp, js, dxs)
+        c = g_ptr[i + 1] - g_ptr[i]
         if c == 0:
             continue
+        js = g_idx[g_ptr[i] : g_ptr[i + 1]]
+        dxs = g_dx[g_ptr[i] : g_ptr[i + 1]]
         M[:] = 0.0
         wsum = 0.0
         for t in range(c):

@@ -64,19 +64,119 @@ def gram_product(
     C: sp.csr_matrix, weights: np.ndarray, scale: float = 1.0,
     S: sp.csr_matrix | None = None, s_scale: float = 0.0,
 ) -> sp.csr_matrix:  # fmt: skip
-    """scale C diag(weights) C^T + s_scale S in CSR with sorted indices (symmetric)."""
+    """scale C diag(weights) C^T + s_scale S (S symmetric) in CSR with sorted indices.
+
+    The product is symmetric, so only its upper triangle is formed (half the
+    work of the general product: a cursor per row of C^T skips the columns left
+    of the diagonal) and the lower one is its transpose; row i of the result is
+    the lower part's row i followed by the upper part's, already in order.
+    """
     C = sp.csr_matrix(C)
     Ct = transpose(C)
     n = C.shape[0]
     if S is None:
         S, s_scale = sp.csr_matrix((n, n)), 0.0
     S = sp.csr_matrix(S)
-    ptr, idx, val = _product(
+    S.sort_indices()
+    u_ptr, u_idx, u_val = _upper_product(
         C.indptr, C.indices, C.data, np.ascontiguousarray(weights, float),
         Ct.indptr, Ct.indices, Ct.data, n, float(scale),
-        S.indptr, S.indices, S.data, float(s_scale), True,
+        S.indptr, S.indices, S.data, float(s_scale),
     )  # fmt: skip
+    l_ptr, l_idx, l_val = _transpose(u_ptr, u_idx, u_val, n)  # lower part, diagonal included
+    ptr, idx, val = _symmetric_rows(u_ptr, u_idx, u_val, l_ptr, l_idx, l_val)
     return sp.csr_matrix((val, idx, ptr), shape=(n, n))
+
+
+@njit(cache=True)
+def _upper_product(a_ptr, a_idx, a_val, w, b_ptr, b_idx, b_val, n, scale,
+                   s_ptr, s_idx, s_val, s_scale):  # fmt: skip
+    """The upper triangle (j >= i) of scale A diag(w) B + s_scale S for B = A^T (rows of
+    B and S sorted), in CSR with sorted rows.  Rows are visited in ascending i, so the
+    first column >= i of every row of B only moves right: a cursor per row keeps it."""
+    cursor = b_ptr[:-1].copy()
+    s_cursor = s_ptr[:-1].copy()
+    size = max(16, a_idx.shape[0] + s_idx.shape[0])
+    out_idx = np.empty(size, dtype=np.int32)
+    out_val = np.empty(size)
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    mark = np.full(n, -1, dtype=np.int64)
+    acc = np.empty(n)
+    cols = np.empty(n, dtype=np.int32)
+    nz = 0
+    for i in range(n):
+        c = 0
+        for ka in range(a_ptr[i], a_ptr[i + 1]):
+            k = np.uint64(a_idx[ka])  # unsigned: no negative-index wrap test
+            v = scale * a_val[ka] * w[k]
+            start = cursor[k]
+            end = b_ptr[k + 1]
+            while start < end and b_idx[start] < i:
+                start += 1
+            cursor[k] = start
+            for kb in range(np.uint64(start), np.uint64(end)):
+                j = np.uint64(b_idx[kb])
+                if mark[j] != i:
+                    mark[j] = i
+                    cols[c] = j
+                    c += 1
+                    acc[j] = v * b_val[kb]
+                else:
+                    acc[j] += v * b_val[kb]
+        if s_scale != 0.0:
+            start = s_cursor[i]
+            while start < s_ptr[i + 1] and s_idx[start] < i:
+                start += 1
+            for ks in range(start, s_ptr[i + 1]):
+                j = s_idx[ks]
+                if mark[j] != i:
+                    mark[j] = i
+                    cols[c] = j
+                    c += 1
+                    acc[j] = s_scale * s_val[ks]
+                else:
+                    acc[j] += s_scale * s_val[ks]
+        if nz + c > size:
+            size = max(2 * size, nz + c)
+            grown_idx = np.empty(size, dtype=np.int32)
+            grown_idx[:nz] = out_idx[:nz]
+            grown_val = np.empty(size)
+            grown_val[:nz] = out_val[:nz]
+            out_idx, out_val = grown_idx, grown_val
+        row = cols[:c]
+        row.sort()
+        for t in range(c):
+            out_idx[nz + t] = row[t]
+            out_val[nz + t] = acc[row[t]]
+        nz += c
+        ptr[i + 1] = nz
+    return ptr, out_idx[:nz].copy(), out_val[:nz].copy()
+
+
+@njit(cache=True)
+def _symmetric_rows(u_ptr, u_idx, u_val, l_ptr, l_idx, l_val):
+    """Rows of L + U - diag: the strictly lower entries of L's row (columns < i, in
+    order), then U's row (columns >= i, diagonal first)."""
+    n = u_ptr.shape[0] - 1
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        ptr[i + 1] = ptr[i] + (u_ptr[i + 1] - u_ptr[i]) + (l_ptr[i + 1] - l_ptr[i])
+        if l_ptr[i + 1] > l_ptr[i] and l_idx[l_ptr[i + 1] - 1] == i:
+            ptr[i + 1] -= 1  # the diagonal, stored in both
+    idx = np.empty(ptr[n], dtype=np.int32)
+    val = np.empty(ptr[n])
+    for i in range(n):
+        k = ptr[i]
+        for p in range(l_ptr[i], l_ptr[i + 1]):
+            if l_idx[p] < i:
+                idx[k] = l_idx[p]
+                val[k] = l_val[p]
+                k += 1
+        for p in range(u_ptr[i], u_ptr[i + 1]):
+            idx[k] = u_idx[p]
+            val[k] = u_val[p]
+            k += 1
+    return ptr, idx, val
 
 
 @njit(cache=True)
