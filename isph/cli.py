@@ -172,6 +172,8 @@ BENCHES = {
     "poisson": ("Poisson pipeline against cKDTree + COO, solvers against the bandwidth floor",
                 "isph.bench"),
     "step": ("simulator time per step and per particle-step, split by stage", "isph.bench_step"),
+    "peers": ("the Taylor-Green step side by side with PySPH's ISPH (when installed)",
+              "isph.bench_peers"),
     "petsc": ("the scipy backend against PETSc's solvers on 1 and 2 MPI ranks",
               "isph.bench_petsc"),
 }  # fmt: skip

@@ -123,3 +123,55 @@ def test_bench_step_split_is_part_of_the_step(capsys: pytest.CaptureFixture) -> 
     assert 0.0 < parts <= 1.25 * r["ms_per_step"]  # medians of parts vs median of totals
     assert r["fluid_particles"] > 0 and r["iterations"] > 0
     assert r["us_per_particle_step"] == pytest.approx(1e3 * r["ms_per_step"] / r["fluid_particles"])
+
+
+# --- isph bench peers: the pipeline with a stand-in for PySPH ---------------------------
+
+
+def _fake_pysph(tmp_path, seconds: float, dt: float):
+    """An executable that answers like PySPH's example (any arguments)."""
+    exe = tmp_path / "python"
+    exe.write_text(
+        "#!/bin/sh\n"
+        f"echo 'Taylor green vortex problem :: nfluid = 2500, dt = {dt}'\n"
+        f"echo 'Run took: {seconds} secs'\n"
+    )
+    exe.chmod(0o755)
+    return str(exe)
+
+
+def test_peers_reads_pysph_timing_and_reports_the_ratio(tmp_path, capsys) -> None:
+    from isph import bench_peers
+
+    assert bench_peers.run_took("Setup took: 0.1 secs\ndt = 0.005\nRun took: 5.45 secs") == (
+        5.45, 0.005
+    )
+    with pytest.raises(ValueError, match="Run took"):
+        bench_peers.run_took("crashed")
+    python = _fake_pysph(tmp_path, 2.0, 0.004)
+    assert bench_peers.pysph_step(python, 8, 100.0, 40).ms_per_step == pytest.approx(50.0)
+    p = argparse.ArgumentParser()
+    bench_peers.add_arguments(p)
+    args = p.parse_args(["--nx", "8", "--steps", "3", "--repeat", "1", "--pysph-python", python])
+    assert bench_peers.run(args) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    rows = {ln.split()[0]: ln.split() for ln in lines if ln[:8] in ("PySPH   ", "isph    ")}
+    pysph_ms, isph_ms = float(rows["PySPH"][1]), float(rows["isph"][1])
+    assert pysph_ms == pytest.approx(2000.0 / 3, rel=1e-3)
+    ratio = float(out.split("PySPH / isph: x")[1].split()[0])
+    assert ratio == pytest.approx(pysph_ms / isph_ms, rel=0.02)
+
+
+def test_peers_without_pysph_says_how_to_install(capsys) -> None:
+    import sys
+
+    from isph import bench_peers
+
+    if bench_peers.has_pysph(sys.executable):
+        pytest.skip("PySPH is installed here")
+    p = argparse.ArgumentParser()
+    bench_peers.add_arguments(p)
+    assert bench_peers.run(p.parse_args([])) == 2
+    err = capsys.readouterr().err
+    assert "pip install --no-build-isolation pysph==1.0b2" in err and "mpi4py" in err

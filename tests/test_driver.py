@@ -121,6 +121,7 @@ def test_the_step_falls_back_through_the_chain_before_any_retry(tmp_path):
     records say so, survive a checkpoint, and the summary counts them."""
     scene = poiseuille(t_end=0.03)
     scene.solver.maxiter = 2
+    scene.solver.rtol = 1e-8  # beyond 2 iterations ("auto" is looser)
     sim = Simulation(scene)
     driver = Driver(sim, progress=False)
     driver.run()
@@ -133,7 +134,7 @@ def test_the_step_falls_back_through_the_chain_before_any_retry(tmp_path):
     assert [r.fallbacks for r in back.records] == [r.fallbacks for r in sim.records]
     # the same flow as a run solved with GMRES + ILU from the start, to the solver tolerance
     fb = poiseuille(t_end=0.03)
-    fb.solver = dataclasses.replace(fb.solver, method="gmres", preconditioner="ilu")
+    fb.solver = dataclasses.replace(fb.solver, method="gmres", preconditioner="ilu", rtol=1e-8)
     reference = Simulation(fb)
     reference.run()
     assert all(r.fallbacks == [] for r in reference.records)
@@ -143,7 +144,8 @@ def test_the_step_falls_back_through_the_chain_before_any_retry(tmp_path):
 
 def test_unconverged_steps_are_retried_with_the_fallback(tmp_path):
     scene = poiseuille(t_end=0.03)
-    scene.solver.maxiter = 2  # qmr + jacobi cannot converge in 2 iterations
+    scene.solver.maxiter = 2  # qmr + jacobi cannot reach rtol 1e-8 in 2 iterations
+    scene.solver.rtol = 1e-8
     scene.solver.fallback_chain = ()  # no chain in the step: the driver's retry takes over
     sim = Simulation(scene)
     accepted = []
@@ -156,7 +158,7 @@ def test_unconverged_steps_are_retried_with_the_fallback(tmp_path):
     assert scene.solver.method == "qmr" and scene.solver.maxiter == 2  # restored after each retry
     # each retry starts from the kept state: the run equals one made with the fallback throughout
     fb = poiseuille(t_end=0.03)
-    fb.solver = dataclasses.replace(fb.solver, method="gmres", preconditioner="ilu")
+    fb.solver = dataclasses.replace(fb.solver, method="gmres", preconditioner="ilu", rtol=1e-8)
     reference = Simulation(fb)
     reference.run()
     for k, v in reference.particles.arrays().items():
@@ -168,6 +170,7 @@ def test_unconverged_steps_are_retried_with_the_fallback(tmp_path):
 def test_a_solve_that_fails_with_the_fallback_too_stops_the_run(tmp_path):
     scene = poiseuille()
     scene.solver.maxiter = 2
+    scene.solver.rtol = 1e-8  # beyond 2 iterations ("auto" is looser)
     scene.solver.fallback_chain = ()
     sim = Simulation(scene)
     fallback = {"method": "gmres", "preconditioner": "jacobi", "maxiter": 1}
@@ -184,6 +187,7 @@ def test_a_solve_that_fails_with_the_fallback_too_stops_the_run(tmp_path):
 def test_no_retry_without_a_fallback():
     scene = poiseuille()
     scene.solver.maxiter = 2
+    scene.solver.rtol = 1e-8  # beyond 2 iterations ("auto" is looser)
     scene.solver.fallback_chain = ()
     with pytest.raises(SolverBreakdownError, match="did not converge"):
         Driver(Simulation(scene), progress=False, fallback=None).run()
