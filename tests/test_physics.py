@@ -174,3 +174,63 @@ def test_viscosity_auto_takes_morris_only_with_shifting() -> None:
     tg, po = SCENES["taylor_green"], SCENES["poiseuille"]
     assert Viscosity(tg, **tg.effects["viscosity"]).operator == "morris"
     assert Viscosity(po, **po.effects["viscosity"]).operator == "consistent"
+
+
+def _lattice_shifted(factor: float, steps: int) -> float:
+    """rms displacement from a periodic lattice after `steps` Fickian shifts
+    x <- x - D grad C with D = factor * monotone_limit h^2, from a 1e-4 dx random start."""
+    from isph.neighbours import find_neighbours
+    from isph.operators import kernel_sums
+    from isph.physics.shifting import monotone_limit
+
+    m, dx, hf = 16, 1.0 / 16, 1.3
+    h = hf * dx
+    g = (np.arange(m) + 0.5) * dx
+    lattice = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    x = lattice + 1e-4 * dx * np.random.default_rng(1).standard_normal(lattice.shape)
+    D = factor * monotone_limit("quartic", 2, hf) * h * h
+    box = (np.zeros(2), np.ones(2))
+    for _ in range(steps):
+        nl = find_neighbours(x, h, support=2.0, periodic=[True, True], box=box)
+        grad_c, _ = kernel_sums(nl, dx * dx, "quartic")
+        x = np.mod(x - D * grad_c, 1.0)
+    d = np.mod(x - lattice + 0.5 * dx, dx) - 0.5 * dx  # displacement from the nearest site
+    d -= d.mean(axis=0)  # a uniform translation is no disorder
+    return float(np.sqrt((d**2).sum(axis=1).mean()))
+
+
+def test_shifting_limit_is_where_the_lattice_modes_stop_decaying() -> None:
+    """monotone_limit from the linearised symbol, checked on the nonlinear kernel sums:
+    below twice the limit every mode of a perturbed lattice decays, above it one grows."""
+    start = _lattice_shifted(0.0, 0)
+    assert _lattice_shifted(1.0, 60) < 0.2 * start  # the monotone limit
+    assert _lattice_shifted(1.9, 60) < 0.2 * start  # just below the stability limit (2x)
+    assert _lattice_shifted(2.1, 60) > 10 * start  # just above it: particle-scale growth
+
+
+def test_shifting_coefficient_is_capped_by_the_limit() -> None:
+    from isph.physics.shifting import LIMITS, monotone_limit
+    from isph.projection.context import StepContext
+    from isph.projection.step import _neighbours
+
+    assert monotone_limit("quartic", 2, 1.3) == pytest.approx(0.389, abs=0.002)
+    assert monotone_limit("quartic", 3, 1.3) == pytest.approx(0.388, abs=0.002)
+    shifts = {}
+    for limit in LIMITS:
+        scene = tg.make_scene(16, 100.0, 1.0)
+        scene.effects["shifting"] = {"A": 6.0, "max_shift": 0.5, "speed": "max", "limit": limit}
+        sim = Simulation(scene)
+        ps = sim.particles
+        nl = _neighbours(ps, scene, np.array([True, True]))
+        ctx = StepContext(scene, ps, 0.0, 0.25 * scene.h, nl, np.zeros_like(ps.v),
+                          np.zeros_like(ps.v), ps.v.copy())  # fmt: skip
+        grad_c, _ = ctx.kernel_sums()
+        dr = sim.physics.get("shifting").shift(ctx)
+        f = ps.fluid
+        # dr = -D grad C with one D for every particle ("max" speed): read D back
+        shifts[limit] = float(np.median(-dr[f, 0] / grad_c[f, 0]) / scene.h**2)
+    speed = float(np.linalg.norm(sim.particles.v, axis=1).max())
+    uncapped = 6.0 * speed * 0.25
+    assert shifts["none"] == pytest.approx(uncapped, rel=1e-6)
+    assert shifts["stable"] == pytest.approx(min(uncapped, 2 * 0.3895), rel=1e-3)
+    assert shifts["monotone"] == pytest.approx(min(uncapped, 0.3895), rel=1e-3)

@@ -27,12 +27,7 @@ from isph.stress.runner import GROUPS, cases_for
 QUICK = cases_for(quick=True)
 
 #: rows that fail today, with the diagnosis (strict: the test fails once they pass)
-KNOWN_FAILURES = {
-    "nearly inviscid vortex, default cfl": (
-        "the shift carries u by its first-order Taylor term, forward Euler with a centred "
-        "gradient (FTCS), which feeds energy into the flow when viscosity does not damp it"
-    ),
-}
+KNOWN_FAILURES: dict[str, str] = {}  # quick rows that fail, with the diagnosis (strict xfail)
 
 
 @pytest.mark.stress

@@ -2,10 +2,53 @@
 
 from __future__ import annotations
 
+import functools
+import itertools
+
 import numpy as np
 
+from ..kernels import get_kernel
 from ..operators import apply_weights
 from .base import Param, Term, register
+
+__all__ = ["LIMITS", "Shifting", "monotone_limit"]
+
+#: the cap of D in units of :func:`monotone_limit` (0: none): "stable" is where the
+#: particle-scale modes start to grow
+LIMITS = {"monotone": 1.0, "stable": 2.0, "none": 0.0}
+
+
+@functools.lru_cache(maxsize=32)
+def monotone_limit(kernel: str, dim: int, h_over_dx: float) -> float:
+    """The largest Fickian shifting coefficient D / h^2 that cannot overshoot.
+
+    Linearised on a lattice of spacing dx, a displacement mode a e^{i k.x} is
+    shifted by -D S(k) a, S(k) = sum_j V_j H(x_j) (1 - cos k.x_j) with H the
+    Hessian of W: the shift maps a to (I - D S(k)) a.  For D lambda_max <= 1 no
+    mode changes sign (the shift relaxes the disorder, it does not flip it); for
+    D lambda_max > 2 the particle-scale modes grow and only the ``max_shift`` cap
+    bounds them, the particles jumping back and forth every step.  Returns
+    1 / (h^2 max_k lambda_max(S(k))), the max over a grid of k in [0, pi/dx]^dim
+    (0.39 for the quartic kernel at h = 1.3 dx, 2D and 3D).
+    """
+    k = get_kernel(kernel)
+    h = float(h_over_dx)  # dx = 1
+    reach = k.support * h
+    n = int(np.ceil(reach)) + 1
+    pts = np.array([p for p in itertools.product(range(-n, n + 1), repeat=dim) if any(p)], float)
+    r = np.linalg.norm(pts, axis=1)
+    pts, r = pts[r < reach], r[r < reach]
+    e = 1e-6 * h
+    w1 = (k.W(r + e, h, dim) - k.W(r - e, h, dim)) / (2 * e)
+    w2 = (k.W(r + e, h, dim) - 2 * k.W(r, h, dim) + k.W(r - e, h, dim)) / (e * e)
+    u = pts / r[:, None]
+    uu = u[:, :, None] * u[:, None, :]
+    hessian = w2[:, None, None] * uu + (w1 / r)[:, None, None] * (np.eye(dim) - uu)
+    grid = np.array(list(itertools.product(np.linspace(0.0, np.pi, 33 if dim < 3 else 17),
+                                           repeat=dim)))  # fmt: skip
+    weight = 1.0 - np.cos(grid @ pts.T)  # (modes, neighbours)
+    S = np.einsum("mj,jab->mab", weight, hessian)
+    return float(1.0 / (h * h * np.linalg.eigvalsh(S).max()))
 
 
 class Shifting(Term):
@@ -19,7 +62,11 @@ class Shifting(Term):
     with U = max_j |u_j| (``speed = "max"``, default) or U = |u_i| (``"local"``,
     Lind's original).  The local speed vanishes where shifting is needed most:
     next to no-slip walls (particles then drift into the wall) and at
-    stagnation points.
+    stagnation points.  ``limit = "monotone"`` (default) caps D at
+    :func:`monotone_limit` h^2: D = A h U dt grows with dt, and beyond the
+    limit the shift overshoots (Taylor-Green at A = 6, cfl 0.25: D = 1.5 h^2,
+    consecutive shifts anticorrelated at -0.96 and 0.2 dx each, the particles
+    jumping back and forth every step); ``"none"`` leaves D as it is.
 
     ``xu`` - Xu, Stansby & Laurence (2009), J. Comput. Phys. 228:6703:
 
@@ -38,6 +85,9 @@ class Shifting(Term):
         "C": Param(0.04, lambda v, s: 0 < float(v) <= 1, "Xu coefficient C"),
         "max_shift": Param(0.1, lambda v, s: 0 < float(v) <= 0.5, "largest shift, in dx"),
         "speed": Param("max", lambda v, s: v in ("max", "local"), "'max' or 'local' speed in D"),
+        "limit": Param("stable", lambda v, s: v in LIMITS,
+                       "'monotone' (D capped where the shift would overshoot), 'stable' "
+                       "(where it would grow) or 'none'"),
     }
     HOOKS = ("shift",)
 
@@ -50,7 +100,12 @@ class Shifting(Term):
             speed = np.linalg.norm(ps.v, axis=1)
             if self.params["speed"] == "max":
                 speed = np.full_like(speed, speed[ps.fluid].max() if ps.fluid.any() else 0.0)
-            dr = -float(self.params["A"]) * h * (speed * dt)[:, None] * grad_c
+            D = float(self.params["A"]) * h * speed * dt
+            factor = LIMITS[self.params["limit"]]
+            if factor:
+                D = np.minimum(D, factor * monotone_limit(self.scene.kernel, self.scene.dim,
+                                                          self.scene.h_factor) * h * h)  # fmt: skip
+            dr = -D[:, None] * grad_c
         else:
             dr = self._xu(ctx)
         dr[~ps.fluid] = 0.0
