@@ -245,7 +245,7 @@ class ZeroSumSolver:
     the row sum left: `rtol` times the row sums before the correction.
     """
 
-    rtol: float = 1e-12
+    rtol: float = 1e-10
     preconditioner: PreconditionerCache = field(
         default_factory=lambda: PreconditionerCache(max_age=20)
     )
