@@ -234,3 +234,28 @@ def test_shifting_coefficient_is_capped_by_the_limit() -> None:
     assert shifts["none"] == pytest.approx(uncapped, rel=1e-6)
     assert shifts["stable"] == pytest.approx(min(uncapped, 2 * 0.3895), rel=1e-3)
     assert shifts["monotone"] == pytest.approx(min(uncapped, 0.3895), rel=1e-3)
+
+
+def test_shifting_dt_limit_keeps_the_coefficient_below_the_cap() -> None:
+    """limit = "dt": the step is limited to cap / (A h U_max), so that Lind's
+    D = A h U dt stays at or below the cap and the shifting per unit time is A h U."""
+    from isph.physics.shifting import monotone_limit
+    from isph.projection.step import time_step
+
+    scene = cav.make_scene(12, 100.0, 1.0)
+    scene.effects["shifting"] = {"A": 8.0, "limit": "dt"}
+    scene.time.cfl = 0.2
+    sim = Simulation(scene)
+    ps = sim.particles
+    assert time_step(ps, scene, sim.physics) == pytest.approx(0.2 * scene.h)  # fluid at rest
+    ps.v[ps.fluid] = (0.5, 0.0)  # the fluid's speed sets D (the lid's, 1, sets the cfl)
+    cap = 2.0 * monotone_limit(scene.kernel, 2, scene.h_factor) * scene.h**2
+    dt = time_step(ps, scene, sim.physics)
+    assert dt == pytest.approx(cap / (8.0 * scene.h * 0.5), rel=1e-12)
+    assert dt < 0.2 * scene.h  # tighter than the cfl here
+    assert 8.0 * scene.h * 0.5 * dt <= cap * (1 + 1e-12)
+    # "stable" (the default) caps D instead and leaves dt to the cfl
+    scene.effects["shifting"]["limit"] = "stable"
+    sim = Simulation(scene)
+    sim.particles.v[sim.particles.fluid] = (0.5, 0.0)
+    assert time_step(sim.particles, scene, sim.physics) == pytest.approx(0.2 * scene.h)

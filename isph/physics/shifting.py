@@ -14,8 +14,9 @@ from .base import Param, Term, register
 __all__ = ["LIMITS", "Shifting", "monotone_limit"]
 
 #: the cap of D in units of :func:`monotone_limit` (0: none): "stable" is where the
-#: particle-scale modes start to grow
-LIMITS = {"monotone": 1.0, "stable": 2.0, "none": 0.0}
+#: particle-scale modes start to grow; "dt" caps there too and limits the step so
+#: that A h U dt stays below the cap (the shifting per unit time stays A h U)
+LIMITS = {"monotone": 1.0, "stable": 2.0, "dt": 2.0, "none": 0.0}
 
 
 @functools.lru_cache(maxsize=32)
@@ -66,7 +67,10 @@ class Shifting(Term):
     :func:`monotone_limit` h^2: D = A h U dt grows with dt, and beyond the
     limit the shift overshoots (Taylor-Green at A = 6, cfl 0.25: D = 1.5 h^2,
     consecutive shifts anticorrelated at -0.96 and 0.2 dx each, the particles
-    jumping back and forth every step); ``"none"`` leaves D as it is.
+    jumping back and forth every step); ``"none"`` leaves D as it is.  A cap
+    makes the shifting per unit time, D / dt, fall as dt grows (a steady state
+    that hangs on the shifting then hangs on dt); ``"dt"`` instead limits the
+    step to dt <= 2 / lambda_max h / (A U_max), so D never reaches the cap.
 
     ``xu`` - Xu, Stansby & Laurence (2009), J. Comput. Phys. 228:6703:
 
@@ -87,9 +91,25 @@ class Shifting(Term):
         "speed": Param("max", lambda v, s: v in ("max", "local"), "'max' or 'local' speed in D"),
         "limit": Param("stable", lambda v, s: v in LIMITS,
                        "'monotone' (D capped where the shift would overshoot), 'stable' "
-                       "(where it would grow) or 'none'"),
+                       "(where it would grow), 'dt' (dt limited to keep D below that) "
+                       "or 'none'"),
     }
-    HOOKS = ("shift",)
+    HOOKS = ("shift", "dt_limit")
+
+    def _cap(self) -> float:
+        """The largest D (0: no cap)."""
+        factor = LIMITS[self.params["limit"]]
+        scene = self.scene
+        return factor * monotone_limit(scene.kernel, scene.dim, scene.h_factor) * scene.h**2
+
+    def dt_limit(self, scene, ps) -> float:
+        """dt <= cap / (A h U_max) with ``limit = "dt"`` (Lind's law), else no limit."""
+        if self.params["limit"] != "dt" or self.params["kind"] != "lind" or not ps.fluid.any():
+            return np.inf
+        speed = float(np.sqrt((ps.v[ps.fluid] ** 2).sum(axis=1).max()))
+        if speed == 0.0:
+            return np.inf
+        return self._cap() / (float(self.params["A"]) * scene.h * speed)
 
     def shift(self, ctx) -> np.ndarray:
         """Shift vectors of every particle (zero except on fluid particles)."""
@@ -101,10 +121,8 @@ class Shifting(Term):
             if self.params["speed"] == "max":
                 speed = np.full_like(speed, speed[ps.fluid].max() if ps.fluid.any() else 0.0)
             D = float(self.params["A"]) * h * speed * dt
-            factor = LIMITS[self.params["limit"]]
-            if factor:
-                D = np.minimum(D, factor * monotone_limit(self.scene.kernel, self.scene.dim,
-                                                          self.scene.h_factor) * h * h)  # fmt: skip
+            if LIMITS[self.params["limit"]]:
+                D = np.minimum(D, self._cap())
             dr = -D[:, None] * grad_c
         else:
             dr = self._xu(ctx)
