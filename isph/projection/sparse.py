@@ -55,7 +55,7 @@ def weighted_product(
     empty = (np.zeros(A.shape[0] + 1, np.int64), np.zeros(0, np.int32), np.zeros(0))
     ptr, idx, val = _product(
         A.indptr, A.indices, A.data, w, B.indptr, B.indices, B.data, B.shape[1], 1.0,
-        *empty, 0.0, ordered,
+        *empty, 0.0, ordered, False,
     )  # fmt: skip
     return sp.csr_matrix((val, idx, ptr), shape=(A.shape[0], B.shape[1]))
 
@@ -78,79 +78,14 @@ def gram_product(
         S, s_scale = sp.csr_matrix((n, n)), 0.0
     S = sp.csr_matrix(S)
     S.sort_indices()
-    u_ptr, u_idx, u_val = _upper_product(
+    u_ptr, u_idx, u_val = _product(
         C.indptr, C.indices, C.data, np.ascontiguousarray(weights, float),
         Ct.indptr, Ct.indices, Ct.data, n, float(scale),
-        S.indptr, S.indices, S.data, float(s_scale),
+        S.indptr, S.indices, S.data, float(s_scale), True, True,
     )  # fmt: skip
     l_ptr, l_idx, l_val = _transpose(u_ptr, u_idx, u_val, n)  # lower part, diagonal included
     ptr, idx, val = _symmetric_rows(u_ptr, u_idx, u_val, l_ptr, l_idx, l_val)
     return sp.csr_matrix((val, idx, ptr), shape=(n, n))
-
-
-@njit(cache=True)
-def _upper_product(a_ptr, a_idx, a_val, w, b_ptr, b_idx, b_val, n, scale,
-                   s_ptr, s_idx, s_val, s_scale):  # fmt: skip
-    """The upper triangle (j >= i) of scale A diag(w) B + s_scale S for B = A^T (rows of
-    B and S sorted), in CSR with sorted rows.  Rows are visited in ascending i, so the
-    first column >= i of every row of B only moves right: a cursor per row keeps it."""
-    cursor = b_ptr[:-1].copy()
-    s_cursor = s_ptr[:-1].copy()
-    size = max(16, a_idx.shape[0] + s_idx.shape[0])
-    out_idx = np.empty(size, dtype=np.int32)
-    out_val = np.empty(size)
-    ptr = np.zeros(n + 1, dtype=np.int64)
-    mark = np.full(n, -1, dtype=np.int64)
-    acc = np.empty(n)
-    cols = np.empty(n, dtype=np.int32)
-    nz = 0
-    for i in range(n):
-        c = 0
-        for ka in range(a_ptr[i], a_ptr[i + 1]):
-            k = np.uint64(a_idx[ka])  # unsigned: no negative-index wrap test
-            v = scale * a_val[ka] * w[k]
-            start = cursor[k]
-            end = b_ptr[k + 1]
-            while start < end and b_idx[start] < i:
-                start += 1
-            cursor[k] = start
-            for kb in range(np.uint64(start), np.uint64(end)):
-                j = np.uint64(b_idx[kb])
-                if mark[j] != i:
-                    mark[j] = i
-                    cols[c] = j
-                    c += 1
-                    acc[j] = v * b_val[kb]
-                else:
-                    acc[j] += v * b_val[kb]
-        if s_scale != 0.0:
-            start = s_cursor[i]
-            while start < s_ptr[i + 1] and s_idx[start] < i:
-                start += 1
-            for ks in range(start, s_ptr[i + 1]):
-                j = s_idx[ks]
-                if mark[j] != i:
-                    mark[j] = i
-                    cols[c] = j
-                    c += 1
-                    acc[j] = s_scale * s_val[ks]
-                else:
-                    acc[j] += s_scale * s_val[ks]
-        if nz + c > size:
-            size = max(2 * size, nz + c)
-            grown_idx = np.empty(size, dtype=np.int32)
-            grown_idx[:nz] = out_idx[:nz]
-            grown_val = np.empty(size)
-            grown_val[:nz] = out_val[:nz]
-            out_idx, out_val = grown_idx, grown_val
-        row = cols[:c]
-        row.sort()
-        for t in range(c):
-            out_idx[nz + t] = row[t]
-            out_val[nz + t] = acc[row[t]]
-        nz += c
-        ptr[i + 1] = nz
-    return ptr, out_idx[:nz].copy(), out_val[:nz].copy()
 
 
 @njit(cache=True)
@@ -181,14 +116,19 @@ def _symmetric_rows(u_ptr, u_idx, u_val, l_ptr, l_idx, l_val):
 
 @njit(cache=True)
 def _product(a_ptr, a_idx, a_val, w, b_ptr, b_idx, b_val, ncols, scale,
-             s_ptr, s_idx, s_val, s_scale, ordered):  # fmt: skip
+             s_ptr, s_idx, s_val, s_scale, ordered, upper):  # fmt: skip
     """scale A diag(w) B + s_scale S (S on the same shape, possibly empty) in CSR,
-    each row's columns sorted if `ordered`.
+    each row's columns sorted if `ordered`; with `upper` only the columns j >= i
+    (the rows of B and S sorted).
 
-    One pass over the rows with a marker array, one accumulator row and an
-    output buffer that doubles when full.
+    One pass over the rows with a marker array, one accumulator row and an output
+    buffer that doubles when full.  With `upper` the rows are visited in ascending
+    i, so the first column >= i of every row of B (and S) only moves right: a
+    cursor per row keeps it, and the columns left of it are never read.
     """
     n = a_ptr.shape[0] - 1
+    b_first = b_ptr[:-1].copy()
+    s_first = s_ptr[:-1].copy()
     size = max(16, 2 * (a_idx.shape[0] + s_idx.shape[0]))
     out_idx = np.empty(size, dtype=np.int32)
     out_val = np.empty(size)
@@ -202,7 +142,10 @@ def _product(a_ptr, a_idx, a_val, w, b_ptr, b_idx, b_val, ncols, scale,
         for ka in range(a_ptr[i], a_ptr[i + 1]):
             k = np.uint64(a_idx[ka])  # unsigned: no negative-index wrap test
             v = scale * a_val[ka] * w[k]
-            for kb in range(np.uint64(b_ptr[k]), np.uint64(b_ptr[k + 1])):
+            if upper:
+                while b_first[k] < b_ptr[k + 1] and b_idx[b_first[k]] < i:
+                    b_first[k] += 1
+            for kb in range(np.uint64(b_first[k]), np.uint64(b_ptr[k + 1])):
                 j = np.uint64(b_idx[kb])
                 if mark[j] != i:
                     mark[j] = i
@@ -212,7 +155,10 @@ def _product(a_ptr, a_idx, a_val, w, b_ptr, b_idx, b_val, ncols, scale,
                 else:
                     acc[j] += v * b_val[kb]
         if s_scale != 0.0:
-            for ks in range(s_ptr[i], s_ptr[i + 1]):
+            if upper:
+                while s_first[i] < s_ptr[i + 1] and s_idx[s_first[i]] < i:
+                    s_first[i] += 1
+            for ks in range(s_first[i], s_ptr[i + 1]):
                 j = s_idx[ks]
                 if mark[j] != i:
                     mark[j] = i

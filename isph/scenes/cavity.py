@@ -74,7 +74,10 @@ def make_scene(
     if frame == "eulerian":
         effects["eulerian"] = {}
     else:
-        effects["shifting"] = {"A": 4.0, "max_shift": 0.25}
+        # the strongest shifting the step can take at cfl 0.1 (A cfl h^2 at the stability
+        # limit 0.78 h^2), the step limited to keep it there at larger cfl (measured:
+        # docs/projection.md, "The shifting limit")
+        effects["shifting"] = {"A": 8.0, "max_shift": 0.25, "limit": "dt"}
     return Scene(
         name="lid_driven_cavity",
         dim=2,
