@@ -114,6 +114,26 @@ def _symmetric_rows(u_ptr, u_idx, u_val, l_ptr, l_idx, l_val):
     return ptr, idx, val
 
 
+@njit(cache=True, inline="always")
+def _scatter_row(i, k, v, ptr, idx, val, first, upper, mark, cols, acc, c):
+    """acc += v * (row k of a CSR matrix) for output row i, recording new columns in
+    `cols` (c of them so far; returns the new count).  With `upper` the columns < i
+    are skipped, `first[k]` remembering where row k's columns >= i begin."""
+    if upper:
+        while first[k] < ptr[k + 1] and idx[first[k]] < i:
+            first[k] += 1
+    for q in range(np.uint64(first[k]), np.uint64(ptr[k + 1])):  # unsigned: no wrap test
+        j = np.uint64(idx[q])
+        if mark[j] != i:
+            mark[j] = i
+            cols[c] = j
+            c += 1
+            acc[j] = v * val[q]
+        else:
+            acc[j] += v * val[q]
+    return c
+
+
 @njit(cache=True)
 def _product(a_ptr, a_idx, a_val, w, b_ptr, b_idx, b_val, ncols, scale,
              s_ptr, s_idx, s_val, s_scale, ordered, upper):  # fmt: skip
@@ -140,33 +160,12 @@ def _product(a_ptr, a_idx, a_val, w, b_ptr, b_idx, b_val, ncols, scale,
     for i in range(n):
         c = 0
         for ka in range(a_ptr[i], a_ptr[i + 1]):
-            k = np.uint64(a_idx[ka])  # unsigned: no negative-index wrap test
-            v = scale * a_val[ka] * w[k]
-            if upper:
-                while b_first[k] < b_ptr[k + 1] and b_idx[b_first[k]] < i:
-                    b_first[k] += 1
-            for kb in range(np.uint64(b_first[k]), np.uint64(b_ptr[k + 1])):
-                j = np.uint64(b_idx[kb])
-                if mark[j] != i:
-                    mark[j] = i
-                    cols[c] = j
-                    c += 1
-                    acc[j] = v * b_val[kb]
-                else:
-                    acc[j] += v * b_val[kb]
+            k = a_idx[ka]
+            c = _scatter_row(i, k, scale * a_val[ka] * w[k], b_ptr, b_idx, b_val, b_first,
+                             upper, mark, cols, acc, c)  # fmt: skip
         if s_scale != 0.0:
-            if upper:
-                while s_first[i] < s_ptr[i + 1] and s_idx[s_first[i]] < i:
-                    s_first[i] += 1
-            for ks in range(s_first[i], s_ptr[i + 1]):
-                j = s_idx[ks]
-                if mark[j] != i:
-                    mark[j] = i
-                    cols[c] = j
-                    c += 1
-                    acc[j] = s_scale * s_val[ks]
-                else:
-                    acc[j] += s_scale * s_val[ks]
+            c = _scatter_row(i, i, s_scale, s_ptr, s_idx, s_val, s_first, upper, mark, cols,
+                             acc, c)  # fmt: skip
         if nz + c > size:
             size = max(2 * size, nz + c)
             grown_idx = np.empty(size, dtype=np.int32)
