@@ -43,7 +43,7 @@ from .kernels import get_kernel
 from .neighbours import find_neighbours
 from .poisson import PRECONDITIONERS, SOLVERS, assemble_laplacian, solve, solve_poisson
 from .poisson.gallery import box_problem
-from .poisson.krylov import _sign_symmetry, default_maxiter
+from .poisson.krylov import default_maxiter, sign_symmetry
 from .poisson.laplacian import ETA2
 
 __all__ = ["WORK", "add_arguments", "iteration_bytes", "run"]
@@ -183,7 +183,7 @@ def iteration_bytes(variant: str, A, M) -> float | None:
 
 def _variant(method: str, A, M) -> str:
     """The recurrence `solve` runs: qmr switches to qmr-S on sign-symmetric systems."""
-    if method == "qmr" and _sign_symmetry(A, M) is not None:
+    if method == "qmr" and sign_symmetry(A, M) is not None:
         return "qmr-S"
     return method
 

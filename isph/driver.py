@@ -41,10 +41,10 @@ from tqdm.auto import tqdm
 
 from .errors import InputError, SolverBreakdownError
 from .io import atomic_write_text
-from .output import RunOutput, _reached
+from .output import RunOutput
 from .poisson import BACKENDS
 from .projection import StepRecord
-from .simulation import Simulation
+from .simulation import Simulation, reached
 
 __all__ = ["FALLBACK", "Driver", "format_summary", "run_summary", "write_summary"]
 
@@ -125,7 +125,7 @@ class Driver:
             marks.update(self.output.stops(sim.t, t_end) if self.output else [])
             marks = [*sorted(marks), t_end]
             for mark in marks:
-                while not _reached(sim.t, mark):
+                while not reached(sim.t, mark):
                     rec = self._step(mark)
                     rate = (sim.steps - steps0) / max(time.perf_counter() - start, 1e-9)
                     bar.set_postfix_str(

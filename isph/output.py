@@ -43,9 +43,11 @@ from .io import (
 from .kernels import get_kernel
 from .neighbours import find_neighbours
 from .scene import Scene
-from .simulation import Simulation
+from .simulation import Simulation, reached
 
-__all__ = ["FRAME_FIELDS", "SERIES", "RunOutput", "frame_fields", "load_simulation", "resume"]
+__all__ = [
+    "FRAME_FIELDS", "SERIES", "RunOutput", "frame_fields", "load_simulation", "resume",
+]
 
 #: name of the frame series: ``<dir>/particles.pvd``, ``<dir>/frames/particles_*.vtu``
 SERIES = "particles"
@@ -111,11 +113,6 @@ def neighbour_counts(sim: Simulation) -> np.ndarray:
     return (np.diff(nl.indptr) - 1).astype(np.int32)
 
 
-def _reached(t: float, mark: float) -> bool:
-    """Whether time `t` is at (or past) `mark`, up to round-off (as Simulation.run)."""
-    return t >= mark * (1 - 1e-12) - 1e-15
-
-
 def _grid_time(k: int, every: float) -> float:
     """k * every rounded to 12 digits (0.3, not 0.30000000000000004, in ParaView)."""
     return float(f"{k * every:.12g}")
@@ -124,7 +121,7 @@ def _grid_time(k: int, every: float) -> float:
 def _grid_after(t: float, every: float) -> float:
     """The first output time k * every strictly after `t` (round-off tolerant)."""
     k = math.floor(t / every * (1 + 1e-12) + 1e-12) + 1
-    while _reached(t, _grid_time(k, every)):  # the 12-digit rounding fell back onto t
+    while reached(t, _grid_time(k, every)):  # the 12-digit rounding fell back onto t
         k += 1
     return _grid_time(k, every)
 
@@ -212,7 +209,7 @@ class RunOutput:
         for every in (self.every, self.checkpoint_every):
             if every > 0:
                 t = _grid_after(t0, every)
-                while t < t_end and not _reached(t, t_end):
+                while t < t_end and not reached(t, t_end):
                     times.add(t)
                     t = _grid_after(t, every)
         return sorted(times)
@@ -231,10 +228,10 @@ class RunOutput:
 
     def __call__(self, sim: Simulation, record: object = None) -> None:
         """Observer: the frame and checkpoint due at the simulation's time."""
-        if self.frames is not None and _reached(sim.t, self._next_frame):
+        if self.frames is not None and reached(sim.t, self._next_frame):
             self.write_frame(sim)
             self._next_frame = _grid_after(sim.t, self.every)
-        if self.checkpoint_every > 0 and _reached(sim.t, self._next_checkpoint):
+        if self.checkpoint_every > 0 and reached(sim.t, self._next_checkpoint):
             self.write_checkpoint(sim)
             self._next_checkpoint = _grid_after(sim.t, self.checkpoint_every)
 

@@ -16,7 +16,7 @@ from .physics import Physics
 from .projection import STAGES, StepRecord, StepState, advance, projection_form, time_step
 from .scene import Scene
 
-__all__ = ["Simulation", "build_particles"]
+__all__ = ["Simulation", "build_particles", "reached"]
 
 
 def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
@@ -57,6 +57,12 @@ def set_wall_velocities(ps: ParticleSet, physics: Physics, t: float) -> None:
     """Give moving walls their velocity at time t (so the first dt sees the lid)."""
     for term in physics.hooks["wall_velocity"]:
         term.set_velocity(ps, t)
+
+
+def reached(t: float, mark: float) -> bool:
+    """Whether time `t` is at (or past) `mark`, up to round-off: where a run that
+    lands on `mark` stops (the run loop, the driver and the output schedule)."""
+    return t >= mark * (1 - 1e-12) - 1e-15
 
 
 class Simulation:
@@ -125,7 +131,7 @@ class Simulation:
         t_end = self.scene.time.t_end if t_end is None else t_end
         marks = [*sorted(s for s in stops or [] if self.t < s < t_end), t_end]
         for mark in marks:
-            while self.t < mark * (1 - 1e-12) - 1e-15:
+            while not reached(self.t, mark):
                 self.step(mark)
         return self.records
 

@@ -378,8 +378,8 @@ def test_sign_symmetric_qmr_agrees_with_the_general_qmr(pc: str, mixed: bool) ->
     A = _dirichlet_poisson(24) if mixed else sp.csr_array(-poisson((24, 24), format="csr"))
     b = np.random.default_rng(3).standard_normal(A.shape[0])
     M = PRECONDITIONERS.get(pc)(A)
-    assert krylov._sign_symmetry(A, M) is not None  # the fast path is taken
-    assert krylov._sign_symmetry(A, _Opaque(M)) is None  # ... and here it is not
+    assert krylov.sign_symmetry(A, M) is not None  # the fast path is taken
+    assert krylov.sign_symmetry(A, _Opaque(M)) is None  # ... and here it is not
     fast = solve(A, b, preconditioner=M, rtol=1e-10)
     general = solve(A, b, preconditioner=_Opaque(M), rtol=1e-10)
     assert fast.converged and general.converged

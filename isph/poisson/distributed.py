@@ -77,7 +77,7 @@ from .problem import (
     lonely_particles,
     with_dirichlet_values,
 )
-from .solvers import SolveResult, _unscaled, rhs_scale, warn_unconverged
+from .solvers import SolveResult, rhs_scale, unscaled, warn_unconverged
 
 __all__ = ["LocalSystem", "PetscPinned", "distributed_gauge", "solve_distributed"]
 
@@ -459,7 +459,7 @@ def solve_distributed(setup: PoissonSetup) -> PoissonResult:
             m.destroy()
     fell_back = bool(solves.fallbacks)
     return PoissonResult(
-        u=_unscaled(_in_caller_order(u, d.part, comm), scale),
+        u=unscaled(_in_caller_order(u, d.part, comm), scale),
         converged=bool(rnorm <= max(s.rtol * bnorm, s.atol / scale)),
         iterations=iterations,
         residual_norm=rnorm / bnorm if bnorm > 0 else rnorm * scale,

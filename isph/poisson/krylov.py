@@ -175,7 +175,7 @@ def _preconditioner(M: object) -> tuple[Callable, Callable]:
     return apply, apply_t
 
 
-def _sign_symmetry(A: sp.csr_array, M: object) -> np.ndarray | None:
+def sign_symmetry(A: sp.csr_array, M: object) -> np.ndarray | None:
     """s = sign(diag A) as int8 if S A is symmetric and M^{-T} = S M^{-1} S, else None.
 
     Every Poisson system of isph with a symmetric Laplacian qualifies: Dirichlet
@@ -289,7 +289,7 @@ def run(
         raise InputError(f"b and x0 must have shape ({n},) to match A; got {b.shape}, {x.shape}")
     maxiter = default_maxiter(n) if maxiter is None else int(maxiter)
     fast = getattr(steps, "sign_symmetric", None)
-    signs = _sign_symmetry(A, M) if fast is not None else None
+    signs = sign_symmetry(A, M) if fast is not None else None
     if signs is not None:  # S A symmetric and M^{-T} = S M^{-1} S: no A^T, no M^{-T}
         steps, transpose, options = fast, False, {**options, "signs": signs}
     op = _Operator(A)

@@ -66,7 +66,7 @@ from ..registry import Registry
 from .krylov import STAGNATED, StagnationTest
 from .partition import block_bounds
 from .preconditioners import is_symmetric
-from .solvers import MAX_RESTARTS, SolveResult, _message, default_maxiter
+from .solvers import MAX_RESTARTS, SolveResult, convergence_message, default_maxiter
 
 __all__ = [
     "KSP_TYPES",
@@ -398,7 +398,7 @@ class PetscKrylov:
         for v in (bv, r, d):
             v.destroy()
         message = (
-            _message(STAGNATED, iterations, rnorm / scale, converged)
+            convergence_message(STAGNATED, iterations, rnorm / scale, converged)
             if stagnated[0] and not converged
             else self._message(reason, iterations, rnorm / scale, converged)
         )

@@ -86,12 +86,14 @@ __all__ = [
     "ConvergenceWarning",
     "SolveResult",
     "check_arguments",
+    "convergence_message",
     "default_maxiter",
     "is_symmetric",
     "rhs_scale",
     "safe_norm",
     "solve",
     "solve_scipy",
+    "unscaled",
     "warn_unconverged",
 ]
 
@@ -267,7 +269,7 @@ def _check_settings(rtol, atol, maxiter, restart, callback, func, method, stagna
         raise InputError(f"callback must be callable; got {type(callback).__name__}")
 
 
-def _message(info: int, iterations: int, residual: float, converged: bool) -> str:
+def convergence_message(info: int, iterations: int, residual: float, converged: bool) -> str:
     if converged:
         return f"converged in {iterations} iterations (relative residual {residual:.3e})"
     if info == STAGNATED:
@@ -401,7 +403,7 @@ def solve(
         options=options,
     )  # fmt: skip
     if scale != 1.0:
-        result.x = _unscaled(result.x, scale)
+        result.x = unscaled(result.x, scale)
     result.rtol = rtol
     return warn_unconverged(result, stacklevel=3)
 
@@ -488,7 +490,7 @@ def solve_scipy(
         np.asarray(history),
         method,
         pc_name,
-        _message(info, iterations, rnorm / bnorm, converged),
+        convergence_message(info, iterations, rnorm / bnorm, converged),
         {"preconditioner": t1 - t0, "solve": t2 - t1},
     )
 
@@ -563,7 +565,7 @@ def _scaled_callback(callback, scale: float):
     return lambda xk: callback(xk * scale)
 
 
-def _unscaled(x: np.ndarray, scale: float) -> np.ndarray:
+def unscaled(x: np.ndarray, scale: float) -> np.ndarray:
     with np.errstate(over="ignore"):
         out = x * scale
     if not np.isfinite(out).all():
