@@ -35,7 +35,7 @@ from isph.poisson.boundary import (
 )
 from isph.poisson.gallery import box_problem
 from isph.poisson.laplacian import LAPLACIANS
-from isph.poisson.preconditioners import is_symmetric
+from isph.poisson.symmetry import is_symmetric
 
 QUARTIC = get_kernel("quartic")
 

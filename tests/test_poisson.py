@@ -32,7 +32,7 @@ from isph.poisson import (
     solve_poisson,
 )
 from isph.poisson.gallery import annulus_problem, box_problem, gaussian_charge_problem
-from isph.poisson.preconditioners import is_symmetric
+from isph.poisson.symmetry import is_symmetric
 
 RTOL = 1e-8
 

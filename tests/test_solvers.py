@@ -392,7 +392,7 @@ def test_sign_symmetric_qmr_agrees_with_the_general_qmr(pc: str, mixed: bool) ->
 
 
 def test_is_sign_symmetric_matches_dense_check() -> None:
-    from isph.poisson.preconditioners import is_sign_symmetric
+    from isph.poisson.symmetry import is_sign_symmetric
 
     A = _dirichlet_poisson(8)
     s = np.sign(A.diagonal())

@@ -19,7 +19,8 @@ from numba import njit
 from scipy.linalg.blas import dgemv
 
 from ..errors import InputError
-from .preconditioners import Preconditioner, as_square_csr, is_sign_symmetric
+from .preconditioners import Preconditioner, as_square_csr
+from .symmetry import is_sign_symmetric
 
 #: restarts from the current iterate after residual drift or a breakdown
 MAX_RESTARTS = 3

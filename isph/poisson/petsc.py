@@ -65,8 +65,8 @@ from ..errors import BackendUnavailableError, InputError
 from ..registry import Registry
 from .krylov import STAGNATED, StagnationTest
 from .partition import block_bounds
-from .preconditioners import is_symmetric
 from .solvers import MAX_RESTARTS, SolveResult, convergence_message, default_maxiter
+from .symmetry import is_symmetric
 
 __all__ = [
     "KSP_TYPES",

@@ -75,7 +75,8 @@ from .krylov import (
     qmr_steps,
     run,
 )
-from .preconditioners import PRECONDITIONERS, Preconditioner, as_square_csr, is_symmetric
+from .preconditioners import PRECONDITIONERS, Preconditioner, as_square_csr
+from .symmetry import is_symmetric
 from .tolerance import resolve_rtol
 
 __all__ = [

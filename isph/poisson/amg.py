@@ -1,0 +1,293 @@
+"""Smoothed-aggregation algebraic multigrid as a preconditioner: the "amg" entry.
+
+The set-up is PyAMG's; the V-cycle of a symmetric system runs in numba
+(:class:`_SymmetricAMG`: a forward Gauss-Seidel sweep fused with the residual and
+its restriction, the coarse correction, a backward sweep), a non-symmetric one
+through PyAMG's levels with damped Jacobi (:class:`_AMG`).  See
+:func:`build_amg` and :mod:`isph.poisson.preconditioners` for the row scaling.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+from numba import njit
+
+from .preconditioners import PRECONDITIONERS, Preconditioner, as_square_csr, diagonal_signs
+from .symmetry import is_symmetric, row_scaled
+
+__all__ = ["build_amg"]
+
+
+@dataclass
+class _Level:
+    """One level of a V-cycle: matrix, transfer operators, smoothers x <- smooth(A, x, b)."""
+
+    A: sp.csr_array
+    P: sp.csr_array | None = None
+    R: sp.csr_array | None = None
+    pre: Callable | None = None
+    post: Callable | None = None
+
+
+def _vcycle(levels: list[_Level], coarse: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
+    """One V-cycle from x = 0 on ``levels``; the coarsest level is solved by ``coarse @ b``."""
+    stack = []
+    for lvl in levels[:-1]:  # down-sweep: pre-smooth, restrict the residual
+        x[:] = 0.0
+        lvl.pre(lvl.A, x, b)
+        stack.append((lvl, x, b))
+        b = lvl.R @ (b - lvl.A @ x)
+        x = np.empty_like(b)
+    x[:] = coarse @ b
+    for lvl, xf, bf in reversed(stack):  # up-sweep: correct, post-smooth
+        xf += lvl.P @ x
+        lvl.post(lvl.A, xf, bf)
+        x = xf
+
+
+def _jacobi_smoother(diagonal: np.ndarray, omega: float, sweeps: int) -> Callable:
+    """Damped Jacobi, x <- x + omega D^{-1} (b - A x), `sweeps` times."""
+    dinv = omega / diagonal
+
+    def smooth(A, x, b):
+        for _ in range(sweeps):
+            x += dinv * (b - A @ x)
+
+    return smooth
+
+
+class _AMG(Preconditioner):
+    """One SA V-cycle on :math:`B = S A`; the transpose is the V-cycle of ``levels_t``."""
+
+    def __init__(self, levels, levels_t, coarse, sign, symmetric) -> None:
+        super().__init__("amg", levels[0].A.shape[0], symmetric and bool(np.all(sign == sign[0])))
+        self.levels, self.levels_t, self.coarse, self.sign = levels, levels_t, coarse, sign
+
+    def matvec_into(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
+        _vcycle(self.levels, self.coarse, self.sign * r, out)
+        return out
+
+    def rmatvec_into(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
+        _vcycle(self.levels_t, self.coarse.T, r, out)
+        out *= self.sign
+        return out
+
+
+@njit(cache=True)
+def _diagonal_positions(indptr, indices):  # pragma: no cover - numba
+    """Position of the diagonal entry of every row of a sorted CSR matrix (-1: none)."""
+    n = indptr.size - 1
+    out = np.full(n, -1, dtype=np.int64)
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            if indices[p] >= i:
+                if indices[p] == i:
+                    out[i] = p
+                break
+    return out
+
+
+@njit(cache=True)
+def _bandwidth(indptr, indices):  # pragma: no cover - numba
+    """max |i - j| over the stored entries of a sorted CSR matrix."""
+    w = 0
+    for i in range(indptr.size - 1):
+        if indptr[i + 1] > indptr[i]:
+            w = max(w, indices[indptr[i + 1] - 1] - i, i - indices[indptr[i]])
+    return w
+
+
+@njit(cache=True)
+def _smooth_and_restrict(
+    indptr, indices, data, diag, dinv, b, x, Pp, Pi, Pd, bc, lag
+):  # pragma: no cover - numba
+    """x = one forward Gauss-Seidel sweep from x = 0; bc = P^T (b - A x).
+
+    From a zero guess the sweep reads only the strictly lower part of each row,
+    x_i = (b_i - sum_{j<i} a_ij x_j) / a_ii, and leaves the residual
+    b_i - sum_j a_ij x_j = -sum_{j>i} a_ij x_j (the rest cancels by construction).
+    The residual of row k needs x up to k + bandwidth, so it is formed `lag`
+    (>= the bandwidth) rows behind the sweep, while row k is still in cache: A is
+    read from memory once.  The residual is restricted as it is formed (row k
+    of P scattered), never stored.  Unsigned indices spare numba's
+    negative-index test.
+    """
+    n = indptr.size - 1
+    bc[:] = 0.0
+    for i in range(n + lag):
+        if i < n:
+            s = b[i]
+            for p in range(np.uint64(indptr[i]), np.uint64(diag[i])):
+                s -= data[p] * x[np.uint64(indices[p])]
+            x[i] = s * dinv[i]
+        k = i - lag
+        if k >= 0:
+            r = 0.0
+            for p in range(np.uint64(diag[k] + 1), np.uint64(indptr[k + 1])):
+                r -= data[p] * x[np.uint64(indices[p])]
+            for q in range(np.uint64(Pp[k]), np.uint64(Pp[k + 1])):
+                bc[np.uint64(Pi[q])] += Pd[q] * r
+
+
+@njit(cache=True)
+def _correct_and_smooth(
+    indptr, indices, data, dinv, b, x, Pp, Pi, Pd, xc, lag
+):  # pragma: no cover - numba
+    """x += P xc, then one backward Gauss-Seidel sweep (the adjoint of the forward one).
+
+    The sweep of row i reads x down to i - bandwidth, so the correction runs
+    `lag` rows ahead of it, in one pass.
+    """
+    n = indptr.size - 1
+    for step in range(n + lag):
+        c = n - 1 - step
+        if c >= 0:
+            s = 0.0
+            for q in range(np.uint64(Pp[c]), np.uint64(Pp[c + 1])):
+                s += Pd[q] * xc[np.uint64(Pi[q])]
+            x[c] += s
+        i = c + lag
+        if i < n:
+            s = b[i]
+            for p in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
+                s -= data[p] * x[np.uint64(indices[p])]
+            x[i] += s * dinv[i]
+
+
+class _SymmetricAMG(Preconditioner):
+    """One SA V-cycle on a symmetric :math:`B = S A`, in numba, with preallocated vectors.
+
+    Per level: a forward Gauss-Seidel sweep from zero fused with the residual and
+    its restriction by :math:`P^T` (one pass over :math:`A_l`), the coarse
+    correction, a backward sweep; the coarsest level is solved by a dense
+    pseudo-inverse.  Forward and backward sweeps are adjoint and :math:`R = P^T`,
+    so :math:`M_B^{-1}` is symmetric: :math:`M_A^{-T} = S M_B^{-1}` is applied as
+    ``sign * vcycle(r)``.  The work vectors make one object unsafe to share
+    between threads.
+    """
+
+    def __init__(self, levels, coarse, sign) -> None:
+        super().__init__("amg", levels[0][0].shape[0], bool(np.all(sign == sign[0])))
+        self.levels, self.coarse, self.sign = levels, coarse, sign
+        n = [lvl[0].shape[0] for lvl in levels] + [coarse.shape[0]]
+        self._x = [np.empty(k) for k in n]
+        self._b = [np.empty(k) for k in n]
+
+    def sign_symmetric(self, signs: np.ndarray) -> bool:
+        return bool(np.array_equal(signs, self.sign))
+
+    def _cycle(self, b0: np.ndarray, out: np.ndarray) -> np.ndarray:
+        xs, bs = [out, *self._x[1:]], [b0, *self._b[1:]]
+        for k, (A, diag, dinv, P, lag) in enumerate(self.levels):
+            _smooth_and_restrict(
+                A.indptr, A.indices, A.data, diag, dinv, bs[k], xs[k],
+                P.indptr, P.indices, P.data, bs[k + 1], lag,
+            )  # fmt: skip
+        np.dot(self.coarse, bs[-1], out=xs[-1])
+        for k in range(len(self.levels) - 1, -1, -1):
+            A, _, dinv, P, lag = self.levels[k]
+            _correct_and_smooth(
+                A.indptr, A.indices, A.data, dinv, bs[k], xs[k], P.indptr, P.indices, P.data,
+                xs[k + 1], lag,
+            )  # fmt: skip
+        return out
+
+    def matvec_into(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
+        return self._cycle(np.multiply(self.sign, r, out=self._b[0]), out)
+
+    def rmatvec_into(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
+        np.copyto(self._b[0], r)
+        self._cycle(self._b[0], out)
+        out *= self.sign
+        return out
+
+
+def _symmetric_levels(ml) -> list | None:
+    """(A, diagonal positions, 1/diagonal, P, bandwidth) per level, sorted CSR; None if a
+    diagonal entry is missing or not positive (then PyAMG's own cycle is used)."""
+    levels = []
+    for lvl in ml.levels[:-1]:
+        A = sp.csr_array(lvl.A)
+        A.sort_indices()
+        P = sp.csr_array(lvl.P)
+        diag = _diagonal_positions(A.indptr, A.indices)
+        if (diag < 0).any():
+            return None
+        d = A.data[diag]
+        if not (d > 0).all():
+            return None
+        levels.append((A, diag, 1.0 / d, P, int(_bandwidth(A.indptr, A.indices))))
+    return levels
+
+
+@PRECONDITIONERS.register("amg")
+def build_amg(A: object, *, max_coarse: int = 100, sweeps: int = 1) -> Preconditioner:
+    """Smoothed-aggregation AMG (PyAMG [3]_), one V-cycle from a zero guess.
+
+    Symmetric :math:`B`: one forward Gauss-Seidel sweep before and one backward
+    sweep after each coarse correction, :math:`R = P^T` (a symmetric operator,
+    so :math:`M_B^{-T} = M_B^{-1}`), run by :class:`_SymmetricAMG`.  The set-up
+    takes the pattern of B as strength of connection (what PyAMG's default
+    'symmetric' test with theta = 0 keeps), no candidate improvement, and the
+    local (Gershgorin) Jacobi weight for the prolongator, which needs no
+    eigenvalue estimate.  Measured on the 2D benchmark systems (n = 1e5, 1e6)
+    against PyAMG's defaults: the cycle costs half (two passes over A instead of
+    four sweeps plus a residual), the set-up a third, for 25-28 instead of 16-18
+    QMR iterations, a net gain.
+    Non-symmetric :math:`B`: ``symmetry='nonsymmetric'`` with damped Jacobi
+    (`sweeps` pre and post).  Since :math:`(I - \\omega D^{-1}A)^T A^{-T}
+    = A^{-T}(I - \\omega A^T D^{-1})`, the transposed cycle is the V-cycle on
+    :math:`A_l^T` with prolongation :math:`R_l^T`, restriction :math:`P_l^T`,
+    the same :math:`\\omega_l` and pre/post sweep counts swapped.
+    """
+    import pyamg
+    from pyamg.util.linalg import approximate_spectral_radius
+
+    A = as_square_csr(A)
+    sign = diagonal_signs(A, "amg")
+    B = row_scaled(A, sign)
+    symmetric = is_symmetric(B)
+    if symmetric:
+        ml = pyamg.smoothed_aggregation_solver(
+            B,
+            max_coarse=max_coarse,
+            strength=None,  # = 'symmetric' with PyAMG's theta = 0: the pattern of B
+            improve_candidates=None,
+            smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}),
+            presmoother=("gauss_seidel", {"sweep": "symmetric"}),
+            postsmoother=("gauss_seidel", {"sweep": "symmetric"}),
+        )
+        levels = _symmetric_levels(ml)
+        Ac = ml.levels[-1].A.toarray()
+        coarse = scipy.linalg.pinv(Ac)
+        coarse = 0.5 * (coarse + coarse.T)  # pinv of a symmetric matrix, symmetric to round-off
+        if levels is not None and levels:
+            return _SymmetricAMG(levels, coarse, sign)
+        # a level without a positive diagonal: PyAMG's symmetric Gauss-Seidel cycle
+        levels = [
+            _Level(lvl.A, lvl.P, lvl.R, lvl.presmoother, lvl.postsmoother) for lvl in ml.levels[:-1]
+        ]
+        levels.append(_Level(ml.levels[-1].A))
+        return _AMG(levels, levels, coarse, sign, symmetric)
+    ml = pyamg.smoothed_aggregation_solver(
+        B, symmetry="nonsymmetric", max_coarse=max_coarse, presmoother=None, postsmoother=None
+    )
+    levels, levels_t = [], []
+    for lvl in ml.levels[:-1]:
+        Al = sp.csr_array(lvl.A)
+        omega = (4.0 / 3.0) / approximate_spectral_radius(row_scaled(Al, 1.0 / Al.diagonal()))
+        # diag(A^T) = diag(A), so one smoother object serves A and A^T; equal pre and
+        # post sweep counts make the swap of the transposed cycle a no-op.
+        smooth = _jacobi_smoother(Al.diagonal(), omega, sweeps)
+        levels.append(_Level(Al, lvl.P, lvl.R, smooth, smooth))
+        levels_t.append(_Level(Al.T.tocsr(), lvl.R.T.tocsr(), lvl.P.T.tocsr(), smooth, smooth))
+    Ac = ml.levels[-1].A.toarray()
+    coarse = scipy.linalg.pinv(Ac)
+    levels.append(_Level(ml.levels[-1].A))
+    levels_t.append(_Level(sp.csr_array(Ac.T)))
+    return _AMG(levels, levels_t, coarse, sign, symmetric)
