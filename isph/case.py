@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from .driver import Driver, format_summary, run_summary, write_summary
+from .driver import Driver
 from .errors import InputError, SolverBreakdownError
 from .invariants import InvariantCheck
 from .output import RunOutput, resume
@@ -34,6 +34,7 @@ from .poisson.tolerance import AUTO
 from .projection import PAIR_WEIGHTS
 from .scene import Scene
 from .simulation import Simulation
+from .summary import format_summary, run_summary, write_summary
 
 __all__ = [
     "OPTIONS",
@@ -213,7 +214,7 @@ def run_case(
     run lands exactly on every time in `stops` (and on the frame and checkpoint
     times).  A resumed run's observers see only the steps after the checkpoint.
 
-    The summary (:func:`isph.driver.run_summary`: particles, steps, wall_time_s,
+    The summary (:func:`isph.summary.run_summary`: particles, steps, wall_time_s,
     ms_per_step, active_effects, time split, solver statistics, status, output
     paths, ``validation`` = what `validate` returned, ``arguments``) is written to
     ``<out>/summary.json`` and printed.  If the run breaks down or is

@@ -13,11 +13,12 @@ from tiny_scenes import poiseuille, taylor_green
 
 import isph.projection
 import isph.simulation
-from isph.driver import Driver, format_summary, run_summary
+from isph.driver import Driver
 from isph.errors import InputError, SolverBreakdownError
 from isph.io import latest_checkpoint, load_checkpoint, read_frame, read_pvd
 from isph.output import RunOutput, resume
 from isph.simulation import Simulation
+from isph.summary import format_summary, run_summary
 
 
 def states_of(sim):
