@@ -102,9 +102,7 @@ def frame_fields(sim: Simulation, *, neighbours: bool = True) -> dict[str, np.nd
 def neighbour_counts(sim: Simulation) -> np.ndarray:
     """Number of particles inside each particle's kernel support (self excluded)."""
     scene, ps = sim.scene, sim.particles
-    periodic = np.zeros(scene.dim, dtype=bool)
-    for term in sim.physics.hooks["periodic_axes"]:
-        periodic |= term.periodic_axes()
+    periodic = sim.physics.periodic_axes(scene.dim)
     nl = find_neighbours(
         ps.x, scene.h, support=get_kernel(scene.kernel).support,
         periodic=periodic if periodic.any() else None,

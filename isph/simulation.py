@@ -53,12 +53,6 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
     return ps
 
 
-def set_wall_velocities(ps: ParticleSet, physics: Physics, t: float) -> None:
-    """Give moving walls their velocity at time t (so the first dt sees the lid)."""
-    for term in physics.hooks["wall_velocity"]:
-        term.set_velocity(ps, t)
-
-
 def reached(t: float, mark: float) -> bool:
     """Whether time `t` is at (or past) `mark`, up to round-off: where a run that
     lands on `mark` stops (the run loop, the driver and the output schedule)."""
@@ -88,12 +82,12 @@ class Simulation:
         self.step_state = StepState()
         self.wall_time = 0.0
         self.observers: list[Callable[[Simulation, StepRecord], None]] = []
-        set_wall_velocities(self.particles, self.physics, self.t)
+        self.physics.set_wall_velocities(self.particles, self.t)  # the first dt sees the lid
         # diagnostics each step overwrites, present from the start so that every
         # frame of a series holds the same arrays
         ps = self.particles
         ps.extra.setdefault("divergence", np.zeros(ps.n))
-        if self.physics.hooks["surface"]:
+        if self.physics.free_surface:
             ps.extra.setdefault("free_surface", np.zeros(ps.n, dtype=np.int8))
 
     def next_dt(self, until: float) -> float:
@@ -233,7 +227,7 @@ class Simulation:
         self.step_state.load_state_dict(
             {k[6:]: v for k, v in arrays.items() if k.startswith("state.")}, meta.get("state") or {}
         )
-        if geometry is not None and self.physics.hooks["fixed_frame"]:
+        if geometry is not None and self.physics.fixed_frame:
             self.step_state.geometry = geometry
         if any(k.startswith("records.") for k in arrays):
             self.records = self._records_from_columns(arrays)

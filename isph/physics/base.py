@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
 
 from ..errors import InputError
 from ..registry import Registry
@@ -93,25 +96,88 @@ def register(cls: type[Term], *aliases: str) -> type[Term]:
 
 
 class Physics:
-    """The terms a scene names, and one list of them per hook."""
+    """The terms a scene names, and what the step asks of them: one method per hook
+    (:data:`HOOKS`), each over the terms that declare it, so the step never looks a
+    hook up by name and calls nothing a named term does not provide."""
 
     def __init__(self, scene: Scene) -> None:
         self.terms: dict[str, Term] = {
             name: PHYSICS.get(name)(scene, **(params or {}))
             for name, params in scene.effects.items()
         }
-        self.hooks: dict[str, list[Term]] = {
+        self._hooks: dict[str, list[Term]] = {
             hook: [t for t in self.terms.values() if hook in t.HOOKS] for hook in HOOKS
         }
 
-    def periodic_axes(self, dim: int):
-        """Mask of the axes some term makes periodic (all False without one)."""
-        import numpy as np
+    def provides(self, hook: str) -> bool:
+        """Whether some named term implements `hook` (a name in :data:`HOOKS`)."""
+        return bool(self._hooks[hook])
 
+    @property
+    def fixed_frame(self) -> bool:
+        """The particles do not move (an Eulerian frame)."""
+        return self.provides("fixed_frame")
+
+    @property
+    def free_surface(self) -> bool:
+        return self.provides("surface")
+
+    @property
+    def shifting(self) -> bool:
+        return self.provides("shift")
+
+    def periodic_axes(self, dim: int) -> np.ndarray:
+        """Mask of the axes some term makes periodic (all False without one)."""
         mask = np.zeros(dim, dtype=bool)
-        for term in self.hooks["periodic_axes"]:
+        for term in self._hooks["periodic_axes"]:
             mask |= term.periodic_axes()
         return mask
+
+    def set_wall_velocities(self, ps: Any, t: float) -> None:
+        """Give the moving walls their velocity at time t."""
+        for term in self._hooks["wall_velocity"]:
+            term.set_velocity(ps, t)
+
+    def wall_velocity(self, ctx: Any) -> None:
+        """Wall velocities and accelerations at t + dt into `ctx` (in place)."""
+        for term in self._hooks["wall_velocity"]:
+            term.wall_velocity(ctx)
+
+    def surface(self, ctx: Any) -> Any:
+        """The free surface of this step (:class:`~isph.physics.free_surface.Surface`),
+        None without a free-surface term."""
+        found = None
+        for term in self._hooks["surface"]:
+            found = term.surface(ctx)
+        return found
+
+    def body_force(self, dim: int) -> np.ndarray:
+        """The uniform body force (zero without one)."""
+        out = np.zeros(dim)
+        for term in self._hooks["body_force"]:
+            out = out + term.body_force()
+        return out
+
+    def acceleration(self, ctx: Any) -> np.ndarray:
+        """The sum of the named non-pressure accelerations of every particle."""
+        out = np.zeros_like(ctx.particles.v)
+        for term in self._hooks["acceleration"]:
+            out += term.acceleration(ctx)
+        return out
+
+    def dt_limit(self, scene: Scene, ps: Any) -> float:
+        """The smallest of the terms' stable time steps (inf without one)."""
+        return min((term.dt_limit(scene, ps) for term in self._hooks["dt_limit"]),
+                   default=math.inf)  # fmt: skip
+
+    def shift(self, ctx: Any) -> np.ndarray | None:
+        """The sum of the named shifts of every particle, None without shifting."""
+        if not self.shifting:
+            return None
+        out = np.zeros_like(ctx.particles.x)
+        for term in self._hooks["shift"]:
+            out += term.shift(ctx)
+        return out
 
     def active(self) -> list[str]:
         """Names of the terms built for this scene (what runs)."""

@@ -111,8 +111,7 @@ def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
     dt = scene.time.dt_max
     if speed > 0:
         dt = min(dt, scene.time.cfl * scene.h / speed)
-    for term in physics.hooks["dt_limit"]:
-        dt = min(dt, term.dt_limit(scene, ps))
+    dt = min(dt, physics.dt_limit(scene, ps))
     if not np.isfinite(dt):
         raise SolverBreakdownError(
             "no time-step limit: the fluid is at rest and no term limits dt; set scene.time.dt_max"
@@ -153,8 +152,7 @@ def advance(
     state.absorb(part_state, idx, ps.n)
     idle = ~active
     walls = StepContext(scene, ps, t, dt, None, np.zeros_like(ps.v), np.zeros_like(ps.v), ps.v)
-    for term in physics.hooks["wall_velocity"]:  # idle walls move with their wall
-        term.wall_velocity(walls)
+    physics.wall_velocity(walls)  # idle walls move with their wall
     ps.x[idle] += walls.wall_displacement[idle]
     return _timed(rec, t_start)
 
@@ -176,7 +174,7 @@ def _advance(
     periodic = _periodic(physics, scene)
     fluid = ps.kind == FLUID
     rho = scene.rho0
-    lagrangian = not physics.hooks["fixed_frame"]
+    lagrangian = not physics.fixed_frame
 
     u_old = ps.v.copy()
     ctx, geo, r = _prepare(ps, scene, physics, t, dt, state, periodic, timings)
@@ -185,9 +183,7 @@ def _advance(
 
     # --- predictor -----------------------------------------------------------------------
     f_idx = proj.fluid
-    accel = np.zeros_like(ps.v)
-    for term in physics.hooks["acceleration"]:
-        accel += term.acceleration(ctx)
+    accel = physics.acceleration(ctx)
     if scene.time.scheme == "ab2":
         accel = _adams_bashforth(accel, fluid, dt, state)
     u_star = u_old[f_idx] + dt * accel[f_idx]
@@ -215,10 +211,10 @@ def _advance(
     ps.v[f_idx] = u_new
 
     # --- shifting, advection -------------------------------------------------------------
-    shift = np.zeros_like(ps.x)
-    for term in physics.hooks["shift"]:
-        shift += term.shift(ctx)
-    if physics.hooks["shift"]:
+    shift = physics.shift(ctx)
+    if shift is None:
+        shift = np.zeros_like(ps.x)
+    else:
         _carry_fields(ps, scene, ctx, shift, np.where(fluid[:, None], ps.v, ub), p_all)
     moves = dt * ps.v[f_idx] + shift[f_idx]
     if lagrangian:
@@ -261,16 +257,14 @@ def step_operators(
 def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
     fluid, wall = ps.kind == FLUID, ps.kind == WALL
     t0 = time.perf_counter()
-    static = physics.hooks["fixed_frame"] and not physics.hooks["surface"]
+    static = physics.fixed_frame and not physics.free_surface
     kept = state.geometry if static else None
     nl = kept.nl if kept is not None else _neighbours(ps, scene, periodic)
     timings["neighbours"] = time.perf_counter() - t0
     ctx = StepContext(scene, ps, t, dt, nl, np.zeros_like(ps.v), np.zeros_like(ps.v), ps.v.copy())
-    for term in physics.hooks["wall_velocity"]:
-        term.wall_velocity(ctx)
-    surface = None
-    for term in physics.hooks["surface"]:
-        surface = term.surface(ctx)
+    physics.wall_velocity(ctx)
+    surface = physics.surface(ctx)
+    if surface is not None:
         ctx.surface_mask, ctx.surface_normals = surface.mask, surface.normals
         ps.extra["free_surface"] = surface.mask.astype(np.int8)
     unknown = fluid if ctx.surface_mask is None else fluid & ~ctx.surface_mask
@@ -284,9 +278,7 @@ def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
         timings["operators"] = time.perf_counter() - t0
     ctx.kgf, ctx.weights, ctx.space = geo.kgf, geo.weights, geo.space
     t0 = time.perf_counter()
-    body = np.zeros(ps.dim)
-    for term in physics.hooks["body_force"]:
-        body = body + term.body_force()
+    body = physics.body_force(ps.dim)
     acc_b = np.where(wall[:, None], body[None, :] - ctx.wall_acceleration, 0.0)
     p_surface = None
     if surface is not None:
