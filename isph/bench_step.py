@@ -28,17 +28,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sizes", default="50,100,200", help="particles across (nx), comma separated")
     p.add_argument("--steps", type=int, default=10, help="timed steps per run (median)")
     p.add_argument("--warmup", type=int, default=3, help="untimed steps first")
+    p.add_argument("--max-3d", type=int, default=100,
+                   help="the largest nx that also runs the 3D dam break (nx 200 is 1.25e5 "
+                   "particles: minutes a step; default 100)")  # fmt: skip
     p.add_argument("--out", default=None, help="also write the table to this file")
 
 
-def _scenes(nx: int) -> dict:
-    return {
+def _scenes(nx: int, with_3d: bool = True) -> dict:
+    scenes = {
         "cavity (eulerian)": cavity.make_scene(nx, 100.0, 1e9, frame="eulerian"),
         "cavity (lagrangian)": cavity.make_scene(nx, 100.0, 1e9),
         "taylor-green": taylor_green.make_scene(nx, 100.0, 1e9),
-        # nx / 4 across the column: about the particles of the 2D scenes at nx / 2
-        "dam break (3D)": dam_break.make_scene(max(4, nx // 4), 1e9, dim=3),
     }
+    if with_3d:  # nx / 4 across the column: about the particles of the 2D scenes at nx / 2
+        scenes["dam break (3D)"] = dam_break.make_scene(max(4, nx // 4), 1e9, dim=3)
+    return scenes
 
 
 def bench_scene(scene, steps: int, warmup: int) -> dict:
@@ -83,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     say("-" * len(header))
     with one_blas_thread():
         for nx in sizes:
-            for name, scene in _scenes(nx).items():
+            for name, scene in _scenes(nx, nx <= args.max_3d).items():
                 try:
                     r = bench_scene(scene, args.steps, args.warmup)
                 except Exception as exc:  # a blow-up is a result too
