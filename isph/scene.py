@@ -21,6 +21,7 @@ from .errors import InputError
 from .geometry import SIDES
 from .kernels import KERNELS
 from .poisson.backends import get_backend
+from .poisson.defaults import DEFAULT_METHOD, DEFAULT_PRECONDITIONER, SCENE_RTOL
 from .poisson.fallback import FallbackChain
 from .poisson.tolerance import AUTO
 
@@ -86,9 +87,9 @@ class SolverSettings:
     Lagrangian cavity's within its run-to-run spread.
     """
 
-    method: str = "qmr"
-    preconditioner: str = "amg"
-    rtol: float | str = "auto"
+    method: str = DEFAULT_METHOD
+    preconditioner: str = DEFAULT_PRECONDITIONER
+    rtol: float | str = SCENE_RTOL
     maxiter: int | None = None
     reuse_steps: int = 10
     backend: str = "scipy"

@@ -31,6 +31,7 @@ from isph.poisson import (
     gallery,
     solve_poisson,
 )
+from isph.poisson.defaults import DEFAULT_METHOD, DEFAULT_PRECONDITIONER
 from isph.poisson.gallery import annulus_problem, box_problem, gaussian_charge_problem
 from isph.poisson.symmetry import is_symmetric
 
@@ -113,7 +114,8 @@ def test_solution_matches_direct_solve_of_the_reported_system(case: str) -> None
     assert set(t) == {*parts, "total"}
     assert all(t[k] >= 0 for k in t)
     assert sum(t[k] for k in parts) <= 1.1 * t["total"]
-    assert res.laplacian == laplacian and res.method == "qmr" and res.preconditioner == "jacobi"
+    assert res.laplacian == laplacian and res.method == DEFAULT_METHOD
+    assert res.preconditioner == DEFAULT_PRECONDITIONER
     if not problem.floating:  # floating problems add the second solve's iterations
         assert res.iterations == len(res.residuals) - 1
 

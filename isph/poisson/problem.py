@@ -29,6 +29,7 @@ from .boundary import (
     pinned,
     source_direction,
 )
+from .defaults import DEFAULT_METHOD, DEFAULT_PRECONDITIONER, DEFAULT_RTOL
 from .fallback import ChainedSolves, FallbackChain
 from .floating import CsrPinned, solve_floating
 from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS, LaplacianOperators
@@ -192,9 +193,9 @@ def solve_poisson(
     neumann: tuple | None = None,
     kernel: str = DEFAULT_KERNEL,
     laplacian: str = DEFAULT_LAPLACIAN,
-    method: str = "qmr",
-    preconditioner: str = "jacobi",
-    rtol: float | str = 1e-8,
+    method: str = DEFAULT_METHOD,
+    preconditioner: str = DEFAULT_PRECONDITIONER,
+    rtol: float | str = DEFAULT_RTOL,
     atol: float = 0.0,
     maxiter: int | None = None,
     x0: np.ndarray | None = None,
@@ -225,7 +226,9 @@ def solve_poisson(
         grad u . n = values with outward unit normals (n, d).
     kernel, laplacian, method, preconditioner : str
         Names in ``KERNELS``, ``LAPLACIANS``, and the backend's methods and
-        preconditioners (``SOLVERS``, ``PRECONDITIONERS`` for scipy).
+        preconditioners (``SOLVERS``, ``PRECONDITIONERS`` for scipy); method and
+        preconditioner default to isph's one solver configuration, QMR + AMG
+        (:mod:`isph.poisson.defaults`, the scenes' too).
     rtol, atol, maxiter, x0, callback
         As in scipy.sparse.linalg: stop when ||b - A u|| <= max(rtol ||b||, atol).
         ``rtol="auto"``: the tolerance matched to the discretisation error

@@ -61,6 +61,7 @@ from ..config import one_blas_thread
 from ..errors import InputError
 from ..registry import Registry
 from .backends import BACKENDS, DEFAULT_BACKEND, Backend, get_backend
+from .defaults import DEFAULT_METHOD, DEFAULT_PRECONDITIONER
 from .krylov import (
     BREAKDOWNS,
     MAX_RESTARTS,
@@ -290,8 +291,8 @@ def solve(
     A: object,
     b: object,
     *,
-    method: str = "qmr",
-    preconditioner: str | Preconditioner = "jacobi",
+    method: str = DEFAULT_METHOD,
+    preconditioner: str | Preconditioner = DEFAULT_PRECONDITIONER,
     x0: object = None,
     rtol: float | str = 1e-8,
     atol: float = 0.0,
