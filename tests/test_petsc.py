@@ -172,8 +172,9 @@ def test_gmres_is_isph_gmres(kind: str, restart: int) -> None:
     the same iterations to the same true-residual test (measured equal: 123 and 47
     on the symmetric system, 114 and 59 on the other)."""
     A, b = _system(kind)
-    ours = solve(A, b, method="gmres", restart=restart, rtol=RTOL)
-    theirs = solve(A, b, method="gmres", restart=restart, rtol=RTOL, backend="petsc")
+    same = dict(method="gmres", preconditioner="jacobi", restart=restart, rtol=RTOL)
+    ours = solve(A, b, **same)
+    theirs = solve(A, b, **same, backend="petsc")
     assert theirs.iterations == ours.iterations
     assert _relative(theirs.x, ours.x) < AGREE
 
