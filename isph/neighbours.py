@@ -31,7 +31,7 @@ from .config import threads_for
 from .errors import InputError
 from .validation import as_field, as_points
 
-__all__ = ["NeighbourList", "find_neighbours"]
+__all__ = ["NeighbourList", "bin_offsets", "find_neighbours"]
 
 #: cells per cut-off radius rc on each axis, by dimension.  The last axis is cut
 #: into rc/4 cells (its run stays one contiguous range, 2.25 rc long instead of
@@ -246,6 +246,17 @@ def _bounds(x):
 
 
 @njit(cache=True)
+def bin_offsets(keys, nbins):
+    """Counting-sort offsets: start[b] = how many keys are below b, (nbins + 1,)."""
+    start = np.zeros(nbins + 1, dtype=np.int64)
+    for k in range(keys.shape[0]):
+        start[keys[k] + 1] += 1
+    for b in range(nbins):
+        start[b + 1] += start[b]
+    return start
+
+
+@njit(cache=True)
 def _bin(x, h, lo, csize, ncell):
     """Counting sort of particles by cell.
 
@@ -264,11 +275,7 @@ def _bin(x, h, lo, csize, ncell):
             k = int((x[i, a] - lo[a]) / csize[a])
             c = c * ncell[a] + min(max(k, 0), ncell[a] - 1)
         cell_of[i] = c
-    cell_start = np.zeros(total + 1, dtype=np.int64)
-    for i in range(n):
-        cell_start[cell_of[i] + 1] += 1
-    for c in range(total):
-        cell_start[c + 1] += cell_start[c]
+    cell_start = bin_offsets(cell_of, total)
     cursor = cell_start[:-1].copy()
     order = np.empty(n, dtype=np.int64)
     xt = np.zeros((3, n))

@@ -16,6 +16,8 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
+from ..neighbours import bin_offsets
+
 __all__ = ["gram_product", "transpose", "weighted_product"]
 
 
@@ -29,11 +31,7 @@ def transpose(A: sp.csr_matrix) -> sp.csr_matrix:
 @njit(cache=True)
 def _transpose(indptr, indices, data, ncols):
     nnz = indptr[-1]
-    ptr = np.zeros(ncols + 1, dtype=np.int64)
-    for k in range(nnz):
-        ptr[indices[k] + 1] += 1
-    for c in range(ncols):
-        ptr[c + 1] += ptr[c]
+    ptr = bin_offsets(indices[:nnz], ncols)
     fill = ptr[:-1].copy()
     out_idx = np.empty(nnz, dtype=np.int32)
     out_val = np.empty(nnz)
