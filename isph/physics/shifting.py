@@ -63,11 +63,12 @@ class Shifting(Term):
     with U = max_j |u_j| (``speed = "max"``, default) or U = |u_i| (``"local"``,
     Lind's original).  The local speed vanishes where shifting is needed most:
     next to no-slip walls (particles then drift into the wall) and at
-    stagnation points.  ``limit = "monotone"`` (default) caps D at
-    :func:`monotone_limit` h^2: D = A h U dt grows with dt, and beyond the
-    limit the shift overshoots (Taylor-Green at A = 6, cfl 0.25: D = 1.5 h^2,
-    consecutive shifts anticorrelated at -0.96 and 0.2 dx each, the particles
-    jumping back and forth every step); ``"none"`` leaves D as it is.  A cap
+    stagnation points.  D = A h U dt grows with dt, and beyond
+    :func:`monotone_limit` h^2 the shift overshoots, beyond twice that it grows
+    (Taylor-Green at A = 6, cfl 0.25: D = 1.5 h^2, consecutive shifts
+    anticorrelated at -0.96 and 0.2 dx each, the particles jumping back and forth
+    every step).  ``limit = "stable"`` (default) caps D at twice the limit,
+    ``"monotone"`` at the limit, ``"none"`` leaves D as it is.  A cap
     makes the shifting per unit time, D / dt, fall as dt grows (a steady state
     that hangs on the shifting then hangs on dt); ``"dt"`` instead limits the
     step to dt <= 2 / lambda_max h / (A U_max), so D never reaches the cap.
