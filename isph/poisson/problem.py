@@ -35,7 +35,7 @@ from .floating import CsrPinned, solve_floating
 from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS, LaplacianOperators
 from .preconditioners import PRECONDITIONERS
 from .solvers import SOLVERS, SolveResult, safe_norm, solve, solve_scipy
-from .tolerance import auto_rtol, resolve_rtol
+from .tolerance import AUTO, auto_rtol, resolve_rtol
 
 __all__ = [
     "PoissonResult",
@@ -283,10 +283,10 @@ def solve_poisson(
         fallback.plan(method, preconditioner, maxiter, backend=backend)  # checks its links
     x = as_points(points)
     n, d = x.shape
-    if isinstance(rtol, str):
-        resolve_rtol(rtol, 1.0, n)  # a string other than "auto" fails here
+    if rtol == AUTO:
         rtol = auto_rtol(x, f, h=h, dirichlet=dirichlet, laplacian=laplacian, kernel=kernel,
                          periodic=periodic, box=box).rtol  # fmt: skip
+    rtol = resolve_rtol(rtol, None, n)  # a number as it is; another string is refused here
     rho = as_field(density, n, "density", positive=True) if density is not None else None
     if scheme.needs_density and rho is None:
         raise InputError(f"laplacian {laplacian!r} needs density")
