@@ -201,7 +201,8 @@ def _gather(i, indptr, indices, dx, fluid, radius, stamp, js, dxs):
 @njit(cache=True)
 def _gather_all(indptr, indices, dx, target, fluid, radius):
     """The fluid within `radius` of every `target` row (:func:`_gather`) as CSR:
-    (ptr (n + 1,), particle indices, x_b - x_j (m, d))."""
+    (ptr (n + 1,), particle indices, x_b - x_j (m, d)).  A counting pass sizes the
+    arrays, a second one fills them (both fits of a row read the same gather)."""
     n = indptr.shape[0] - 1
     d = dx.shape[1]
     width = 0
@@ -212,22 +213,17 @@ def _gather_all(indptr, indices, dx, target, fluid, radius):
     js = np.empty(cap, dtype=np.int64)
     dxs = np.empty((cap, d))
     ptr = np.zeros(n + 1, dtype=np.int64)
-    size = 16
-    out_j = np.empty(size, dtype=np.int64)
-    out_dx = np.empty((size, d))
     for i in range(n):
         c = _gather(i, indptr, indices, dx, fluid, radius, stamp, js, dxs) if target[i] else 0
-        if ptr[i] + c > size:
-            size = max(2 * size, ptr[i] + c)
-            grown_j = np.empty(size, dtype=np.int64)
-            grown_j[: ptr[i]] = out_j[: ptr[i]]
-            grown_dx = np.empty((size, d))
-            grown_dx[: ptr[i]] = out_dx[: ptr[i]]
-            out_j, out_dx = grown_j, grown_dx
-        out_j[ptr[i] : ptr[i] + c] = js[:c]
-        out_dx[ptr[i] : ptr[i] + c] = dxs[:c]
         ptr[i + 1] = ptr[i] + c
-    return ptr, out_j[: ptr[n]].copy(), out_dx[: ptr[n]].copy()
+    out_j = np.empty(ptr[n], dtype=np.int64)
+    out_dx = np.empty((ptr[n], d))
+    stamp[:] = -1
+    for i in range(n):
+        if target[i]:
+            _gather(i, indptr, indices, dx, fluid, radius, stamp,
+                    out_j[ptr[i] : ptr[i + 1]], out_dx[ptr[i] : ptr[i + 1]])  # fmt: skip
+    return ptr, out_j, out_dx
 
 
 @njit(cache=True)
