@@ -41,7 +41,7 @@ from .errors import InputError, SolverBreakdownError
 from .output import RunOutput
 from .poisson import BACKENDS
 from .projection import StepRecord
-from .simulation import Simulation, reached
+from .simulation import Simulation, landing_times, reached
 
 __all__ = ["FALLBACK", "Driver"]
 
@@ -118,10 +118,8 @@ class Driver:
         try:
             if self.output is not None:
                 self.output.attach(sim)
-            marks = {float(t) for t in stops if sim.t < t < t_end}
-            marks.update(self.output.stops(sim.t, t_end) if self.output else [])
-            marks = [*sorted(marks), t_end]
-            for mark in marks:
+            due = [*stops, *(self.output.stops(sim.t, t_end) if self.output else [])]
+            for mark in landing_times(sim.t, t_end, due):
                 while not reached(sim.t, mark):
                     rec = self._step(mark)
                     rate = (sim.steps - steps0) / max(time.perf_counter() - start, 1e-9)

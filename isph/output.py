@@ -45,9 +45,7 @@ from .neighbours import find_neighbours
 from .scene import Scene
 from .simulation import Simulation, reached
 
-__all__ = [
-    "FRAME_FIELDS", "SERIES", "RunOutput", "frame_fields", "load_simulation", "resume",
-]
+__all__ = ["FRAME_FIELDS", "SERIES", "RunOutput", "frame_fields", "load_simulation", "resume"]
 
 #: name of the frame series: ``<dir>/particles.pvd``, ``<dir>/frames/particles_*.vtu``
 SERIES = "particles"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict
 
 import numpy as np
@@ -16,7 +16,7 @@ from .physics import Physics
 from .projection import STAGES, StepRecord, StepState, advance, projection_form, time_step
 from .scene import Scene
 
-__all__ = ["Simulation", "build_particles", "reached"]
+__all__ = ["Simulation", "build_particles", "landing_times", "reached"]
 
 
 def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
@@ -57,6 +57,12 @@ def reached(t: float, mark: float) -> bool:
     """Whether time `t` is at (or past) `mark`, up to round-off: where a run that
     lands on `mark` stops (the run loop, the driver and the output schedule)."""
     return t >= mark * (1 - 1e-12) - 1e-15
+
+
+def landing_times(t: float, t_end: float, stops: Iterable[float]) -> list[float]:
+    """The times a run from `t` lands on: the `stops` strictly between t and t_end,
+    in order and once each, then t_end."""
+    return [*sorted({float(s) for s in stops if t < s < t_end}), t_end]
 
 
 class Simulation:
@@ -123,8 +129,7 @@ class Simulation:
     def run(self, t_end: float | None = None, stops: list[float] | None = None) -> list[StepRecord]:
         """Step until `t_end`, landing exactly on every time in `stops` on the way."""
         t_end = self.scene.time.t_end if t_end is None else t_end
-        marks = [*sorted(s for s in stops or [] if self.t < s < t_end), t_end]
-        for mark in marks:
+        for mark in landing_times(self.t, t_end, stops or []):
             while not reached(self.t, mark):
                 self.step(mark)
         return self.records
