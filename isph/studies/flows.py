@@ -12,10 +12,9 @@ The cost is the wall time per simulated second.  The package's scenes
 the scene's solver settings and the viscous term's Laplacian (the row's
 ``laplacian``: ``consistent``, the least-squares Laplacian, or ``morris``; the
 pressure system is the projection's own, :mod:`isph.projection`).
-``rtol = "auto"`` updates the scene's tolerance after every step from the latest
-pressure field
-(:func:`isph.poisson.tolerance.auto_rtol` with ``solution=p``); the time it
-takes is added to the run's wall time.
+``rtol = "auto"`` is the scene's own (:func:`isph.poisson.tolerance.step_rtol`,
+re-estimated from the last pressure every ``reuse_steps`` steps inside the step,
+so its time is in the step's stages; ``tolerance_s`` is 0 for these rows).
 """
 
 from __future__ import annotations
@@ -29,7 +28,6 @@ from types import ModuleType
 
 import numpy as np
 
-from ..poisson.tolerance import auto_rtol
 from ..scenes import cavity, taylor_green
 from ..simulation import Simulation
 from .records import RunTable, add_orders
@@ -94,45 +92,6 @@ class FlowRun:
     t_end: float
 
 
-#: steps between two updates of the automatic tolerance (the pressure's length
-#: scale changes slowly; every step cost ~5 % of a small run's wall time)
-AUTO_EVERY = 10
-
-
-class AutoToleranceObserver:
-    """Observer: sets ``scene.solver.rtol`` from the current pressure every `every` steps."""
-
-    def __init__(self, sim: Simulation, every: int = AUTO_EVERY) -> None:
-        self.seconds = 0.0
-        self.every = every
-        self.values: list[float] = []
-        self.update(sim)
-
-    def update(self, sim: Simulation) -> None:
-        t0 = time.perf_counter()
-        ps, scene = sim.particles, sim.scene
-        fluid = ps.fluid
-        axes = scene.effects.get("periodic", {}).get("axes", [])
-        periodic = [a in axes for a in ("x", "y", "z")[: scene.dim]]
-        box = (np.asarray(scene.lo), np.asarray(scene.hi)) if any(periodic) else None
-        est = auto_rtol(
-            ps.x[fluid],
-            h=scene.h,
-            solution=ps.p[fluid],
-            laplacian="consistent",
-            kernel=scene.kernel,
-            periodic=periodic if any(periodic) else None,
-            box=box,
-        )
-        sim.scene.solver = replace(scene.solver, rtol=est.rtol)
-        self.values.append(est.rtol)
-        self.seconds += time.perf_counter() - t0
-
-    def __call__(self, sim: Simulation, record) -> None:
-        if sim.steps % self.every == 0:
-            self.update(sim)
-
-
 def _errors(case: str, module, sim: Simulation, log) -> dict:
     if case == "cavity":
         v = module.validate(sim, log)
@@ -161,7 +120,7 @@ def run_flow(run: FlowRun) -> dict:
             scene.solver,
             method=method,
             preconditioner=preconditioner,
-            rtol=1e-8 if rtol == "auto" else rtol,
+            rtol=rtol,
         ),
     )
     sim = Simulation(scene)
@@ -172,9 +131,6 @@ def run_flow(run: FlowRun) -> dict:
         log = module.CenterlineWindow(RE, every * math.ceil(2 * run.t_end / 3 / every - 1e-9))
         stops = log.times(run.t_end)
     sim.observers.append(log)
-    auto = AutoToleranceObserver(sim) if rtol == "auto" else None
-    if auto is not None:
-        sim.observers.append(auto)
     row = {
         "study": run.case,
         "nx": run.nx,
@@ -195,14 +151,13 @@ def run_flow(run: FlowRun) -> dict:
             status, message = "breakdown", f"{type(e).__name__}: {e}"
     s = sim.summary()
     split = s["time_split_s"]
-    tol_s = auto.seconds if auto is not None else 0.0
-    wall = s["wall_time_s"] + tol_s
+    wall = s["wall_time_s"]
     row.update(
         n=s["particles"],
         status=status,
         t=sim.t,
         steps=sim.steps,
-        rtol_value=float(np.mean(auto.values)) if auto is not None else rtol,
+        rtol_value=float(np.mean([r.rtol for r in sim.records])) if sim.records else math.nan,
         wall_s=wall,
         wall_per_sim_s=wall / max(sim.t, 1e-300),
         neighbours_s=split["neighbours"],
@@ -210,7 +165,7 @@ def run_flow(run: FlowRun) -> dict:
         assembly_s=split["assembly"],
         solve_s=split["solve"],
         rest_s=split["rest"],
-        tolerance_s=tol_s,
+        tolerance_s=0.0,  # the flows' estimate runs inside the step
         iterations_mean=s["solver"]["iterations_mean"],
         iterations_max=s["solver"]["iterations_max"],
         unconverged_steps=s["solver"]["unconverged_steps"],
