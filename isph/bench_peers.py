@@ -30,14 +30,13 @@ import re
 import subprocess
 import sys
 import tempfile
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from .bench_step import bench_scene
 from .config import one_blas_thread
 from .scenes import taylor_green
-from .simulation import Simulation
 
 __all__ = ["INSTALL", "PeerTiming", "add_arguments", "pysph_step", "run", "run_took"]
 
@@ -108,18 +107,11 @@ def pysph_step(python: str, nx: int, re_: float, steps: int) -> PeerTiming:
 
 
 def isph_step(nx: int, re_: float, steps: int, warmup: int = 10) -> PeerTiming:
-    """The median time of `steps` steps of isph's Taylor-Green after `warmup` steps."""
-    sim = Simulation(taylor_green.make_scene(nx, re_, 1e9))
+    """The median time of `steps` steps of isph's Taylor-Green after `warmup` steps
+    (:func:`isph.bench_step.bench_scene`)."""
     with one_blas_thread():
-        for _ in range(warmup):
-            sim.step()
-        wall, dts = [], []
-        for _ in range(steps):
-            t0 = time.perf_counter()
-            rec = sim.step()
-            wall.append(time.perf_counter() - t0)
-            dts.append(rec.dt)
-    return PeerTiming(1e3 * float(np.median(wall)), float(np.median(dts)))
+        r = bench_scene(taylor_green.make_scene(nx, re_, 1e9), steps, warmup)
+    return PeerTiming(r["ms_per_step"], r["dt"])
 
 
 def run(args: argparse.Namespace) -> int:

@@ -46,17 +46,18 @@ def _scenes(nx: int, with_3d: bool = True) -> dict:
 
 
 def bench_scene(scene, steps: int, warmup: int) -> dict:
-    """Median step time and split of `steps` steps after `warmup` steps."""
+    """Median step time, split, iterations and dt of `steps` steps after `warmup` steps."""
     sim = Simulation(scene)
     for _ in range(warmup):
         sim.step()
     wall, parts = [], {k: [] for k in STAGES}
-    iterations = []
+    iterations, dts = [], []
     for _ in range(steps):
         t0 = time.perf_counter()
         rec = sim.step()
         wall.append(time.perf_counter() - t0)
         iterations.append(rec.iterations)
+        dts.append(rec.dt)
         for k in parts:
             parts[k].append(rec.timings.get(k, 0.0))
     n = int(sim.particles.fluid.sum())
@@ -67,6 +68,7 @@ def bench_scene(scene, steps: int, warmup: int) -> dict:
         "us_per_particle_step": 1e3 * ms / n,
         "split_ms": {k: 1e3 * float(np.median(v)) for k, v in parts.items()},
         "iterations": float(np.median(iterations)),
+        "dt": float(np.median(dts)),
     }
 
 
