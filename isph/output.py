@@ -42,10 +42,14 @@ from .io import (
 )
 from .kernels import get_kernel
 from .neighbours import find_neighbours
+from .particles import ParticleSet
 from .scene import Scene
 from .simulation import Simulation, reached
 
-__all__ = ["FRAME_FIELDS", "SERIES", "RunOutput", "frame_fields", "load_simulation", "resume"]
+__all__ = [
+    "FRAME_FIELDS", "SERIES", "RunOutput", "frame_fields", "load_simulation", "particle_fields",
+    "resume",
+]  # fmt: skip
 
 #: name of the frame series: ``<dir>/particles.pvd``, ``<dir>/frames/particles_*.vtu``
 SERIES = "particles"
@@ -76,7 +80,14 @@ _FREE = ("time", "solver", "output")
 
 def frame_fields(sim: Simulation, *, neighbours: bool = True) -> dict[str, np.ndarray]:
     """The point data of a frame of `sim` (see :data:`FRAME_FIELDS`)."""
-    ps = sim.particles
+    return particle_fields(sim.particles, neighbour_counts(sim) if neighbours else None)
+
+
+def particle_fields(
+    ps: ParticleSet, neighbours: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """The point data of a frame from a particle set (see :data:`FRAME_FIELDS`), with
+    the neighbour counts if given: the arrays, then every per-particle extra."""
     fields = {
         "velocity": ps.v,
         "speed": np.sqrt((ps.v**2).sum(axis=1)),
@@ -88,8 +99,8 @@ def frame_fields(sim: Simulation, *, neighbours: bool = True) -> dict[str, np.nd
         "wall": ps.wall,
         "normal": ps.normal,
     }
-    if neighbours:
-        fields["neighbours"] = neighbour_counts(sim)
+    if neighbours is not None:
+        fields["neighbours"] = neighbours
     for name, values in ps.extra.items():
         a = np.asarray(values)
         if a.shape[:1] == (ps.n,) and a.ndim <= 2 and name not in fields:

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..output import particle_fields
 from ..particles import FLUID, ParticleSet
 from .canvas import figure_image, new_figure, save_image
 
@@ -50,17 +51,6 @@ WALL_COLOUR = "#b8b8b8"
 _MARGINS = (0.6, 0.45, 0.4, 0.12)
 #: the colour bar beside the panels, inches: gap, bar, its labels
 _BAR = (0.15, 0.18, 0.85)
-
-
-def particle_fields(ps: ParticleSet) -> dict[str, np.ndarray]:
-    """The fields a frame holds (without the neighbour count), from a particle set."""
-    out = {
-        "velocity": ps.v, "speed": np.linalg.norm(ps.v, axis=1), "pressure": ps.p,
-        "density": ps.rho, "mass": ps.m, "volume": ps.volume, "kind": ps.kind,
-        "wall": ps.wall, "normal": ps.normal,
-    }  # fmt: skip
-    out.update({k: np.asarray(v) for k, v in ps.extra.items() if k not in out})
-    return out
 
 
 @dataclass(frozen=True)
