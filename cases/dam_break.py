@@ -2,7 +2,7 @@
 
 The scene, the front log, the comparison with the experiment of Koshizuka &
 Oka (1996) up to the impact on the far wall and the figures are
-:mod:`isph.scenes.dam_break`.  ``--nx`` sets the particles across the initial
+:mod:`isph.apps.scenes.dam_break`.  ``--nx`` sets the particles across the initial
 column width; the default run covers T = t sqrt(2 g / L) up to 8 (the impact,
 the run-up and the plunging wave).  In 3D (``cases/dam_break_3d.py``) the
 column spans the tank's width.  Writes ``front.csv`` (T, Z), a plot, frames
@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import sys
 
-from isph.case import case_arguments, run_case
-from isph.scenes.dam_break import FrontLog, figures, make_scene, validate
+from isph.apps.case import case_arguments, run_case
+from isph.apps.scenes.dam_break import FrontLog, figures, make_scene, validate
 
 
 def main(argv: list[str] | None = None, dim: int = 2) -> dict:

@@ -2,7 +2,7 @@
 
 The scene (water 1 m deep in a tank 1 m wide, free surface on top), the speed
 log, the comparison with rho g (H - y) and the figures are
-:mod:`isph.scenes.hydrostatic`.  Writes ``pressure.csv`` (y, p, p_exact), a
+:mod:`isph.apps.scenes.hydrostatic`.  Writes ``pressure.csv`` (y, p, p_exact), a
 plot and ``summary.json`` with the largest pressure error over rho g H below
 0.9 H and the largest speed over sqrt(g H) during the run.
 """
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import sys
 
-from isph.case import case_arguments, run_case
-from isph.scenes.hydrostatic import MaxSpeed, figures, make_scene, validate
+from isph.apps.case import case_arguments, run_case
+from isph.apps.scenes.hydrostatic import MaxSpeed, figures, make_scene, validate
 
 
 def main(argv: list[str] | None = None, dim: int = 2) -> dict:

@@ -1,7 +1,7 @@
 """Lid-driven cavity: unit square, lid u = 1 at y = 1, compared with Ghia et al. (1982).
 
 The scene, the centreline window, the comparison with Ghia and the figures are
-:mod:`isph.scenes.cavity`; this script adds the options ``--re``, ``--frame``
+:mod:`isph.apps.scenes.cavity`; this script adds the options ``--re``, ``--frame``
 and ``--average-from`` (the start of the averaging window, default the last
 third) and writes ``centerline_u.csv``, ``centerline_v.csv``, a PNG of both
 against Ghia's tables, frames and ``summary.json`` with the errors.
@@ -13,8 +13,8 @@ import sys
 
 import numpy as np
 
-from isph.case import case_arguments, run_case
-from isph.scenes.cavity import SAMPLE_EVERY, CenterlineWindow, figures, make_scene, validate
+from isph.apps.case import case_arguments, run_case
+from isph.apps.scenes.cavity import SAMPLE_EVERY, CenterlineWindow, figures, make_scene, validate
 
 
 def main(argv: list[str] | None = None) -> dict:

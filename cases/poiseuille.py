@@ -2,7 +2,7 @@
 
 The scene (water between walls 1 mm apart, driven by a body force, periodic
 along x), the profile log, the comparison with the series and the figures are
-:mod:`isph.scenes.poiseuille`.  Writes ``profiles.csv`` (y and u at each
+:mod:`isph.apps.scenes.poiseuille`.  Writes ``profiles.csv`` (y and u at each
 sample time, with the series solution), a plot and ``summary.json`` with the
 maximum error over u_max at each time and at steady state.
 """
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import sys
 
-from isph.case import case_arguments, run_case
-from isph.scenes.poiseuille import SAMPLE_TIMES, Profiles, figures, make_scene, validate
+from isph.apps.case import case_arguments, run_case
+from isph.apps.scenes.poiseuille import SAMPLE_TIMES, Profiles, figures, make_scene, validate
 
 
 def main(argv: list[str] | None = None) -> dict:

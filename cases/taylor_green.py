@@ -2,7 +2,7 @@
 
 The scene (Lagrangian particles with Fickian shifting on a jittered lattice),
 the energy log, the comparison with the analytic solution and the figures are
-:mod:`isph.scenes.taylor_green`; this script adds ``--re`` and writes
+:mod:`isph.apps.scenes.taylor_green`; this script adds ``--re`` and writes
 ``energy.csv`` (t, ke, ke_exact, l1_velocity), a plot and ``summary.json``
 with the L1 velocity error at the end and the decay-rate error.
 """
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import sys
 
-from isph.case import case_arguments, run_case
-from isph.scenes.taylor_green import EnergyLog, figures, make_scene, validate
+from isph.apps.case import case_arguments, run_case
+from isph.apps.scenes.taylor_green import EnergyLog, figures, make_scene, validate
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -1,11 +1,12 @@
 """isph: incompressible SPH around a verified SPH pressure Poisson solver.
 
-The public front door.  The package reads in data-flow order: ``kernels``,
-``particles`` / ``geometry``, ``neighbours``, ``operators``, ``poisson/`` (the
-linear solver), ``projection/`` and ``physics/`` (the time step), ``simulation``
-and ``driver`` (the time loop), ``io/`` and ``output`` (what runs write), then
-the applications (``case``, ``scenes/``, ``cli``, ``studies/``, ``stress/``,
-benchmarks).
+The public front door.  The package reads in data-flow order, one layer on
+the ones before it: the foundation (``errors``, ``registry``, ``config``,
+``arguments``), the discretisation (``kernels``, ``particles`` / ``geometry``,
+``neighbours``, ``operators``), ``poisson/`` (the linear solver), ``flow/`` (the
+simulator: scene, physics, walls, projection step, time loop, driver), ``io/``
+(what runs write) and ``apps/`` (the case scripts' runner, the scenes, the
+``isph`` command, studies, stress suite, benchmarks, figures).
 
 Names are resolved on first use (PEP 562), so ``import isph`` stays cheap and
 importing one submodule does not import the others::
@@ -30,17 +31,17 @@ except PackageNotFoundError:  # run from a checkout without an install
 _EXPORTS = {
     "solve_poisson": "isph.poisson.problem",
     "PoissonResult": "isph.poisson.problem",
-    "Scene": "isph.scene",
-    "Simulation": "isph.simulation",
-    "run_case": "isph.case",
+    "Scene": "isph.flow.scene",
+    "Simulation": "isph.flow.simulation",
+    "run_case": "isph.apps.case",
     # the registries: name -> implementation, errors list the valid names
     "KERNELS": "isph.kernels",
     "LAPLACIANS": "isph.poisson.laplacian",
     "SOLVERS": "isph.poisson.solvers",
     "PRECONDITIONERS": "isph.poisson.preconditioners",
     "BACKENDS": "isph.poisson.backends",
-    "PHYSICS": "isph.physics.base",
-    "PAIR_WEIGHTS": "isph.projection.weights",
+    "PHYSICS": "isph.flow.physics.base",
+    "PAIR_WEIGHTS": "isph.flow.projection.weights",
 }
 
 __all__ = ["__version__", *_EXPORTS]

@@ -1,16 +1,17 @@
 """Process-wide settings: how many threads numba kernels may use.
 
 On a small machine shared with other work, waking a second thread for every
-parallel loop costs milliseconds (measured here: 2-3 ms per empty parallel
-region on 2 loaded cores, against 1 us on one thread), far more than a
-time step of a few thousand particles needs.  So parallel numba loops run on
-one thread below ``PARALLEL_THRESHOLD`` items and on all threads above it.
+parallel loop can cost milliseconds per loop when the other core is busy, far
+more than the loop's work for a few thousand particles.  So parallel numba
+loops run on one thread below ``PARALLEL_THRESHOLD`` items and on all threads
+above it (the threshold and the timings behind it: ``docs/benchmarks.md``).
 
-BLAS is held to one thread in solver loops (:func:`one_blas_thread`): on this
-2-core machine OpenBLAS with 2 threads made a dot product of 40,000 doubles 80
-times slower.  threadpoolctl's ``threadpool_limits`` rescans the loaded
-libraries on every call (about 1 ms, twice per time step), so one controller
-is built on first use and reused.
+BLAS is held to one thread in solver loops (:func:`one_blas_thread`): a
+multithreaded OpenBLAS synchronises its threads on every vector operation, which
+on a shared 2-core machine made short dot products and scipy's Krylov loops
+many times slower (``docs/benchmarks.md``).  threadpoolctl's
+``threadpool_limits`` rescans the loaded libraries on every call, so one
+controller is built on first use and reused.
 """
 
 from __future__ import annotations

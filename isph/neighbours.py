@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .arguments import as_field, as_points
 from .config import threads_for
 from .errors import InputError
-from .validation import as_field, as_points
 
 __all__ = ["NeighbourList", "bin_offsets", "find_neighbours"]
 
@@ -156,7 +156,7 @@ def find_neighbours(
         raise InputError(f"periodic must have one flag per axis ({d}); got {periodic!r}")
     threads_for(n)
     rc = support * float(hh.max())
-    lo, hi = _bounds(x)  # numba: numpy's axis-0 reductions of (n, d) cost 50 us at n = 2500
+    lo, hi = _bounds(x)  # numba: numpy's axis-0 reductions of (n, d) are slow on small n
     length = np.zeros(d)
     if per.any():
         if box is None:

@@ -39,11 +39,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .arguments import as_field
 from .config import threads_for
 from .errors import NeighbourError, particle_list
 from .kernels import Kernel, get_kernel, kernel_value
 from .neighbours import NeighbourList, find_neighbours
-from .validation import as_field
 
 __all__ = [
     "apply_weights",

@@ -9,7 +9,7 @@ Particle kinds:
     2012): they carry the wall's velocity (the data of the divergence
     constraint; mirrored in the viscous term), complete the kernel support of
     the fluid next to the wall, get their pressure extrapolated from the fluid
-    (:mod:`isph.projection.pressure_space`) and move only if their wall does.
+    (:mod:`isph.flow.projection.pressure_space`) and move only if their wall does.
 """
 
 from __future__ import annotations

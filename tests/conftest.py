@@ -1,7 +1,7 @@
 """What several test modules share: the repository's case scripts, run as ``python
 cases/NAME.py`` runs them.
 
-The tests import the scenes from the package (:mod:`isph.scenes`); only the
+The tests import the scenes from the package (:mod:`isph.apps.scenes`); only the
 smoke tests of the scripts themselves (``test_cases.py``) run a script, through
 the :func:`run_case_script` fixture.
 """
@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from isph.cli import run_script
+from isph.apps.cli import run_script
 
 #: the runnable case scripts of the checkout
 CASES = Path(__file__).resolve().parents[1] / "cases"

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from isph.errors import BackendUnavailableError, InputError, UnknownNameError
+from isph.flow.scene import FluidBlock, Scene, SolverSettings
 from isph.poisson import BACKENDS, solve, solve_poisson
 from isph.poisson.gallery import box_problem
 from isph.poisson.preconditioners import PRECONDITIONERS
 from isph.poisson.solvers import SOLVERS
-from isph.scene import FluidBlock, Scene, SolverSettings
 
 
 def test_registry_lists_both_backends_and_their_names() -> None:
@@ -52,7 +52,7 @@ def test_missing_petsc_is_a_clear_error_before_any_work(monkeypatch) -> None:
     scene = Scene("s", 2, 0.1, ((0, 0), (1, 1)), [FluidBlock((0, 0), (1, 1))],
                   solver=SolverSettings(backend="petsc"))  # fmt: skip
     with pytest.raises(BackendUnavailableError, match=message):
-        scene.validate()
+        scene.check()
     # the scipy backend is untouched
     res = solve_poisson(**p.arguments())
     assert res.converged and p.error(res.u) < 0.05

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from isph import bench
+from isph.apps.bench import poisson as bench
 from isph.neighbours import find_neighbours
 from isph.poisson import PRECONDITIONERS, SOLVERS
 
@@ -111,11 +111,11 @@ def test_probe_estimate_against_the_full_solve() -> None:
 
 def test_bench_step_split_is_part_of_the_step(capsys: pytest.CaptureFixture) -> None:
     """``isph bench step`` parses; the split of a step never exceeds the step."""
-    from isph import bench_step
-    from isph.cli import build_parser
+    from isph.apps.bench import step as bench_step
+    from isph.apps.cli import build_parser
 
     args = build_parser().parse_args(["bench", "step", "--sizes", "12", "--steps", "3"])
-    assert args.bench_module == "isph.bench_step" and args.sizes == "12"
+    assert args.bench_module == "isph.apps.bench.step" and args.sizes == "12"
     import tiny_scenes
 
     r = bench_step.bench_scene(tiny_scenes.taylor_green(t_end=1e9), steps=3, warmup=1)
@@ -141,10 +141,11 @@ def _fake_pysph(tmp_path, seconds: float, dt: float):
 
 
 def test_peers_reads_pysph_timing_and_reports_the_ratio(tmp_path, capsys) -> None:
-    from isph import bench_peers
+    from isph.apps.bench import peers as bench_peers
 
     assert bench_peers.run_took("Setup took: 0.1 secs\ndt = 0.005\nRun took: 5.45 secs") == (
-        5.45, 0.005
+        5.45,
+        0.005,
     )
     with pytest.raises(ValueError, match="Run took"):
         bench_peers.run_took("crashed")
@@ -166,7 +167,7 @@ def test_peers_reads_pysph_timing_and_reports_the_ratio(tmp_path, capsys) -> Non
 def test_peers_without_pysph_says_how_to_install(capsys) -> None:
     import sys
 
-    from isph import bench_peers
+    from isph.apps.bench import peers as bench_peers
 
     if bench_peers.has_pysph(sys.executable):
         pytest.skip("PySPH is installed here")

@@ -1,4 +1,4 @@
-"""Tests for isph.case: the common options of case scripts and run_case."""
+"""Tests for isph.apps.case: the common options of case scripts and run_case."""
 
 from __future__ import annotations
 
@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from tiny_scenes import NU_TG, taylor_green
 
-import isph.projection
-import isph.simulation
-from isph.case import apply_arguments, case_arguments, run_case
+import isph.flow.projection
+import isph.flow.simulation
+from isph.apps.case import apply_arguments, case_arguments, run_case
 from isph.errors import InputError, SolverBreakdownError, UnknownNameError
+from isph.flow.projection import STAGES
 from isph.io import read_pvd
-from isph.projection import STAGES
 
 
 def parse(argv, **defaults):
@@ -159,7 +159,7 @@ def test_run_case_cannot_resume_nothing(tmp_path):
 
 
 def test_run_case_reports_a_breakdown(tmp_path, monkeypatch, capsys):
-    real = isph.projection.advance
+    real = isph.flow.projection.advance
 
     def advance(ps, scene, physics, t, dt, cache):
         rec = real(ps, scene, physics, t, dt, cache)
@@ -167,7 +167,7 @@ def test_run_case_reports_a_breakdown(tmp_path, monkeypatch, capsys):
             raise SolverBreakdownError(f"a fluid particle moved 3 dx in the step at t = {t:.6g}")
         return rec
 
-    monkeypatch.setattr(isph.simulation, "advance", advance)
+    monkeypatch.setattr(isph.flow.simulation, "advance", advance)
     out = tmp_path / "tg"
     seen = {}
 

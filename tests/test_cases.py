@@ -1,6 +1,6 @@
 """Every case script runs a few steps from its command line: its options reach the
 scene, its validation reads the run and it writes its table (the scripts are thin
-wrappers around :mod:`isph.scenes`)."""
+wrappers around :mod:`isph.apps.scenes`)."""
 
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from isph import cli
+from isph.apps import cli
 from isph.io import latest_checkpoint, load_checkpoint
 
 TESTS = Path(__file__).resolve().parent
@@ -22,7 +22,7 @@ TESTS = Path(__file__).resolve().parent
 def isph_command() -> list[str]:
     """The installed console script, else the module."""
     exe = Path(sys.executable).parent / "isph"
-    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "isph.cli"]
+    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "isph.apps.cli"]
 
 
 CASE = """\
@@ -35,7 +35,7 @@ first_path = sys.path[0]
 sys.path.insert(0, {tests!r})
 from tiny_scenes import taylor_green
 
-from isph.case import case_arguments, run_case
+from isph.apps.case import case_arguments, run_case
 
 args = case_arguments("a tiny case", {{"case": "tiny", "t_end": 0.1}}).parse_args()
 summary = run_case(taylor_green(), args,
@@ -136,9 +136,9 @@ def test_study_without_the_module(capsys, monkeypatch):
 
 def test_study_hands_over_every_argument(monkeypatch):
     got = []
-    fake = types.ModuleType("isph.study")
+    fake = types.ModuleType("isph.apps.studies.command")
     fake.main = lambda argv: got.append(argv) or 0
-    monkeypatch.setitem(sys.modules, "isph.study", fake)
+    monkeypatch.setitem(sys.modules, "isph.apps.studies.command", fake)
     monkeypatch.setattr(cli.importlib.util, "find_spec", lambda name: object())
     assert cli.main(["study", "--help", "poisson", "-n", "3"]) == 0
     assert got == [["--help", "poisson", "-n", "3"]]

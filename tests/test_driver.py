@@ -1,4 +1,4 @@
-"""Tests for isph.driver: breakdowns leave the last good frame and checkpoint, unconverged
+"""Tests for isph.flow.driver: breakdowns leave the last good frame and checkpoint, unconverged
 solves fall back inside the step (the scene's fallback chain) and, failing that, are
 retried with the fallback solver, observers see accepted steps only."""
 
@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 from tiny_scenes import poiseuille, taylor_green
 
-import isph.projection
-import isph.simulation
-from isph.driver import Driver
+import isph.flow.projection
+import isph.flow.simulation
 from isph.errors import InputError, SolverBreakdownError
+from isph.flow.driver import Driver
+from isph.flow.run_output import RunOutput, resume
+from isph.flow.simulation import Simulation
+from isph.flow.summary import format_summary, run_summary
 from isph.io import latest_checkpoint, load_checkpoint, read_frame, read_pvd
-from isph.output import RunOutput, resume
-from isph.simulation import Simulation
-from isph.summary import format_summary, run_summary
 
 
 def states_of(sim):
@@ -34,9 +34,9 @@ def states_of(sim):
 
 def break_at(monkeypatch, step: int) -> None:
     """Make step number `step` blow up: the real step runs, then its state is wrecked and the
-    error isph.projection raises is raised.  Simulation calls ``advance`` by the name it
+    error isph.flow.projection raises is raised.  Simulation calls ``advance`` by the name it
     imported, so both module attributes are patched."""
-    real = isph.projection.advance
+    real = isph.flow.projection.advance
     calls = {"n": 0}
 
     def advance(ps, scene, physics, t, dt, cache):
@@ -47,8 +47,8 @@ def break_at(monkeypatch, step: int) -> None:
             raise SolverBreakdownError(f"non-finite v after the step at t = {t:.6g}")
         return rec
 
-    monkeypatch.setattr(isph.projection, "advance", advance)
-    monkeypatch.setattr(isph.simulation, "advance", advance)
+    monkeypatch.setattr(isph.flow.projection, "advance", advance)
+    monkeypatch.setattr(isph.flow.simulation, "advance", advance)
 
 
 def test_breakdown_leaves_the_last_good_frame_and_checkpoint(tmp_path, monkeypatch):

@@ -9,6 +9,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from isph.apps.stress.breakdown_cases import convection_diffusion, lanczos_breakdown_system
 from isph.errors import InputError, SingularSystemError, UnknownNameError
 from isph.poisson import solve_poisson
 from isph.poisson.fallback import (
@@ -19,7 +20,6 @@ from isph.poisson.fallback import (
 )
 from isph.poisson.gallery import box_problem
 from isph.poisson.solvers import ConvergenceWarning
-from isph.stress.breakdown_cases import convection_diffusion, lanczos_breakdown_system
 
 RTOL = 1e-8
 

@@ -1,4 +1,4 @@
-"""Tests for isph.figures: particle renders, streamlines, strips, animations and line plots,
+"""Tests for isph.apps.figures: particle renders, streamlines, strips, animations and line plots,
 read back as images."""
 
 from __future__ import annotations
@@ -8,9 +8,7 @@ import pytest
 from matplotlib.image import imread
 from tiny_scenes import poiseuille, taylor_green
 
-from isph.driver import Driver
-from isph.errors import InputError
-from isph.figures import (
+from isph.apps.figures import (
     ParticleFrame,
     animate,
     figure_image,
@@ -25,10 +23,12 @@ from isph.figures import (
     run_figures,
     velocity_on_grid,
 )
+from isph.errors import InputError
+from isph.flow.driver import Driver
+from isph.flow.run_output import RunOutput
+from isph.flow.simulation import Simulation
 from isph.io import FrameWriter, read_pvd
-from isph.output import RunOutput
 from isph.particles import FLUID, WALL
-from isph.simulation import Simulation
 
 
 def test_render_a_frame_off_screen(tmp_path):
@@ -168,7 +168,7 @@ def test_interpolated_velocity_of_a_solid_body_rotation():
 
 
 def test_a_simulation_interpolates_with_its_ghost_velocities():
-    from isph.projection import ghost_field
+    from isph.flow.projection import ghost_field
 
     sim = Simulation(poiseuille())
     ps = sim.particles
@@ -222,7 +222,7 @@ def test_animation_has_one_image_per_frame(tmp_path, monkeypatch):
 
 
 def test_isph_figures_command(tmp_path, capsys):
-    from isph.cli import main
+    from isph.apps.cli import main
 
     write_series(tmp_path, times=(0.0, 0.5))
     assert main(["figures", str(tmp_path), "--strip", "2", "--field", "velocity"]) == 0

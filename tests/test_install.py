@@ -96,7 +96,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Installed:
 
 def test_the_new_environment_runs_the_installed_copy(installed: Installed) -> None:
     code = (
-        "import importlib.util, isph, isph.scenes.tables as t; "
+        "import importlib.util, isph, isph.apps.scenes.tables as t; "
         "print(isph.__file__); print(t.REFERENCE / 'ghia_re100.csv'); "
         "print(importlib.util.find_spec('lid_driven_cavity'))"
     )

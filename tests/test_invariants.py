@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import tiny_scenes
 
-from isph.invariants import InvariantCheck, InvariantError
+from isph.flow.invariants import InvariantCheck, InvariantError
+from isph.flow.simulation import Simulation
 from isph.particles import FLUID
-from isph.simulation import Simulation
 
 
 def _checked(scene):
@@ -47,13 +47,13 @@ def test_each_violation_names_the_step_and_the_particle(spoil, message) -> None:
 
 
 def test_a_violation_stops_the_run_with_the_last_good_state_saved(tmp_path, monkeypatch) -> None:
-    import isph.simulation
-    from isph.driver import Driver
+    import isph.flow.simulation
     from isph.errors import SolverBreakdownError
+    from isph.flow.driver import Driver
+    from isph.flow.run_output import RunOutput
     from isph.io import latest_checkpoint, load_checkpoint
-    from isph.output import RunOutput
 
-    real, k = isph.simulation.advance, 4
+    real, k = isph.flow.simulation.advance, 4
 
     def advance(ps, scene, physics, t, dt, state):
         rec = real(ps, scene, physics, t, dt, state)
@@ -61,7 +61,7 @@ def test_a_violation_stops_the_run_with_the_last_good_state_saved(tmp_path, monk
             ps.x[np.flatnonzero(ps.kind == FLUID)[0], 1] = -0.02
         return rec
 
-    monkeypatch.setattr(isph.simulation, "advance", advance)
+    monkeypatch.setattr(isph.flow.simulation, "advance", advance)
     sim, _ = _checked(tiny_scenes.poiseuille(t_end=1.0))
     driver = Driver(sim, RunOutput(tmp_path, every=0.0, checkpoint_every=0.0), progress=False)
     with pytest.raises(SolverBreakdownError, match=f"fluid inside the y- wall after step {k} "):

@@ -1,4 +1,4 @@
-"""Tests for isph.output: frames of a run read back by meshio, pyvista and real ParaView,
+"""Tests for isph.flow.run_output: frames of a run read back by meshio, pyvista and real ParaView,
 a series that survives a kill, checkpoints and bit-for-bit restarts."""
 
 from __future__ import annotations
@@ -12,13 +12,13 @@ from scipy.spatial import cKDTree
 from test_io import paraview_report, require_pvbatch
 from tiny_scenes import SCENES, poiseuille, taylor_green
 
-from isph.driver import Driver
+from isph.apps.scenes import hydrostatic
 from isph.errors import InputError
+from isph.flow.driver import Driver
+from isph.flow.run_output import SERIES, RunOutput, frame_fields, load_simulation, resume
+from isph.flow.simulation import Simulation
 from isph.io import list_checkpoints, load_checkpoint, read_frame, read_pvd
 from isph.kernels import get_kernel
-from isph.output import SERIES, RunOutput, frame_fields, load_simulation, resume
-from isph.scenes import hydrostatic
-from isph.simulation import Simulation
 
 FIELDS = {"velocity", "speed", "pressure", "density", "mass", "volume", "kind", "wall", "normal",
           "neighbours", "divergence"}  # fmt: skip

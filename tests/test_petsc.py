@@ -21,7 +21,10 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from isph.apps.scenes import cavity
 from isph.errors import InputError, UnknownNameError
+from isph.flow.scene import Scene, SolverSettings
+from isph.flow.simulation import Simulation
 from isph.kernels import KERNELS
 from isph.neighbours import find_neighbours
 from isph.poisson import ConvergenceWarning, solve, solve_poisson
@@ -31,9 +34,6 @@ from isph.poisson.gallery import box_problem
 from isph.poisson.petsc import KSP_TYPES, PC_TYPES, missing
 from isph.poisson.preconditioners import PRECONDITIONERS
 from isph.poisson.problem import solve_on_neighbours
-from isph.scene import Scene, SolverSettings
-from isph.scenes import cavity
-from isph.simulation import Simulation
 
 MISSING = missing() or ("" if shutil.which("mpiexec") else "mpiexec is not on PATH")
 if MISSING and os.environ.get("CI"):
@@ -398,7 +398,7 @@ def test_bench_petsc_rows_solve_the_same_problem(capsys) -> None:
     each converged to the baseline's discretisation error (no timing is asserted)."""
     import argparse
 
-    from isph import bench_petsc
+    from isph.apps.bench import petsc as bench_petsc
 
     parser = argparse.ArgumentParser()
     bench_petsc.add_arguments(parser)

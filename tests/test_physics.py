@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from isph.apps.scenes import cavity as cav
+from isph.apps.scenes import dam_break as dam
+from isph.apps.scenes import hydrostatic as hy
+from isph.apps.scenes import poiseuille as po
+from isph.apps.scenes import taylor_green as tg
 from isph.errors import InputError
-from isph.physics import PHYSICS, Physics
-from isph.physics.base import HOOKS
-from isph.scenes import cavity as cav
-from isph.scenes import dam_break as dam
-from isph.scenes import hydrostatic as hy
-from isph.scenes import poiseuille as po
-from isph.scenes import taylor_green as tg
-from isph.simulation import Simulation
+from isph.flow.physics import PHYSICS, Physics
+from isph.flow.physics.base import HOOKS
+from isph.flow.simulation import Simulation
 
 
 def tiny_scenes() -> dict:
@@ -134,11 +134,11 @@ def test_physics_periodic_axes() -> None:
 def _viscous_operator(name: str, jitter: float, field=None) -> tuple:
     """(nu Lap u from the operator `name`, exact nu Lap u, interior mask, u) on a free
     24 x 24 block, nu = 0.5; by default u = (x^2 + 3xy, y^2 - x), nu Lap u = (1, 1)."""
+    from isph.flow.physics.viscosity import OPERATORS
+    from isph.flow.projection.context import StepContext
+    from isph.flow.scene import FluidBlock, Scene
     from isph.kernels import get_kernel
     from isph.neighbours import find_neighbours
-    from isph.physics.viscosity import OPERATORS
-    from isph.projection.context import StepContext
-    from isph.scene import FluidBlock, Scene
 
     block = FluidBlock((0.0, 0.0), (1.0, 1.0))
     scene = Scene(name="block", dim=2, dx=1 / 24, domain=(block.lo, block.hi), fluid=[block],
@@ -169,7 +169,7 @@ def test_morris_misses_by_the_lattice_moment_on_a_lattice() -> None:
 
 
 def test_viscosity_auto_takes_morris_only_with_shifting() -> None:
-    from isph.physics.viscosity import Viscosity
+    from isph.flow.physics.viscosity import Viscosity
 
     tg, po = SCENES["taylor_green"], SCENES["poiseuille"]
     assert Viscosity(tg, **tg.effects["viscosity"]).operator == "morris"
@@ -179,9 +179,9 @@ def test_viscosity_auto_takes_morris_only_with_shifting() -> None:
 def _lattice_shifted(factor: float, steps: int) -> float:
     """rms displacement from a periodic lattice after `steps` Fickian shifts
     x <- x - D grad C with D = factor * monotone_limit h^2, from a 1e-4 dx random start."""
+    from isph.flow.physics.shifting import monotone_limit
     from isph.neighbours import find_neighbours
     from isph.operators import kernel_sums
-    from isph.physics.shifting import monotone_limit
 
     m, dx, hf = 16, 1.0 / 16, 1.3
     h = hf * dx
@@ -209,9 +209,9 @@ def test_shifting_limit_is_where_the_lattice_modes_stop_decaying() -> None:
 
 
 def test_shifting_coefficient_is_capped_by_the_limit() -> None:
-    from isph.physics.shifting import LIMITS, monotone_limit
-    from isph.projection.context import StepContext
-    from isph.projection.step import _neighbours
+    from isph.flow.physics.shifting import LIMITS, monotone_limit
+    from isph.flow.projection.context import StepContext
+    from isph.flow.projection.step import _neighbours
 
     assert monotone_limit("quartic", 2, 1.3) == pytest.approx(0.389, abs=0.002)
     assert monotone_limit("quartic", 3, 1.3) == pytest.approx(0.388, abs=0.002)
@@ -239,8 +239,8 @@ def test_shifting_coefficient_is_capped_by_the_limit() -> None:
 def test_shifting_dt_limit_keeps_the_coefficient_below_the_cap() -> None:
     """limit = "dt": the step is limited to cap / (A h U_max), so that Lind's
     D = A h U dt stays at or below the cap and the shifting per unit time is A h U."""
-    from isph.physics.shifting import monotone_limit
-    from isph.projection.step import time_step
+    from isph.flow.physics.shifting import monotone_limit
+    from isph.flow.projection.step import time_step
 
     scene = cav.make_scene(12, 100.0, 1.0)
     scene.effects["shifting"] = {"A": 8.0, "limit": "dt"}

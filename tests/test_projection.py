@@ -1,7 +1,7 @@
 """The projection step on assembled matrices: it cannot amplify, and what it is exact for.
 
 At dt -> 0 a step is u -> M u, M = I - V^-1 C^T K^-1 C over the fluid velocities.
-The tests build C and K the way the step does (:func:`isph.projection.step_operators`)
+The tests build C and K the way the step does (:func:`isph.flow.projection.step_operators`)
 for small scenes, lattice and jittered, and check M densely.
 """
 
@@ -13,12 +13,12 @@ import math
 import numpy as np
 import pytest
 
-from isph.projection import StepState, step_operators
-from isph.projection.gauge import pin
-from isph.projection.weights import row_sums, zero_row_sums
-from isph.scene import FluidBlock, Scene, TimeSettings
-from isph.simulation import Simulation
-from isph.walls import keep_inside
+from isph.flow.projection import StepState, step_operators
+from isph.flow.projection.gauge import pin
+from isph.flow.projection.weights import row_sums, zero_row_sums
+from isph.flow.scene import FluidBlock, Scene, TimeSettings
+from isph.flow.simulation import Simulation
+from isph.flow.walls import keep_inside
 
 G = 9.81
 
@@ -219,13 +219,13 @@ def test_tank_at_rest_stays_at_rest():
 
 
 def test_zero_row_sums_iterative_matches_direct_and_pins_closed_groups():
-    from isph.operators import kernel_gradient_factor
-    from isph.projection.weights import (
+    from isph.flow.projection.weights import (
         ZeroSumSolver,
         bonet_lok_matrices,
         bonet_pair_weights,
         kernel_pair_weights,
     )
+    from isph.operators import kernel_gradient_factor
 
     sim = shaken(Simulation(periodic_box(10)), 0.25)  # a closed group: L_g singular
     ps = sim.particles
@@ -312,7 +312,7 @@ def test_active_particles_hold_every_wall_particle_in_reach_of_the_fluid(periodi
     active (a superset is allowed), with the periodic minimum image."""
     from scipy.spatial import cKDTree
 
-    from isph.projection import active_particles
+    from isph.flow.projection import active_particles
 
     scene = tank(16)
     if periodic:

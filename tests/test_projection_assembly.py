@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from isph.flow.projection.galerkin import compact_laplacian
+from isph.flow.projection.sparse import gram_product, transpose, weighted_product
 from isph.neighbours import find_neighbours
 from isph.operators import kernel_gradient_factor
 from isph.poisson.laplacian import ETA2
-from isph.projection.galerkin import compact_laplacian
-from isph.projection.sparse import gram_product, transpose, weighted_product
 
 
 def _random(rows, cols, density, seed):

@@ -8,8 +8,8 @@ import math
 import pytest
 
 from isph.errors import InputError, UnknownNameError
-from isph.physics import PHYSICS
-from isph.scene import FluidBlock, Scene, TimeSettings
+from isph.flow.physics import PHYSICS
+from isph.flow.scene import FluidBlock, Scene, TimeSettings
 
 
 def base(**kw) -> dict:
@@ -116,6 +116,6 @@ def test_python_scene_validates() -> None:
         [FluidBlock((0, 0), (1, 1))],
         time=TimeSettings(t_end=math.inf),
     )
-    s.validate()  # an unbounded end time is allowed (a run is then stopped by its caller)
+    s.check()  # an unbounded end time is allowed (a run is then stopped by its caller)
     with pytest.raises(InputError, match="jitter"):
-        Scene("s", 2, 0.1, ((0, 0), (1, 1)), [FluidBlock((0, 0), (1, 1))], jitter=0.9).validate()
+        Scene("s", 2, 0.1, ((0, 0), (1, 1)), [FluidBlock((0, 0), (1, 1))], jitter=0.9).check()

@@ -12,10 +12,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from isph.case import run_case
+from isph.apps.case import run_case
 from isph.errors import InputError
-from isph.scene import Scene
-from isph.simulation import Simulation
+from isph.flow.scene import Scene
+from isph.flow.simulation import Simulation
 
 
 def valid() -> dict:

@@ -8,11 +8,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from isph.apps.scenes import cavity, dam_break, hydrostatic, poiseuille, taylor_green
 from isph.errors import SolverBreakdownError
+from isph.flow.projection import STAGES
+from isph.flow.simulation import Simulation
 from isph.particles import FLUID
-from isph.projection import STAGES
-from isph.scenes import cavity, dam_break, hydrostatic, poiseuille, taylor_green
-from isph.simulation import Simulation
 
 
 def test_hydrostatic_pressure_and_rest() -> None:

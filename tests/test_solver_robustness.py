@@ -11,9 +11,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from pyamg.gallery import poisson
 
+from isph.apps.stress.breakdown_cases import cyclic_shift, lanczos_breakdown_system
 from isph.poisson.krylov import STAGNATED
 from isph.poisson.solvers import SOLVERS, ConvergenceWarning, safe_norm, solve
-from isph.stress.breakdown_cases import cyclic_shift, lanczos_breakdown_system
 
 RTOL = 1e-8
 

@@ -11,9 +11,8 @@ import csv
 
 import pytest
 
-from isph.cli import main
-from isph.errors import UnknownNameError
-from isph.stress import (
+from isph.apps.cli import main
+from isph.apps.stress import (
     CASES,
     Measurement,
     StressCase,
@@ -22,7 +21,8 @@ from isph.stress import (
     run_case,
     write_report,
 )
-from isph.stress.runner import GROUPS, cases_for
+from isph.apps.stress.runner import GROUPS, cases_for
+from isph.errors import UnknownNameError
 
 QUICK = cases_for(quick=True)
 

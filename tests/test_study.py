@@ -14,14 +14,14 @@ import math
 import numpy as np
 import pytest
 
-from isph.cli import main as isph_main
+from isph.apps.cli import main as isph_main
+from isph.apps.studies.command import auto_rtol, discretisation_error, rtol_for_error
+from isph.apps.studies.poisson_findings import laplacian_payoff, preconditioner_ranking
+from isph.apps.studies.records import observed_orders, pareto_front, read_rows
+from isph.flow.projection import STAGES
 from isph.poisson import solve_poisson
 from isph.poisson.gallery import box_problem
 from isph.poisson.tolerance import RTOL_CEILING, RTOL_FLOOR, length_scale
-from isph.projection import STAGES
-from isph.studies.poisson_findings import laplacian_payoff, preconditioner_ranking
-from isph.studies.records import observed_orders, pareto_front, read_rows
-from isph.study import auto_rtol, discretisation_error, rtol_for_error
 
 PARTS = ("neighbours_s", "assembly_s", "preconditioner_s", "solve_s", "tolerance_s")
 

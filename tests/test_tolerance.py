@@ -10,8 +10,10 @@ import pytest
 import scipy.sparse as sp
 from tiny_scenes import taylor_green
 
-from isph.case import apply_arguments, case_arguments
+from isph.apps.case import apply_arguments, case_arguments
 from isph.errors import InputError
+from isph.flow.projection.step import _neighbours
+from isph.flow.simulation import Simulation
 from isph.poisson import solve, solve_poisson
 from isph.poisson.tolerance import (
     RTOL_CEILING,
@@ -21,8 +23,6 @@ from isph.poisson.tolerance import (
     rtol_for_error,
     step_rtol,
 )
-from isph.projection.step import _neighbours
-from isph.simulation import Simulation
 
 
 def _dirichlet_box(n: int = 25):
@@ -67,11 +67,11 @@ def test_solve_auto_needs_the_estimated_error():
 
 def test_the_scene_accepts_auto_and_refuses_other_words():
     scene = taylor_green()
-    dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, rtol="auto")).validate()
+    dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, rtol="auto")).check()
     for bad in ("fast", 0.0, 1.0, True):
         bad_scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, rtol=bad))
         with pytest.raises(InputError, match=r"scene\.solver\.rtol"):
-            bad_scene.validate()
+            bad_scene.check()
 
 
 def test_step_auto_rtol_follows_the_pressure_and_survives_a_restart():

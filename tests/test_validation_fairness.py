@@ -4,7 +4,7 @@ distribution with the walls included, reproduces a prescribed smooth field.
 The field vanishes on the side walls and the bottom and follows a smooth lid profile;
 the wall particles carry its value on the face, as a moving wall's particles carry
 the wall velocity.  Read through the wall particles' ghost velocities (what
-``isph.scenes.cavity`` interpolates) it is recovered at Ghia's 17 points to
+``isph.apps.scenes.cavity`` interpolates) it is recovered at Ghia's 17 points to
 1e-4 at nx 25 and to second order beyond; read with the wall velocity itself behind
 the face it would be biased by 1e-2 near the walls, more than the cavity's error.
 """
@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from test_projection import shaken
 
+from isph.apps.scenes import cavity
+from isph.flow.projection import ghost_field
+from isph.flow.simulation import Simulation
 from isph.operators import interpolate
-from isph.projection import ghost_field
-from isph.scenes import cavity
-from isph.simulation import Simulation
 
 
 def field(x: np.ndarray) -> np.ndarray:

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from isph.scene import FluidBlock, Scene, TimeSettings
-from isph.scenes.taylor_green import exact_velocity
+from isph.apps.scenes.taylor_green import exact_velocity
+from isph.flow.scene import FluidBlock, Scene, TimeSettings
 
 DX = 1 / 16
 NU_TG = 0.01

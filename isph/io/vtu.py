@@ -21,8 +21,8 @@ from pathlib import Path
 import meshio
 import numpy as np
 
+from ..arguments import as_points
 from ..errors import InputError
-from ..validation import as_points
 from .atomic import atomic_write
 
 __all__ = ["VTU_DTYPES", "read_frame", "write_frame"]

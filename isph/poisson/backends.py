@@ -37,9 +37,9 @@ class Backend:
     solve : callable
         ``solve(A, b, *, method, preconditioner, x0, rtol, atol, maxiter,
         callback, restart, stagnation, options) -> SolveResult``, arguments
-        already validated and b scaled into the safe range (:func:`isph.poisson.solve`).
+        already checked and b scaled into the safe range (:func:`isph.poisson.solve`).
     poisson : callable
-        ``poisson(setup) -> PoissonResult`` for a validated
+        ``poisson(setup) -> PoissonResult`` for a checked
         :class:`~isph.poisson.problem.PoissonSetup`.
     methods, preconditioners : Registry
         The method and preconditioner names it accepts (unknown ones raise

@@ -44,10 +44,10 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit, prange
 
+from ..arguments import as_field, as_indices, as_vectors
 from ..config import threads_for
 from ..errors import InputError
 from ..neighbours import NeighbourList
-from ..validation import as_field, as_indices, as_vectors
 from .laplacian import LaplacianOperators, NeumannRows
 
 __all__ = [

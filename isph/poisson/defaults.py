@@ -1,6 +1,6 @@
 """The one default solver configuration of isph, chosen from the studies' findings.
 
-``solve_poisson``, ``solve`` and :class:`isph.scene.SolverSettings` (the
+``solve_poisson``, ``solve`` and :class:`isph.flow.scene.SolverSettings` (the
 simulator's pressure solve) take its method and preconditioner.  The scenes solve
 to ``rtol = "auto"``; ``solve_poisson`` and ``solve`` keep ``rtol = 1e-8`` (a matrix
 alone carries no error estimate, and the estimate of ``solve_poisson``'s points

@@ -13,9 +13,8 @@ sparse LU solve for n <= 20,000:
   preconditioner that copes with indefinite, non-M-matrix rows (where Jacobi
   and AMG stagnate, see ``docs/stress.md``);
 * a direct solve does not iterate, so it neither breaks down nor stagnates, but
-  SuperLU's fill and time grow fast (measured here, 2D: 0.1 s at n = 1e4 in
-  symmetric mode, 44 s at n = 4e4 in its default mode), so it is the last link
-  and only for small n.
+  SuperLU's fill and time grow much faster than n (``docs/stress.md``), so it
+  is the last link and only for small n.
 
 Backends: the Krylov links run on the backend of the solve they serve
 (``backend="petsc"``: PETSc's GMRES with its ILU, block Jacobi + ILU(0) across

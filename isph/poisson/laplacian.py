@@ -58,6 +58,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit, prange
 
+from ..arguments import as_field
 from ..config import threads_for
 from ..errors import InputError
 from ..kernels import DEFAULT_KERNEL, Kernel, get_kernel, kernel_value
@@ -68,7 +69,6 @@ from ..operators import (
     neumann_laplacian_weights,
 )
 from ..registry import Registry
-from ..validation import as_field
 
 __all__ = ["DEFAULT_LAPLACIAN", "LAPLACIANS", "LaplacianScheme", "assemble_laplacian", "csr_from"]
 

@@ -481,7 +481,7 @@ def solve_petsc(
     stagnation: int | None = None,
     options: Mapping[str, object] | None = None,
 ) -> SolveResult:
-    """The petsc backend of :func:`isph.poisson.solve` (arguments validated there).
+    """The petsc backend of :func:`isph.poisson.solve` (arguments checked there).
 
     Every rank passes the same A and b; rank r hands PETSc its block of rows
     (:func:`block_bounds`), and every rank gets the whole x.

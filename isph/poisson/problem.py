@@ -1,6 +1,6 @@
 """`solve_poisson`: particles + f + boundary conditions -> PoissonResult.
 
-Pipeline: validate -> neighbour search -> Laplacian and boundary rows straight
+Pipeline: check the arguments -> neighbour search -> Laplacian and boundary rows straight
 into CSR -> gauge of floating components -> preconditioned Krylov solve ->
 zero-mean gauge.  Every stage is timed.
 """
@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from ..arguments import as_field, as_points
 from ..errors import InputError, NeighbourError, particle_list
 from ..kernels import DEFAULT_KERNEL, get_kernel
 from ..neighbours import NeighbourList, find_neighbours
 from ..operators import gradient
-from ..validation import as_field, as_points
 from .backends import BACKENDS, DEFAULT_BACKEND, Backend, get_backend
 from .boundary import (
     ROW_DIRICHLET,
@@ -125,7 +125,7 @@ class PoissonResult:
 
 @dataclass
 class PoissonSetup:
-    """The validated inputs of :func:`solve_poisson`: what a backend's pipeline gets.
+    """The checked inputs of :func:`solve_poisson`: what a backend's pipeline gets.
 
     Every array is the caller's, in the caller's particle order, on every rank.
     """
@@ -347,7 +347,7 @@ def solve_on_neighbours(
 ) -> PoissonResult:
     """The stages of :func:`solve_poisson` after the neighbour search.
 
-    For callers that hold validated arrays and a neighbour list already (the
+    For callers that hold checked arrays and a neighbour list already (the
     simulator, once per time step).  `ops` may be passed when the caller has
     built the scheme's operators itself (with the same `bc`).  On floating
     problems solved with a second (gauge) solve, its solution is returned as

@@ -461,7 +461,7 @@ def solve_scipy(
     stagnation: int | None = None,
     options: Mapping[str, object] | None = None,
 ) -> SolveResult:
-    """The scipy backend of :func:`solve` (arguments validated and scaled there, b != 0;
+    """The scipy backend of :func:`solve` (arguments checked and scaled there, b != 0;
     `options` is for backends that take them and is empty here)."""
     func = SOLVERS.get(method)
     build = PRECONDITIONERS.get(preconditioner) if isinstance(preconditioner, str) else None

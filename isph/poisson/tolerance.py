@@ -57,10 +57,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..arguments import as_field, as_mask, as_points
 from ..errors import InputError
 from ..kernels import DEFAULT_KERNEL, get_kernel
 from ..neighbours import NeighbourList, find_neighbours
-from ..validation import as_field, as_mask, as_points
 from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS
 
 __all__ = [

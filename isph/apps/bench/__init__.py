@@ -1,0 +1,8 @@
+"""Benchmarks behind ``isph bench NAME``: baseline and candidate in one process.
+
+:mod:`.poisson` (the Poisson pipeline against plain scipy references and the
+bandwidth floor), :mod:`.step` (the simulator's time per step, split by stage),
+:mod:`.peers` (the Taylor-Green step side by side with PySPH) and :mod:`.petsc`
+(isph's solvers against PETSc's).  Each module has ``add_arguments(parser)`` and
+``run(args)``.
+"""

@@ -1,0 +1,109 @@
+"""``isph bench step``: time per step of the simulator, split by stage.
+
+For the lid-driven cavity and the Taylor-Green vortex (the scenes of
+:mod:`isph.apps.scenes`) at several resolutions: a few warm-up steps (numba compilation,
+preconditioner set-up), then the median over timed steps of the time per
+step, per particle-step, and of its split into neighbours, assembly, solve
+and the rest (the stages of :data:`isph.flow.projection.STAGES`); the Eulerian
+cavity (fixed particles) for comparison with the Lagrangian default, and a 3D
+dam break.  ``--out FILE`` also writes the table (``docs/bench/step.txt``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from ...config import one_blas_thread
+from ...flow.projection import STAGES
+from ...flow.simulation import Simulation
+from ..scenes import cavity, dam_break, taylor_green
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sizes", default="50,100,200", help="particles across (nx), comma separated")
+    p.add_argument("--steps", type=int, default=10, help="timed steps per run (median)")
+    p.add_argument("--warmup", type=int, default=3, help="untimed steps first")
+    p.add_argument("--max-3d", type=int, default=100,
+                   help="the largest nx that also runs the 3D dam break (nx 200 is 1.25e5 "
+                   "particles: minutes a step; default 100)")  # fmt: skip
+    p.add_argument("--out", default=None, help="also write the table to this file")
+
+
+def _scenes(nx: int, with_3d: bool = True) -> dict:
+    scenes = {
+        "cavity (eulerian)": cavity.make_scene(nx, 100.0, 1e9, frame="eulerian"),
+        "cavity (lagrangian)": cavity.make_scene(nx, 100.0, 1e9),
+        "taylor-green": taylor_green.make_scene(nx, 100.0, 1e9),
+    }
+    if with_3d:  # nx / 4 across the column: about the particles of the 2D scenes at nx / 2
+        scenes["dam break (3D)"] = dam_break.make_scene(max(4, nx // 4), 1e9, dim=3)
+    return scenes
+
+
+def bench_scene(scene, steps: int, warmup: int) -> dict:
+    """Median step time, split, iterations and dt of `steps` steps after `warmup` steps."""
+    sim = Simulation(scene)
+    for _ in range(warmup):
+        sim.step()
+    wall, parts = [], {k: [] for k in STAGES}
+    iterations, dts = [], []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        rec = sim.step()
+        wall.append(time.perf_counter() - t0)
+        iterations.append(rec.iterations)
+        dts.append(rec.dt)
+        for k in parts:
+            parts[k].append(rec.timings.get(k, 0.0))
+    n = int(sim.particles.fluid.sum())
+    ms = 1e3 * float(np.median(wall))
+    return {
+        "fluid_particles": n,
+        "ms_per_step": ms,
+        "us_per_particle_step": 1e3 * ms / n,
+        "split_ms": {k: 1e3 * float(np.median(v)) for k, v in parts.items()},
+        "iterations": float(np.median(iterations)),
+        "dt": float(np.median(dts)),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    sizes = [int(s) for s in args.sizes.split(",") if s]
+    lines: list[str] = []
+
+    def say(line: str) -> None:
+        print(line, flush=True)
+        lines.append(line)
+
+    header = (
+        f"{'scene':22s} {'nx':>4s} {'fluid':>7s} {'ms/step':>9s} {'us/p-step':>9s} "
+        + " ".join(f"{k:>10s}" for k in STAGES)
+        + f" {'iters':>6s}"
+    )
+    say(header)
+    say("-" * len(header))
+    with one_blas_thread():
+        for nx in sizes:
+            for name, scene in _scenes(nx, nx <= args.max_3d).items():
+                try:
+                    r = bench_scene(scene, args.steps, args.warmup)
+                except Exception as exc:  # a blow-up is a result too
+                    say(f"{name:22s} {nx:4d}  failed: {str(exc)[:60]}")
+                    continue
+                s = r["split_ms"]
+                say(
+                    f"{name:22s} {nx:4d} {r['fluid_particles']:7d} {r['ms_per_step']:9.1f} "
+                    f"{r['us_per_particle_step']:9.2f} "
+                    + " ".join(f"{s[k]:10.1f}" for k in STAGES)
+                    + f" {r['iterations']:6.0f}"
+                )
+    say(f"(times in ms per step, medians; split = {' / '.join(STAGES)})")
+    if args.out:
+        with open(args.out, "w") as fh:
+            fh.write("\n".join(lines) + "\n")
+    return 0

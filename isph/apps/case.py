@@ -1,0 +1,298 @@
+"""The frame of a case script: common command-line options and one call that runs it.
+
+A case script builds its scene and hands it over::
+
+    from isph.apps.case import case_arguments, run_case
+
+    args = case_arguments("Lid-driven cavity at Re = 100", {"nx": 32, "t_end": 10.0}).parse_args()
+    scene = build_scene(args.nx)
+    run_case(scene, args, validate=compare_with_ghia, figures=draw)
+
+:func:`run_case` applies the options to the scene, runs it with frames,
+checkpoints, a progress bar and breakdown handling (:class:`isph.flow.driver.Driver`),
+resumes it with ``--resume DIR``, calls ``validate(sim) -> {name: error}`` and
+``figures(sim, out_dir)``, and writes ``summary.json`` into the output folder.
+The scenes of the repository's scripts (``cases/``), with their validations and
+figures, are in :mod:`isph.apps.scenes`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError, SolverBreakdownError
+from ..flow.driver import Driver
+from ..flow.invariants import InvariantCheck
+from ..flow.projection import PAIR_WEIGHTS
+from ..flow.run_output import RunOutput, resume
+from ..flow.scene import Scene
+from ..flow.simulation import Simulation
+from ..flow.summary import format_summary, run_summary, write_summary
+from ..poisson import BACKENDS
+from ..poisson.tolerance import AUTO
+
+__all__ = [
+    "OPTIONS",
+    "CaseParser",
+    "apply_arguments",
+    "case_arguments",
+    "run_case",
+]
+
+#: the common options (argparse dest names) whose defaults a case may set
+OPTIONS = (
+    "case", "nx", "t_end", "cfl", "out", "backend", "method", "preconditioner", "rtol", "weights",
+    "output_every", "checkpoint_every", "resume", "quiet", "check_invariants",
+)  # fmt: skip
+
+Validate = Callable[[Simulation], Mapping[str, Any]]
+Figures = Callable[[Simulation, Path], Any]
+
+
+def _number(kind: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        ok = value > 0 if kind == "positive" else value >= 0
+        if not ok or value != value or value == float("inf"):
+            raise argparse.ArgumentTypeError(f"{text!r} must be a finite number {kind}")
+        return value
+
+    parse.__name__ = f"{kind} number"
+    return parse
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    return value
+
+
+#: options whose None default means "the scene's setting"
+_SCENE_OPTIONS = (
+    "t_end", "cfl", "backend", "method", "preconditioner", "rtol", "weights", "output_every",
+    "checkpoint_every",
+)  # fmt: skip
+
+
+class _Help(argparse.HelpFormatter):
+    """Show a default when there is one, "the scene's" for scene settings left at None."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if action.default not in (None, False, argparse.SUPPRESS):
+            return f"{text} (default: %(default)s)"
+        if action.dest in _SCENE_OPTIONS:
+            return f"{text} (default: the scene's)"
+        return text
+
+
+class CaseParser(argparse.ArgumentParser):
+    """The parser of a case: with ``--resume DIR`` the output folder ``out`` is DIR."""
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        ns, rest = super().parse_known_args(args, namespace)
+        if getattr(ns, "resume", None):
+            ns.out = ns.resume
+        return ns, rest
+
+
+def case_arguments(description: str, defaults: Mapping[str, Any] | None = None) -> CaseParser:
+    """The parser of a case script with the common options (add your own to it).
+
+    Parameters
+    ----------
+    description : str
+        What the case is (``--help`` shows it).
+    defaults : dict, optional
+        Defaults of the common options by destination name (:data:`OPTIONS`):
+        ``case`` (the name, default the script's file name), ``nx``, ``t_end``,
+        ``output_every``, ... Options left at None mean "the scene's setting".
+    """
+    defaults = dict(defaults or {})
+    unknown = set(defaults) - set(OPTIONS)
+    if unknown:
+        raise InputError(
+            f"case_arguments: unknown defaults {sorted(unknown)}; valid: {', '.join(OPTIONS)}"
+        )
+    case = defaults.get("case") or Path(sys.argv[0]).stem or "case"
+    p = CaseParser(description=description, formatter_class=_Help)
+    add = p.add_argument
+    add("--nx", type=_count, help="particles across the case's reference length")
+    add("--t-end", type=_number("positive"), metavar="T", help="end time")
+    add("--cfl", type=_number("positive"), help="CFL number: dt <= cfl h / max|u|")
+    add("--out", metavar="DIR", help="output folder")
+    add("--backend", choices=BACKENDS.names(), help="who solves the pressure equation")
+    add("--method", choices=_names("methods"), help="Krylov solver of the pressure equation")
+    add("--preconditioner", choices=_names("preconditioners"),
+        help="its preconditioner (hypre: petsc backend only)")  # fmt: skip
+    add("--rtol", type=_rtol, metavar="RTOL",
+        help="relative residual the solve must reach, or 'auto' (matched to the "
+        "discretisation error, isph.poisson.tolerance)")  # fmt: skip
+    add("--weights", choices=PAIR_WEIGHTS.names(), help="pair weights of the projection")
+    add("--output-every", type=_number(">= 0"), metavar="T",
+        help="simulated time between frames, 0: no frames")  # fmt: skip
+    add("--checkpoint-every", type=_number(">= 0"), metavar="T",
+        help="simulated time between checkpoints, 0: only at the end")  # fmt: skip
+    add("--resume", metavar="DIR",
+        help="continue the run in DIR from its latest checkpoint (output goes to DIR)")  # fmt: skip
+    add("--quiet", action="store_true", help="no progress bar, a one-line summary")
+    add("--check-invariants", action="store_true",
+        help="check mass, finiteness and walls after every step "
+             "(isph.flow.invariants)")  # fmt: skip
+    p.set_defaults(**{"case": case, "out": f"output/{case}", **defaults})
+    return p
+
+
+def _rtol(text: str) -> float | str:
+    """--rtol: "auto" or a positive number."""
+    return AUTO if text == AUTO else _number("positive")(text)
+
+
+_rtol.__name__ = "rtol"  # argparse names the type in its error message
+
+
+def _names(family: str) -> list[str]:
+    """Every backend's `family` names ("methods" or "preconditioners"), in order: the
+    scene checks them against its own backend."""
+    names = (getattr(BACKENDS.get(b), family).names() for b in BACKENDS)
+    return list(dict.fromkeys(n for group in names for n in group))
+
+
+def apply_arguments(scene: Scene, args: argparse.Namespace) -> Scene:
+    """A copy of `scene` with the options of `args` applied (None: keep the scene's)."""
+
+    def given(*names: str) -> dict[str, Any]:
+        return {k: getattr(args, k) for k in names if getattr(args, k, None) is not None}
+
+    directory = getattr(args, "resume", None) or getattr(args, "out", None)
+    output = {
+        "directory": directory or f"output/{scene.name}",
+        **{k: v for k, v in (("every", getattr(args, "output_every", None)),
+                             ("checkpoint_every", getattr(args, "checkpoint_every", None)))
+           if v is not None},
+    }  # fmt: skip
+    return dataclasses.replace(
+        scene,
+        solver=dataclasses.replace(
+            scene.solver, **given("backend", "method", "preconditioner", "rtol")
+        ),
+        projection=dataclasses.replace(scene.projection, **given("weights")),
+        time=dataclasses.replace(scene.time, **given("t_end", "cfl")),
+        output=dataclasses.replace(scene.output, **output),
+    ).check()
+
+
+def _arguments(args: argparse.Namespace) -> dict[str, Any]:
+    """The options as JSON-able values (anything else by its str)."""
+    simple = (str, int, float, bool, type(None))
+    return {k: v if isinstance(v, simple) else str(v) for k, v in vars(args).items()}
+
+
+def run_case(
+    scene: Scene,
+    args: argparse.Namespace,
+    validate: Validate | None = None,
+    figures: Figures | None = None,
+    *,
+    observers: Iterable[Callable[[Simulation, Any], None]] = (),
+    stops: Iterable[float] = (),
+) -> dict[str, Any]:
+    """Run a case with output, progress, checkpoints and resume; return its summary.
+
+    `observers` (``f(sim, record)``) are called after every accepted step; the
+    run lands exactly on every time in `stops` (and on the frame and checkpoint
+    times).  A resumed run's observers see only the steps after the checkpoint.
+
+    The summary (:func:`isph.flow.summary.run_summary`: particles, steps, wall_time_s,
+    ms_per_step, active_effects, time split, solver statistics, status, output
+    paths, ``validation`` = what `validate` returned, ``arguments``) is written to
+    ``<out>/summary.json`` and printed.  If the run breaks down or is
+    interrupted the summary is still written (status "breakdown" or
+    "interrupted", with the message; after a breakdown with the validation and
+    figures of the last good state) and the script exits with the message
+    (:class:`SystemExit`, status 1; 130 for Ctrl-C) instead of a traceback;
+    any other error writes the summary (status "failed") and propagates.
+    """
+    scene = apply_arguments(scene, args)
+    quiet = bool(getattr(args, "quiet", False))
+    if getattr(args, "resume", None):
+        try:
+            sim, output = resume(
+                args.resume, scene,
+                every=getattr(args, "output_every", None),
+                checkpoint_every=getattr(args, "checkpoint_every", None),
+            )  # fmt: skip
+        except InputError as exc:
+            raise SystemExit(f"{scene.name}: cannot resume: {exc}") from exc
+    else:
+        sim = Simulation(scene)
+        settings = scene.output
+        output = RunOutput(settings.directory, settings.every, settings.checkpoint_every)
+    if getattr(args, "check_invariants", False):
+        sim.observers.append(InvariantCheck(sim))
+    sim.observers.extend(observers)
+    out_dir = output.directory
+    driver = Driver(sim, output, progress=not quiet)
+    extra = {"arguments": _arguments(args), "command": list(sys.argv)}
+    try:
+        driver.run(scene.time.t_end, stops)
+    except (SolverBreakdownError, KeyboardInterrupt) as exc:
+        # after a breakdown the state is the last good one: validate it and draw
+        # its figures too, so the run loses nothing it had computed
+        salvaged = isinstance(exc, SolverBreakdownError)
+        errors = _salvage(sim, out_dir, validate, figures) if salvaged else {}
+        summary = run_summary(sim, driver, errors, **extra)
+        write_summary(out_dir / "summary.json", summary)
+        _report(summary, quiet)
+        if isinstance(exc, KeyboardInterrupt):
+            print(f"resume with: --resume {out_dir}", file=sys.stderr)
+            raise SystemExit(130) from exc
+        raise SystemExit(f"{scene.name}: {driver.message}") from exc
+    except Exception:
+        write_summary(out_dir / "summary.json", run_summary(sim, driver, **extra))
+        raise  # an unexpected error: its traceback helps
+    errors = dict(validate(sim)) if validate is not None else {}
+    summary = run_summary(sim, driver, errors, **extra)
+    write_summary(out_dir / "summary.json", summary)
+    if figures is not None:
+        figures(sim, out_dir)
+    _report(summary, quiet)
+    return summary
+
+
+def _salvage(sim: Simulation, out_dir, validate, figures) -> dict[str, Any]:
+    """Validation and figures of a stopped run's state; a failure of either is warned
+    about, never allowed to hide why the run stopped."""
+    errors: dict[str, Any] = {}
+    try:
+        errors = dict(validate(sim)) if validate is not None else {}
+        if figures is not None:
+            figures(sim, out_dir)
+    except Exception as exc:  # reported: the breakdown is the news
+        print(f"warning: the stopped run's validation or figures failed: {exc}", file=sys.stderr)
+    return errors
+
+
+def _report(summary: Mapping[str, Any], quiet: bool) -> None:
+    if not quiet:
+        print(format_summary(summary))
+        return
+    errors = ", ".join(f"{k} = {v:.3g}" if isinstance(v, float) else f"{k} = {v}"
+                       for k, v in summary.get("validation", {}).items())  # fmt: skip
+    print(
+        f"{summary.get('case')}: {summary.get('status')} at t = {summary.get('t'):.6g}, "
+        f"{summary.get('steps')} steps, {summary.get('wall_time_s', 0):.3g} s"
+        + (f"; {errors}" if errors else "")
+    )

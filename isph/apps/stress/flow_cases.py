@@ -1,0 +1,218 @@
+"""The simulator under stress: tanks at rest, dam breaks onto a dry and a wet
+floor, a nearly inviscid vortex at the default cfl and at the largest accepted,
+and time steps forced past their limits.
+
+Each row runs :class:`isph.flow.simulation.Simulation` on a scene built here (tanks
+with or without a floor layer, a vortex started from the exact Taylor-Green
+velocity of :mod:`isph.apps.scenes.taylor_green` without the case's jitter) and
+checks the run against what must hold exactly: a fluid at rest stays at rest
+with the hydrostatic pressure, no particle leaves a closed tank, every pressure
+solve converges, the state stays finite, kinetic energy without forcing never
+grows.  Quick sizes run in CI; the full sizes are the stress issue's
+(100 sqrt(H / g) for the tanks, a dam break to T = 8).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...errors import InputError
+from ...flow.scene import MAX_CFL, FluidBlock, Scene, TimeSettings
+from ...flow.simulation import Simulation
+from ..scenes import taylor_green
+from .base import Measurement, hard_case
+
+G, RHO = 9.81, 1000.0
+
+
+def tank(dim: int, nx: int, t_end: float, layer: float | None = None,
+         column: bool = False) -> Scene:  # fmt: skip
+    """A tank with walls below and around, gravity and a free surface.
+
+    ``column=False``: a tank 1 wide filled to depth 1 at rest in hydrostatic
+    equilibrium.  ``column=True``: a column 1 wide and 2 high at the left of a
+    tank 4 wide (a dam break), over a floor layer of depth `layer` (None: dry).
+    Lengths in units of the column width; nx particles across it.
+    """
+    width = 4.0 if column else 1.0
+    top = 2.0 if column else 1.0
+    across = () if dim == 2 else (0.5 if column else 1.0,)
+    lo = (0.0,) * dim
+    blocks = [FluidBlock(lo, (1.0 if column else width, *across, top))]
+    if layer:
+        blocks.append(FluidBlock((1.0,) + (0.0,) * (dim - 1), (width, *across, layer)))
+    walls = ("x-", "x+", "y-") if dim == 2 else ("x-", "x+", "y-", "y+", "z-")
+
+    def at_rest(x: np.ndarray) -> np.ndarray:
+        depth = np.where(x[:, 0] < 1.0, top, layer or top) if column else top
+        return RHO * G * np.maximum(depth - x[:, -1], 0.0)
+
+    return Scene(
+        name="stress_tank", dim=dim, dx=1.0 / nx, rho0=RHO,
+        domain=(lo, (width, *across, 1.5 * top)), fluid=blocks, walls=walls,
+        effects={"gravity": {"g": (0.0,) * (dim - 1) + (-G,)}, "viscosity": {"nu": 1e-6},
+                 "free_surface": {}, **({"shifting": {"A": 4.0}} if column else {})},
+        time=TimeSettings(t_end=t_end, cfl=0.15, force=0.05),
+        initial_pressure=at_rest,
+    )  # fmt: skip
+
+
+@dataclass
+class RunWatch:
+    """Observer: largest fluid speed, kinetic-energy history, unconverged solves and
+    the fluid particles found outside the tank's walls."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    max_speed: float = 0.0
+    unconverged: int = 0
+    outside: int = 0
+    energy: list[float] = field(default_factory=list)  # [0]: the initial state, then each step
+
+    def __call__(self, sim: Simulation, record) -> None:
+        ps = sim.particles
+        v, x = ps.v[ps.fluid], ps.x[ps.fluid]
+        self.max_speed = max(self.max_speed, float(np.linalg.norm(v, axis=1).max()))
+        self.energy.append(record.kinetic_energy)
+        self.unconverged += not record.converged
+        out = (x < self.lo - 1e-12).any(axis=1) | (x > self.hi + 1e-12).any(axis=1)
+        self.outside = max(self.outside, int(out.sum()))
+
+
+def _run(scene: Scene, open_top: bool = True) -> tuple[Simulation, RunWatch]:
+    sim = Simulation(scene)
+    hi = np.array(scene.hi, dtype=float)
+    if open_top:
+        hi[-1] = np.inf  # a splash may rise above the domain box; it may not leave sideways
+    watch = RunWatch(np.array(scene.lo, dtype=float), hi)
+    watch.energy.append(sim.particles.kinetic_energy())
+    sim.observers.append(watch)
+    sim.run()
+    return sim, watch
+
+
+def _at_rest(dim: int, quick: bool) -> Measurement:
+    nx = (8 if dim == 2 else 4) if quick else (10 if dim == 2 else 5)
+    periods = (20 if dim == 2 else 10) if quick else 100
+    scene = tank(dim, nx, periods * math.sqrt(1.0 / G))
+    sim, watch = _run(scene)
+    ps = sim.particles
+    f = ps.fluid
+    p_err = np.abs(ps.p[f] - RHO * G * (1.0 - ps.x[f, -1])).max() / (RHO * G)
+    speed = watch.max_speed / math.sqrt(G)
+    ok = speed < 1e-3 and p_err < 1e-2 and watch.unconverged == 0 and watch.outside == 0
+    return Measurement(
+        f"nx {nx}, t = {periods} sqrt(H/g), {sim.steps} steps: max speed {speed:.1e} "
+        f"sqrt(gH), pressure error {p_err:.1e} rho g H, {watch.unconverged} unconverged",
+        bool(ok),
+    )
+
+
+@hard_case("tank at rest, 2D", "simulator",
+           "a tank at rest, nx 10, for 100 sqrt(H/g) (quick: nx 8, 20): max speed < 1e-3 "
+           "sqrt(gH), pressure within 1e-2 rho g H of hydrostatic, solves converged")  # fmt: skip
+def rest_2d(quick: bool) -> Measurement:
+    return _at_rest(2, quick)
+
+
+@hard_case("tank at rest, 3D", "simulator",
+           "the same in 3D (nx 5; quick: nx 4, 10 sqrt(H/g))")  # fmt: skip
+def rest_3d(quick: bool) -> Measurement:
+    return _at_rest(3, quick)
+
+
+def _dam_break(layer: float | None, quick: bool) -> Measurement:
+    nx = 8 if quick else 20
+    t_T = 4.0 if quick else 8.0  # T = t sqrt(2 g / L)
+    scene = tank(2, nx, t_T * math.sqrt(1.0 / (2 * G)), layer=layer, column=True)
+    sim, watch = _run(scene)
+    ps = sim.particles
+    finite = bool(np.isfinite(ps.v).all() and np.isfinite(ps.p).all())
+    p_max = float(np.abs(ps.p[ps.fluid]).max() / (RHO * G * 2.0))
+    ok = finite and watch.outside == 0 and watch.unconverged == 0
+    return Measurement(
+        f"nx {nx} to T = {t_T:g}, {sim.steps} steps: {watch.outside} particles outside, "
+        f"{watch.unconverged} unconverged solves, finite {finite}, final max |p| "
+        f"{p_max:.2f} rho g 2L",
+        ok,
+    )
+
+
+@hard_case("dam break, dry floor", "simulator",
+           "a dam break through the impact and the overturning jet to T = 8 (quick: nx 8, "
+           "T = 4): no particle leaves the tank, every solve converged, finite")  # fmt: skip
+def dam_dry(quick: bool) -> Measurement:
+    return _dam_break(None, quick)
+
+
+@hard_case("dam break, wet floor", "simulator",
+           "the same onto a layer 0.1 of the column height deep (film pressures at the "
+           "toe): no particle leaves the tank, every solve converged, finite")  # fmt: skip
+def dam_wet(quick: bool) -> Measurement:
+    return _dam_break(0.2, quick)
+
+
+def _vortex(nx: int, re: float, t_end: float) -> Scene:
+    def velocity(x: np.ndarray) -> np.ndarray:
+        return taylor_green.exact_velocity(x, 0.0, re)
+
+    return Scene(
+        name="stress_vortex", dim=2, dx=1.0 / nx, domain=((0.0, 0.0), (1.0, 1.0)),
+        fluid=[FluidBlock((0.0, 0.0), (1.0, 1.0))],
+        effects={"viscosity": {"nu": 1.0 / re}, "periodic": {"axes": ["x", "y"]},
+                 "shifting": {"A": 6.0, "max_shift": 0.25, "speed": "local"}},
+        initial_velocity=velocity, time=TimeSettings(t_end=t_end),
+    )  # fmt: skip
+
+
+def _inviscid_vortex(cfl: float, quick: bool) -> Measurement:
+    nx, t_end = (16, 0.5) if quick else (50, 2.0)
+    scene = _vortex(nx, 1e5, t_end)
+    scene.time.cfl = cfl
+    sim, watch = _run(scene, open_top=False)
+    e = np.array(watch.energy)
+    finite = bool(np.isfinite(sim.particles.v).all())
+    grow = float(e.max() / e[0] - 1.0)
+    ok = finite and watch.unconverged == 0 and grow <= 1e-9
+    return Measurement(
+        f"nx {nx}, t = {t_end:g}, {sim.steps} steps: finite {finite}, {watch.unconverged} "
+        f"unconverged, max energy / initial - 1 = {grow:.1e}, final {e[-1] / e[0]:.3f}",
+        ok,
+    )
+
+
+VORTEX = (
+    "Taylor-Green at Re 1e5 (shifting, periodic) to t = 2 (quick: nx 16, t = 0.5): "
+    "finite, every solve converged, kinetic energy never above its initial value"
+)
+
+
+@hard_case("nearly inviscid vortex, default cfl", "simulator", f"{VORTEX}; cfl 0.25")
+def vortex_default(quick: bool) -> Measurement:
+    return _inviscid_vortex(TimeSettings.cfl, quick)
+
+
+@hard_case("nearly inviscid vortex, cfl limit", "simulator",
+           f"{VORTEX}; cfl {MAX_CFL:g}, the largest a scene accepts")  # fmt: skip
+def vortex_limit(quick: bool) -> Measurement:
+    return _inviscid_vortex(MAX_CFL, quick)
+
+
+@hard_case("time step above the limit", "simulator",
+           f"a scene with cfl above {MAX_CFL:g} or a viscous or force factor above 1 is "
+           "refused before the run, naming the setting")  # fmt: skip
+def dt_refused(quick: bool) -> Measurement:
+    seen = []
+    for key, value in (("cfl", 0.6), ("viscous", 2.0), ("force", 2.0)):
+        scene = _vortex(8, 100.0, 0.1)
+        setattr(scene.time, key, value)
+        try:
+            Simulation(scene)
+        except InputError as exc:
+            seen.append(f"scene.time.{key}" in str(exc))
+        else:
+            seen.append(False)
+    return Measurement(f"refused naming the setting: {seen}", all(seen))

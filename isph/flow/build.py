@@ -1,0 +1,46 @@
+"""The particles of a scene: fluid blocks on the lattice, wall layers behind the walls."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import SIDES, box_walls, jitter, lattice, side_axis
+from ..particles import FLUID, WALL, ParticleSet
+from .physics import Physics
+from .projection import wrap
+from .scene import Scene
+
+__all__ = ["build_particles"]
+
+
+def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
+    """Fluid blocks on the cell-centred lattice and the wall particles behind each wall.
+
+    Wall particles continue the lattice ``scene.wall_layers`` spacings beyond
+    every wall face; each belongs to one wall (corner blocks to the first side
+    of :data:`~isph.geometry.SIDES` they lie beyond) and carries that wall's
+    outward normal.
+    """
+    dx, d = scene.dx, scene.dim
+    fluid = np.concatenate([lattice(b.lo, b.hi, dx) for b in scene.fluid])
+    blocks = [(fluid, FLUID, None, -1)]
+    owner = np.zeros(0, dtype=int)
+    if scene.walls:
+        _, _, _, dummy, owner = box_walls(scene.lo, scene.hi, dx, scene.walls, scene.wall_layers)
+        normals = np.zeros_like(dummy)
+        for k, side in enumerate(SIDES[: 2 * d]):
+            a, sgn = side_axis(side)
+            normals[owner == k, a] = sgn
+        blocks.append((dummy, WALL, normals, -1))
+    ps = ParticleSet.assemble(d, blocks, scene.rho0, dx**d)
+    ps.wall[fluid.shape[0] :] = owner
+    if scene.jitter > 0:
+        f = ps.fluid
+        moved = jitter(ps.x[f], dx, scene.jitter, seed=1)
+        wrap(moved, scene, physics.periodic_axes(d))
+        ps.x[f] = moved
+    if scene.initial_velocity is not None:
+        ps.v[ps.fluid] = np.asarray(scene.initial_velocity(ps.x[ps.fluid]), dtype=float)
+    if scene.initial_pressure is not None:
+        ps.p[ps.fluid] = np.asarray(scene.initial_pressure(ps.x[ps.fluid]), dtype=float)
+    return ps

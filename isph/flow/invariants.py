@@ -1,0 +1,76 @@
+"""Invariants checked after every step (the debug check of a run).
+
+:class:`InvariantCheck` is an observer of :class:`isph.flow.simulation.Simulation`:
+after each step it checks what must hold exactly, whatever the flow does:
+
+* mass is conserved exactly: the fluid particles and their masses are those of
+  the start, bit for bit;
+* no NaN or inf in positions, velocities or pressures;
+* no fluid particle inside a wall: every fluid coordinate on the fluid side of
+  every wall face (:func:`isph.flow.walls.wall_faces`; the step holds particles a
+  quarter spacing inside).
+
+A violation raises :class:`InvariantError` naming the step, the time and the
+particles, so the driver stops the run with the last good state saved.
+``isph run CASE --check-invariants`` (or ``sim.observers.append(InvariantCheck(sim))``)
+turns it on; it costs a few array passes a step.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..errors import SolverBreakdownError, particle_list
+from ..geometry import side_axis
+from ..particles import FLUID
+from .walls import wall_faces
+
+if TYPE_CHECKING:
+    from .simulation import Simulation
+
+__all__ = ["InvariantCheck", "InvariantError"]
+
+
+class InvariantError(SolverBreakdownError):
+    """A step broke an exact invariant (mass, finiteness, walls)."""
+
+
+class InvariantCheck:
+    """Observer: check the invariants after every step of `sim` (see the module)."""
+
+    def __init__(self, sim: Simulation) -> None:
+        ps = sim.particles
+        self.fluid = np.flatnonzero(ps.kind == FLUID)
+        self.mass = ps.m[self.fluid].copy()
+
+    def __call__(self, sim: Simulation, record: object = None) -> None:
+        ps, scene = sim.particles, sim.scene
+        where = f"after step {sim.steps} (t = {sim.t:.6g})"
+        fluid = np.flatnonzero(ps.kind == FLUID)
+        if not np.array_equal(fluid, self.fluid):
+            raise InvariantError(
+                f"mass not conserved {where}: {fluid.size} fluid particles, {self.fluid.size} "
+                "at the start"
+            )
+        changed = np.flatnonzero(ps.m[fluid] != self.mass)
+        if changed.size:
+            raise InvariantError(
+                f"mass not conserved {where}: the mass of {particle_list(fluid[changed])} changed"
+            )
+        for name in ("x", "v", "p"):
+            values = getattr(ps, name)
+            bad = ~np.isfinite(values.reshape(ps.n, -1)).all(axis=1)
+            if bad.any():
+                raise InvariantError(
+                    f"non-finite {name} {where} at {particle_list(np.flatnonzero(bad))}"
+                )
+        x = ps.x[fluid]
+        for side, face in wall_faces(ps, scene.walls, scene.dx).items():
+            a, sgn = side_axis(side)
+            inside = np.flatnonzero(sgn * (x[:, a] - face) > 0.0)
+            if inside.size:
+                raise InvariantError(
+                    f"fluid inside the {side} wall {where}: {particle_list(fluid[inside])}"
+                )

@@ -1,0 +1,190 @@
+"""Term base class, parameter declarations and the per-scene Physics container."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from ...errors import InputError
+from ...registry import Registry
+
+if TYPE_CHECKING:
+    from ..scene import Scene
+
+__all__ = ["HOOKS", "PHYSICS", "Param", "Physics", "Term"]
+
+#: every hook a term may implement, in the order a step calls them
+HOOKS = (
+    "periodic_axes",  # -> which axes wrap (neighbour search, advection)
+    "wall_velocity",  # (ctx) -> wall velocities and accelerations at t + dt
+    "surface",  # (ctx) -> free-surface rows of the pressure equation
+    "body_force",  # () -> a uniform body force (gravity), for the wall pressures
+    "acceleration",  # (ctx) -> non-pressure accelerations of every particle (predictor)
+    "dt_limit",  # (scene, particles) -> the largest stable time step of the term
+    "shift",  # (ctx) -> particle shifts after the projection
+    "fixed_frame",  # (attribute) the particles do not move (Eulerian frame)
+)
+
+
+@dataclass(frozen=True)
+class Param:
+    """A term parameter: default (None: required), validity check and its meaning."""
+
+    default: Any
+    check: Callable[[Any, Scene], bool]
+    meaning: str
+
+
+class Term:
+    """Base class of a physics term.
+
+    Subclasses set ``NAME``, ``PARAMS`` (name -> :class:`Param`), ``HOOKS``
+    (the subset of :data:`HOOKS` they implement) and a docstring with the
+    formula and its reference.
+    """
+
+    NAME: ClassVar[str] = ""
+    PARAMS: ClassVar[dict[str, Param]] = {}
+    HOOKS: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, scene: Scene, **params: Any) -> None:
+        self.scene = scene
+        self.params = self.check(params, scene)
+
+    @classmethod
+    def check(cls, params: dict[str, Any] | None, scene: Scene) -> dict[str, Any]:
+        """Fill defaults and check; errors name the effect and the parameter."""
+        params = dict(params or {})
+        unknown = [k for k in params if k not in cls.PARAMS]
+        if unknown:
+            raise InputError(
+                f"effect {cls.NAME!r}: unknown parameter {unknown[0]!r}; "
+                f"valid: {', '.join(cls.PARAMS) or '(none)'}"
+            )
+        out = {}
+        for key, spec in cls.PARAMS.items():
+            if key not in params and spec.default is None:
+                raise InputError(f"effect {cls.NAME!r} needs parameter {key!r} ({spec.meaning})")
+            value = params.get(key, spec.default)
+            try:
+                ok = spec.check(value, scene)
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise InputError(
+                    f"effect {cls.NAME!r}: parameter {key} = {value!r} is invalid ({spec.meaning})"
+                )
+            out[key] = value
+        return out
+
+
+PHYSICS: Registry[type[Term]] = Registry("effect")
+
+
+def register(cls: type[Term], *aliases: str) -> type[Term]:
+    """Add a term class under its NAME (and aliases)."""
+    bad = set(cls.HOOKS) - set(HOOKS)
+    if bad:
+        raise ValueError(f"{cls.__name__} declares unknown hooks {sorted(bad)}")
+    for name in (cls.NAME, *aliases):
+        PHYSICS.add(name, cls)
+    return cls
+
+
+class Physics:
+    """The terms a scene names, and what the step asks of them: one method per hook
+    (:data:`HOOKS`), each over the terms that declare it, so the step never looks a
+    hook up by name and calls nothing a named term does not provide."""
+
+    def __init__(self, scene: Scene) -> None:
+        self.terms: dict[str, Term] = {
+            name: PHYSICS.get(name)(scene, **(params or {}))
+            for name, params in scene.effects.items()
+        }
+        self._hooks: dict[str, list[Term]] = {
+            hook: [t for t in self.terms.values() if hook in t.HOOKS] for hook in HOOKS
+        }
+
+    def provides(self, hook: str) -> bool:
+        """Whether some named term implements `hook` (a name in :data:`HOOKS`)."""
+        return bool(self._hooks[hook])
+
+    @property
+    def fixed_frame(self) -> bool:
+        """The particles do not move (an Eulerian frame)."""
+        return self.provides("fixed_frame")
+
+    @property
+    def free_surface(self) -> bool:
+        return self.provides("surface")
+
+    @property
+    def shifting(self) -> bool:
+        return self.provides("shift")
+
+    def periodic_axes(self, dim: int) -> np.ndarray:
+        """Mask of the axes some term makes periodic (all False without one)."""
+        mask = np.zeros(dim, dtype=bool)
+        for term in self._hooks["periodic_axes"]:
+            mask |= term.periodic_axes()
+        return mask
+
+    def set_wall_velocities(self, ps: Any, t: float) -> None:
+        """Give the moving walls their velocity at time t."""
+        for term in self._hooks["wall_velocity"]:
+            term.set_velocity(ps, t)
+
+    def wall_velocity(self, ctx: Any) -> None:
+        """Wall velocities and accelerations at t + dt into `ctx` (in place)."""
+        for term in self._hooks["wall_velocity"]:
+            term.wall_velocity(ctx)
+
+    def surface(self, ctx: Any) -> Any:
+        """The free surface of this step (:class:`~isph.flow.physics.free_surface.Surface`),
+        None without a free-surface term."""
+        found = None
+        for term in self._hooks["surface"]:
+            found = term.surface(ctx)
+        return found
+
+    def body_force(self, dim: int) -> np.ndarray:
+        """The uniform body force (zero without one)."""
+        out = np.zeros(dim)
+        for term in self._hooks["body_force"]:
+            out = out + term.body_force()
+        return out
+
+    def acceleration(self, ctx: Any) -> np.ndarray:
+        """The sum of the named non-pressure accelerations of every particle."""
+        out = np.zeros_like(ctx.particles.v)
+        for term in self._hooks["acceleration"]:
+            out += term.acceleration(ctx)
+        return out
+
+    def dt_limit(self, scene: Scene, ps: Any) -> float:
+        """The smallest of the terms' stable time steps (inf without one)."""
+        return min((term.dt_limit(scene, ps) for term in self._hooks["dt_limit"]),
+                   default=math.inf)  # fmt: skip
+
+    def shift(self, ctx: Any) -> np.ndarray | None:
+        """The sum of the named shifts of every particle, None without shifting."""
+        if not self.shifting:
+            return None
+        out = np.zeros_like(ctx.particles.x)
+        for term in self._hooks["shift"]:
+            out += term.shift(ctx)
+        return out
+
+    def active(self) -> list[str]:
+        """Names of the terms built for this scene (what runs)."""
+        return list(self.terms)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.terms
+
+    def get(self, name: str) -> Term | None:
+        return self.terms.get(name)

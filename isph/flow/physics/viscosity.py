@@ -1,0 +1,102 @@
+"""Laminar viscosity with no-slip walls."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ...operators import apply_weights
+from ...poisson.laplacian import ETA2
+from .base import Param, Term, register
+
+
+def _consistent(ctx, u: np.ndarray, nu: float) -> np.ndarray:
+    w, _ = ctx.least_squares()
+    out = nu * apply_weights(ctx.nl, w[:, -1], u)
+    out[~ctx.fluid] = 0.0
+    return out
+
+
+def _morris(ctx, u: np.ndarray, nu: float) -> np.ndarray:
+    nl = ctx.nl
+    out = np.zeros_like(u)
+    h2 = ETA2 * ctx.scene.h**2
+    _morris_sum(nl.indptr, nl.indices, nl.r, ctx.kernel_gradient(), ctx.particles.volume,
+                ctx.fluid, u, 2.0 * nu, h2, out)  # fmt: skip
+    return out
+
+
+OPERATORS = {  # viscosity.operator: name -> (ctx, u, nu) -> nu Lap u on the fluid
+    "consistent": _consistent,
+    "morris": _morris,
+}
+
+
+class Viscosity(Term):
+    """Laminar viscous acceleration nu Lap u, for constant nu.
+
+    ``operator = "consistent"``: the Laplacian of each velocity component from the
+    kernel-weighted least-squares quadratic fit
+    (:func:`isph.operators.least_squares_weights`; exact for quadratic fields).
+    ``"morris"``: Morris, Fox & Zhu (1997), J. Comput. Phys. 136:214, eq. (30),
+
+        (nu Lap u)_i = sum_j 2 nu V_j F_ij r_ij^2 / (r_ij^2 + 0.01 h^2) (u_i - u_j),
+
+    F_ij = (1/(h r)) dW/dR.  On a lattice it misses by the lattice's second moment
+    of the kernel (the viscous force of a steady Poiseuille flow 3 % short at
+    h = 1.3 dx).  On particles kept disordered by shifting that bias is gone (a
+    Taylor-Green vortex decays within 0.5 % of the exact rate), and the pair sum
+    damps the particle-scale velocity noise that the least-squares fit passes on
+    (with the fit the Taylor-Green error stopped falling beyond nx 48).  Hence
+    ``"auto"`` (default): "morris" when the scene names shifting, "consistent"
+    otherwise (``docs/projection.md`` has the measurements).  Both sum over fluid
+    and wall neighbours; no-slip walls: a wall particle carries its ghost velocity
+    (:func:`isph.flow.walls.ghost_velocities`), the fluid's profile continued through
+    the face with the wall's velocity on it.  Time-step limit: dt <= C_v h^2 / nu.
+    """
+
+    NAME = "viscosity"
+    PARAMS = {
+        "nu": Param(
+            None, lambda v, s: float(v) > 0 and math.isfinite(float(v)), "kinematic viscosity > 0"
+        ),
+        "operator": Param(
+            "auto",
+            lambda v, s: v in ("auto", *OPERATORS),
+            "'auto' or one of " + ", ".join(map(repr, OPERATORS)),
+        ),
+    }
+    HOOKS = ("acceleration", "dt_limit")
+
+    def __init__(self, scene, **params: object) -> None:
+        super().__init__(scene, **params)
+        self.operator = self.params["operator"]
+        if self.operator == "auto":
+            self.operator = "morris" if "shifting" in scene.effects else "consistent"
+
+    def acceleration(self, ctx) -> np.ndarray:
+        u = ctx.mirrored(ctx.u)
+        return OPERATORS[self.operator](ctx, u, float(self.params["nu"]))
+
+    def dt_limit(self, scene, ps) -> float:
+        return scene.time.viscous * scene.h**2 / float(self.params["nu"])
+
+
+@njit(cache=True)
+def _morris_sum(indptr, indices, r, kgf, vol, fluid, u, scale, h2, out):
+    d = u.shape[1]
+    for i in range(indptr.shape[0] - 1):
+        if not fluid[i]:
+            continue
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j == i:
+                continue
+            c = scale * vol[j] * kgf[p] * r[p] * r[p] / (r[p] * r[p] + h2)
+            for a in range(d):
+                out[i, a] += c * (u[i, a] - u[j, a])
+
+
+register(Viscosity)

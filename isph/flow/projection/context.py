@@ -1,0 +1,107 @@
+"""What the physics terms of a step see: :class:`StepContext`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...neighbours import NeighbourList
+from ...operators import apply_weights, kernel_gradient_factor, kernel_sums, least_squares_weights
+from ...particles import FLUID, WALL, ParticleSet
+from ..scene import Scene
+from ..walls import ghost_velocities
+from .galerkin import difference_gradient
+from .pressure_space import PressureSpace
+from .weights import MIN_NEIGHBOURS, first_moments
+
+__all__ = ["StepContext"]
+
+
+@dataclass
+class StepContext:
+    """What the physics terms of one step see (every array over all particles).
+
+    ``u`` holds the velocities at t^n (wall particles: the wall velocity at t^n);
+    the particle set's wall velocities are already those of t^{n+1}.
+    """
+
+    scene: Scene
+    particles: ParticleSet
+    t: float
+    dt: float
+    nl: NeighbourList
+    wall_acceleration: np.ndarray
+    wall_displacement: np.ndarray
+    u: np.ndarray
+    kgf: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    space: PressureSpace | None = None
+    surface_mask: np.ndarray | None = None
+    surface_normals: np.ndarray | None = None
+    _sums: tuple[np.ndarray, np.ndarray] | None = None
+    _grad_u: np.ndarray | None = None
+    _moments: np.ndarray | None = None
+    _ls: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def dim(self) -> int:
+        return self.particles.dim
+
+    @property
+    def fluid(self) -> np.ndarray:
+        return self.particles.kind == FLUID
+
+    @property
+    def wall(self) -> np.ndarray:
+        return self.particles.kind == WALL
+
+    def kernel_gradient(self) -> np.ndarray:
+        """F_ij = (1/(h r)) dW/dR of every neighbour pair (cached)."""
+        if self.kgf is None:
+            self.kgf = kernel_gradient_factor(self.nl, self.scene.kernel)
+        return self.kgf
+
+    def kernel_sums(self) -> tuple[np.ndarray, np.ndarray]:
+        """(grad C, div r) of every particle over fluid and wall particles (cached)."""
+        if self._sums is None:
+            ps = self.particles
+            self._sums = kernel_sums(self.nl, ps.volume, self.scene.kernel,
+                                     kgf=self.kernel_gradient())  # fmt: skip
+        return self._sums
+
+    def velocity_gradient(self) -> np.ndarray:
+        """(n, d, d), [i, a, b] = d u_b / d x_a at t^n from the pair weights (cached)."""
+        if self._grad_u is None:
+            self._grad_u = difference_gradient(self.nl, self.weights, self.u, self.particles.volume)
+        return self._grad_u
+
+    def least_squares(self) -> tuple[np.ndarray, np.ndarray]:
+        """(weights (nnz, d + 1), degenerate (n,)) of the least-squares quadratic fit on
+        the fluid rows (:func:`isph.operators.least_squares_weights`; gradient columns,
+        then the Laplacian), cached; a degenerate row (spray) has zero weights."""
+        if self._ls is None:
+            bad = np.zeros(self.particles.n, dtype=np.bool_)
+            w = least_squares_weights(self.nl, self.particles.volume, self.scene.kernel,
+                                      rows=self.fluid, degenerate=bad)  # fmt: skip
+            self._ls = (w, bad)
+        return self._ls
+
+    def mirrored(self, u: np.ndarray) -> np.ndarray:
+        """`u` (n, d) with the wall particles' no-slip ghost velocities, the wall
+        velocity being u's own wall entries (:func:`isph.flow.walls.ghost_velocities`)."""
+        return ghost_velocities(u, self.space.ghost, self.space.wall_weight, self.wall)
+
+    def first_moments(self) -> np.ndarray:
+        """(n, d, d) first moments M1 of the pair weights (:func:`~.weights.first_moments`);
+        the identity off the fluid and on particles with fewer than ``MIN_NEIGHBOURS``."""
+        if self._moments is None:
+            m = first_moments(self.nl, self.weights, self.particles.volume)
+            few = ~self.fluid | (self.nl.counts() < MIN_NEIGHBOURS[self.dim])
+            m[few] = np.eye(self.dim)
+            self._moments = m
+        return self._moments
+
+    def near_surface(self) -> np.ndarray:
+        """Particles with a free-surface particle inside their support."""
+        return apply_weights(self.nl, np.ones(self.nl.nnz), self.surface_mask.astype(float)) > 0

@@ -1,0 +1,182 @@
+"""Sparse products of the projection's assembly, in numba.
+
+K = (1 - theta) C V_F^-1 C^T + theta S and C = R^T C0 are sparse-times-sparse
+products (Gustavson 1978, ACM TOMS 4:250: one dense accumulator row, a list of
+the columns touched).  scipy forms them as a chain (a scaled copy, a
+transpose, a symbolic pass and a numeric pass per product, a sum, a sort);
+here one pass per product writes the CSR arrays directly, the diagonal
+scaling and the added S fused in (K's indices sorted, as the preconditioners and
+the backends want them).  The result equals scipy's to round-off
+(the order of the sums differs).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+
+from ...neighbours import bin_offsets
+
+__all__ = ["gram_product", "transpose", "weighted_product"]
+
+
+def transpose(A: sp.csr_matrix) -> sp.csr_matrix:
+    """A^T in CSR with sorted column indices (a counting sort of A's entries)."""
+    A = sp.csr_matrix(A)
+    ptr, idx, val = _transpose(A.indptr, A.indices, A.data, A.shape[1])
+    return sp.csr_matrix((val, idx, ptr), shape=(A.shape[1], A.shape[0]))
+
+
+@njit(cache=True)
+def _transpose(indptr, indices, data, ncols):
+    nnz = indptr[-1]
+    ptr = bin_offsets(indices[:nnz], ncols)
+    fill = ptr[:-1].copy()
+    out_idx = np.empty(nnz, dtype=np.int32)
+    out_val = np.empty(nnz)
+    for i in range(indptr.shape[0] - 1):  # rows in order: each column comes out sorted
+        for k in range(indptr[i], indptr[i + 1]):
+            c = indices[k]
+            out_idx[fill[c]] = i
+            out_val[fill[c]] = data[k]
+            fill[c] += 1
+    return ptr, out_idx, out_val
+
+
+def weighted_product(
+    A: sp.csr_matrix, B: sp.csr_matrix, weights: np.ndarray | None = None, *, ordered: bool = False
+) -> sp.csr_matrix:
+    """A diag(weights) B in CSR (weights default 1), its indices sorted if `ordered`."""
+    A, B = sp.csr_matrix(A), sp.csr_matrix(B)
+    w = np.ones(A.shape[1]) if weights is None else np.ascontiguousarray(weights, float)
+    empty = (np.zeros(A.shape[0] + 1, np.int64), np.zeros(0, np.int32), np.zeros(0))
+    ptr, idx, val = _product(
+        A.indptr, A.indices, A.data, w, B.indptr, B.indices, B.data, B.shape[1], 1.0,
+        *empty, 0.0, ordered, False,
+    )  # fmt: skip
+    return sp.csr_matrix((val, idx, ptr), shape=(A.shape[0], B.shape[1]))
+
+
+def gram_product(
+    C: sp.csr_matrix, weights: np.ndarray, scale: float = 1.0,
+    S: sp.csr_matrix | None = None, s_scale: float = 0.0,
+) -> sp.csr_matrix:  # fmt: skip
+    """scale C diag(weights) C^T + s_scale S (S symmetric) in CSR with sorted indices.
+
+    The product is symmetric, so only its upper triangle is formed (half the
+    work of the general product: a cursor per row of C^T skips the columns left
+    of the diagonal) and the lower one is its transpose; row i of the result is
+    the lower part's row i followed by the upper part's, already in order.
+    """
+    C = sp.csr_matrix(C)
+    Ct = transpose(C)
+    n = C.shape[0]
+    if S is None:
+        S, s_scale = sp.csr_matrix((n, n)), 0.0
+    S = sp.csr_matrix(S)
+    S.sort_indices()
+    u_ptr, u_idx, u_val = _product(
+        C.indptr, C.indices, C.data, np.ascontiguousarray(weights, float),
+        Ct.indptr, Ct.indices, Ct.data, n, float(scale),
+        S.indptr, S.indices, S.data, float(s_scale), True, True,
+    )  # fmt: skip
+    l_ptr, l_idx, l_val = _transpose(u_ptr, u_idx, u_val, n)  # lower part, diagonal included
+    ptr, idx, val = _symmetric_rows(u_ptr, u_idx, u_val, l_ptr, l_idx, l_val)
+    return sp.csr_matrix((val, idx, ptr), shape=(n, n))
+
+
+@njit(cache=True)
+def _symmetric_rows(u_ptr, u_idx, u_val, l_ptr, l_idx, l_val):
+    """Rows of L + U - diag: the strictly lower entries of L's row (columns < i, in
+    order), then U's row (columns >= i, diagonal first)."""
+    n = u_ptr.shape[0] - 1
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        ptr[i + 1] = ptr[i] + (u_ptr[i + 1] - u_ptr[i]) + (l_ptr[i + 1] - l_ptr[i])
+        if l_ptr[i + 1] > l_ptr[i] and l_idx[l_ptr[i + 1] - 1] == i:
+            ptr[i + 1] -= 1  # the diagonal, stored in both
+    idx = np.empty(ptr[n], dtype=np.int32)
+    val = np.empty(ptr[n])
+    for i in range(n):
+        k = ptr[i]
+        for p in range(l_ptr[i], l_ptr[i + 1]):
+            if l_idx[p] < i:
+                idx[k] = l_idx[p]
+                val[k] = l_val[p]
+                k += 1
+        for p in range(u_ptr[i], u_ptr[i + 1]):
+            idx[k] = u_idx[p]
+            val[k] = u_val[p]
+            k += 1
+    return ptr, idx, val
+
+
+@njit(cache=True, inline="always")
+def _scatter_row(i, k, v, ptr, idx, val, first, upper, mark, cols, acc, c):
+    """acc += v * (row k of a CSR matrix) for output row i, recording new columns in
+    `cols` (c of them so far; returns the new count).  With `upper` the columns < i
+    are skipped, `first[k]` remembering where row k's columns >= i begin."""
+    if upper:
+        while first[k] < ptr[k + 1] and idx[first[k]] < i:
+            first[k] += 1
+    for q in range(np.uint64(first[k]), np.uint64(ptr[k + 1])):  # unsigned: no wrap test
+        j = np.uint64(idx[q])
+        if mark[j] != i:
+            mark[j] = i
+            cols[c] = j
+            c += 1
+            acc[j] = v * val[q]
+        else:
+            acc[j] += v * val[q]
+    return c
+
+
+@njit(cache=True)
+def _product(a_ptr, a_idx, a_val, w, b_ptr, b_idx, b_val, ncols, scale,
+             s_ptr, s_idx, s_val, s_scale, ordered, upper):  # fmt: skip
+    """scale A diag(w) B + s_scale S (S on the same shape, possibly empty) in CSR,
+    each row's columns sorted if `ordered`; with `upper` only the columns j >= i
+    (the rows of B and S sorted).
+
+    One pass over the rows with a marker array, one accumulator row and an output
+    buffer that doubles when full.  With `upper` the rows are visited in ascending
+    i, so the first column >= i of every row of B (and S) only moves right: a
+    cursor per row keeps it, and the columns left of it are never read.
+    """
+    n = a_ptr.shape[0] - 1
+    b_first = b_ptr[:-1].copy()
+    s_first = s_ptr[:-1].copy()
+    size = max(16, 2 * (a_idx.shape[0] + s_idx.shape[0]))
+    out_idx = np.empty(size, dtype=np.int32)
+    out_val = np.empty(size)
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    mark = np.full(ncols, -1, dtype=np.int64)
+    acc = np.empty(ncols)
+    cols = np.empty(ncols, dtype=np.int32)
+    nz = 0
+    for i in range(n):
+        c = 0
+        for ka in range(a_ptr[i], a_ptr[i + 1]):
+            k = a_idx[ka]
+            c = _scatter_row(i, k, scale * a_val[ka] * w[k], b_ptr, b_idx, b_val, b_first,
+                             upper, mark, cols, acc, c)  # fmt: skip
+        if s_scale != 0.0:
+            c = _scatter_row(i, i, s_scale, s_ptr, s_idx, s_val, s_first, upper, mark, cols,
+                             acc, c)  # fmt: skip
+        if nz + c > size:
+            size = max(2 * size, nz + c)
+            grown_idx = np.empty(size, dtype=np.int32)
+            grown_idx[:nz] = out_idx[:nz]
+            grown_val = np.empty(size)
+            grown_val[:nz] = out_val[:nz]
+            out_idx, out_val = grown_idx, grown_val
+        row = cols[:c]
+        if ordered:
+            row.sort()
+        for t in range(c):
+            out_idx[nz + t] = row[t]
+            out_val[nz + t] = acc[row[t]]
+        nz += c
+        ptr[i + 1] = nz
+    return ptr, out_idx[:nz].copy(), out_val[:nz].copy()

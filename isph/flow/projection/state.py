@@ -1,0 +1,218 @@
+"""What a run carries from one step to the next, as typed objects with state dicts.
+
+A checkpoint is built from :meth:`StepState.state_dict` alone, so an entry cannot be
+left out of it by accident: every field is either saved or declared transient
+(rebuilt identically from the particle positions).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ...poisson import BACKENDS, PRECONDITIONERS
+from ...poisson.backends import DEFAULT_BACKEND
+
+__all__ = ["PreconditionerCache", "StepState", "ToleranceCache"]
+
+
+@dataclass
+class PreconditionerCache:
+    """A preconditioner kept over steps: rebuilt after `max_age` uses, when the
+    unknowns change, or for another preconditioner name.
+
+    The factorisation is not saved; its source matrix is, and a restored cache
+    rebuilds the same preconditioner from it, so a resumed run preconditions
+    exactly as the uninterrupted one.
+
+    A backend that builds its own preconditioner from a name (petsc: PETSc's
+    PC, set up inside each solve) gets the name back: the cache builds and
+    keeps nothing for it (isph's preconditioner objects do not apply there).
+    """
+
+    max_age: int = 10
+    name: str | None = None
+    age: int = 0
+    key: np.ndarray | None = None  # the unknowns' particle indices
+    matrix: sp.csr_matrix | None = None
+    preconditioner: Any = None
+
+    def get(
+        self, A: sp.csr_matrix, name: str, key: np.ndarray, backend: str = DEFAULT_BACKEND
+    ) -> tuple[Any, bool]:
+        """(preconditioner for A, whether it was built now); for a backend without
+        prebuilt preconditioners, (`name`, False) and the cache is left as it is."""
+        if not BACKENDS.get(backend).prebuilt_preconditioners:
+            return name, False
+        fresh = (
+            self.matrix is None
+            or self.name != name
+            or self.age >= self.max_age
+            or self.key is None
+            or self.key.shape != key.shape
+            or not np.array_equal(self.key, key)
+        )
+        if fresh:
+            self.name, self.age, self.key, self.matrix = name, 0, key.copy(), A.copy()
+            self.preconditioner = PRECONDITIONERS.get(name)(A)
+            return self.preconditioner, True
+        self.age += 1
+        if self.preconditioner is None:  # restored: rebuild the same one
+            self.preconditioner = PRECONDITIONERS.get(name)(self.matrix)
+            return self.preconditioner, True
+        return self.preconditioner, False
+
+    def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        if self.matrix is None:
+            return {}, {}
+        M = self.matrix
+        arrays = {"data": M.data.copy(), "indices": M.indices.copy(), "indptr": M.indptr.copy(),
+                  "key": self.key.copy()}  # fmt: skip
+        return arrays, {"name": self.name, "age": self.age, "shape": list(M.shape)}
+
+    def load_state_dict(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        self.preconditioner = None
+        if not meta:
+            self.name, self.age, self.key, self.matrix = None, 0, None, None
+            return
+        self.name, self.age = meta["name"], int(meta["age"])
+        self.key = np.array(arrays["key"])
+        self.matrix = sp.csr_matrix(
+            (np.array(arrays["data"]), np.array(arrays["indices"]), np.array(arrays["indptr"])),
+            shape=tuple(meta["shape"]),
+        )
+
+
+@dataclass
+class ToleranceCache:
+    """The pressure solve's ``rtol = "auto"`` resolved, re-estimated after `max_age` uses
+    (the pressure's length scale changes slowly; see
+    :func:`isph.poisson.tolerance.step_rtol`)."""
+
+    max_age: int = 10
+    value: float | None = None
+    age: int = 0
+
+    def get(self, estimate: Callable[[], float]) -> float:
+        """The kept value, or a new one from `estimate()` when there is none or it is old."""
+        if self.value is None or self.age >= self.max_age:
+            self.value, self.age = float(estimate()), 0
+        self.age += 1
+        return self.value
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"max_age": self.max_age, "value": self.value, "age": self.age}
+
+    def load_state_dict(self, meta: dict[str, Any]) -> None:
+        self.max_age = int(meta.get("max_age", 10))
+        self.value, self.age = meta.get("value"), int(meta.get("age", 0))
+
+
+@dataclass
+class StepState:
+    """Step-to-step memory of the projection step.
+
+    Attributes
+    ----------
+    increment : ndarray (n,) or None
+        The last pressure increment of every particle (warm start of the next solve).
+    acceleration, acceleration_dt
+        The last explicit accelerations (n, d) and their dt (Adams-Bashforth 2).
+    preconditioner : PreconditionerCache
+    tolerance : ToleranceCache
+        The resolved ``rtol = "auto"`` of the pressure solve.
+    geometry : object
+        Transient: a fixed frame's neighbours and operators (never saved; rebuilt
+        identically from the positions).
+    """
+
+    increment: np.ndarray | None = None
+    acceleration: np.ndarray | None = None
+    acceleration_dt: float | None = None
+    preconditioner: PreconditionerCache = field(default_factory=PreconditionerCache)
+    tolerance: ToleranceCache = field(default_factory=ToleranceCache)
+    zero_sums: Any = None  # weights.ZeroSumSolver, made by the step (imports run one way)
+    geometry: Any = None
+
+    def restricted(self, idx: np.ndarray) -> StepState:
+        """The state of the particles `idx` (the active part of a step): per-particle
+        arrays sliced, the reused solver objects and the geometry shared."""
+        zs = self.zero_sums
+        if zs is not None:
+            zs = dataclasses.replace(zs, last=None if zs.last is None else zs.last[idx])
+        return StepState(
+            increment=None if self.increment is None else self.increment[idx],
+            acceleration=None if self.acceleration is None else self.acceleration[idx],
+            acceleration_dt=self.acceleration_dt,
+            preconditioner=self.preconditioner,
+            tolerance=self.tolerance,
+            zero_sums=zs,
+            geometry=self.geometry,
+        )
+
+    def absorb(self, part: StepState, idx: np.ndarray, n: int) -> None:
+        """Take over the state a restricted step left (zero off `idx`)."""
+
+        def full(a: np.ndarray | None) -> np.ndarray | None:
+            if a is None:
+                return None
+            out = np.zeros((n, *a.shape[1:]))
+            out[idx] = a
+            return out
+
+        self.increment, self.acceleration = full(part.increment), full(part.acceleration)
+        self.acceleration_dt, self.preconditioner = part.acceleration_dt, part.preconditioner
+        self.tolerance = part.tolerance
+        self.zero_sums, self.geometry = part.zero_sums, part.geometry
+        if self.zero_sums is not None and self.zero_sums.last is not None:
+            self.zero_sums.last = full(self.zero_sums.last)
+
+    def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """(arrays, JSON-able meta) of everything but the transient geometry."""
+        arrays: dict[str, np.ndarray] = {}
+        for name in ("increment", "acceleration"):
+            value = getattr(self, name)
+            if value is not None:
+                arrays[name] = value.copy()
+        pc_arrays, pc_meta = self.preconditioner.state_dict()
+        arrays.update({f"preconditioner.{k}": v for k, v in pc_arrays.items()})
+        meta = {"acceleration_dt": self.acceleration_dt, "preconditioner": pc_meta,
+                "max_age": self.preconditioner.max_age,
+                "tolerance": self.tolerance.state_dict()}  # fmt: skip
+        if self.zero_sums is not None:
+            zs_arrays, meta["zero_sums"] = self.zero_sums.state_dict()
+            arrays.update({f"zero_sums.{k}": v for k, v in zs_arrays.items()})
+        return arrays, meta
+
+    def load_state_dict(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        self.increment = _array(arrays.get("increment"))
+        self.acceleration = _array(arrays.get("acceleration"))
+        self.acceleration_dt = meta.get("acceleration_dt")
+        pre = "preconditioner."
+        self.preconditioner = PreconditionerCache(max_age=int(meta.get("max_age", 10)))
+        self.preconditioner.load_state_dict(
+            {k[len(pre) :]: v for k, v in arrays.items() if k.startswith(pre)},
+            meta.get("preconditioner") or {},
+        )
+        self.tolerance = ToleranceCache()
+        self.tolerance.load_state_dict(meta.get("tolerance") or {})
+        self.zero_sums = None
+        if "zero_sums" in meta:
+            from .weights import ZeroSumSolver
+
+            self.zero_sums = ZeroSumSolver()
+            pre = "zero_sums."
+            self.zero_sums.load_state_dict(
+                {k[len(pre) :]: v for k, v in arrays.items() if k.startswith(pre)},
+                meta["zero_sums"],
+            )
+        self.geometry = None
+
+
+def _array(value: np.ndarray | None) -> np.ndarray | None:
+    return None if value is None else np.array(value)

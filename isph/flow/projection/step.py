@@ -1,0 +1,454 @@
+"""One step of incompressible SPH with the exact (Galerkin) projection.
+
+Per step, with the operators built at the positions x^n:
+
+1. neighbours of every particle (fluid and wall), wall velocities at t^{n+1}
+   (moving walls) and the free surface, if the scene names those effects;
+2. pair weights F (:mod:`~isph.flow.projection.weights`), the pressure space
+   p_all = R p_I + r (:mod:`~isph.flow.projection.pressure_space`) and the projection
+   C, c_B, K = Q + eps S (:mod:`~isph.flow.projection.galerkin`);
+3. predictor u* = u^n + dt a(u^n), a the sum of the named non-pressure terms
+   (Adams-Bashforth 2 by default);
+4. projection, incremental (Goda 1979) unless the scene has walls and no gravity,
+
+       u_hat = u* - (dt/rho) G p^n
+       K dp  = -(rho/dt) (C u_hat + c_B)
+       u^{n+1} = u_hat - (dt/rho) G dp,   p^{n+1} = p^n + dp
+
+   where it is standard (p^n = 0, Chorin's projection; ``projection.form``,
+   :class:`isph.flow.scene.ProjectionSettings`).  K is
+   symmetric positive definite once a closed domain's constant is pinned; it goes
+   to the scene's backend (``solver.backend``: isph's methods, QMR by default,
+   whose sign-symmetric form costs what CG costs, or PETSc) through the scene's
+   fallback chain (``solver.fallback_chain``: GMRES + ILU, then a direct solve
+   for a solve that fails; the links used are in ``StepRecord.fallbacks``);
+5. shifting (if named), carrying u and p along to first order;
+6. advection x^{n+1} = x^n + dt u^{n+1} + dx_shift, periodic wrap; fluid
+   particles stay at least ``MIN_WALL_GAP`` dx from wall faces.
+
+At dt -> 0 the step is u -> M u with M = I - V^-1 C^T K^-1 C, V-self-adjoint
+with spectrum in [0, 1] for any positions: it cannot amplify.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...errors import SolverBreakdownError
+from ...kernels import get_kernel
+from ...neighbours import NeighbourList, find_neighbours
+from ...operators import apply_weights
+from ...particles import FLUID, WALL, ParticleSet
+from ...poisson import ConvergenceWarning, SolveResult, solve
+from ...poisson.tolerance import AUTO, step_rtol
+from ..physics import Physics
+from ..scene import Scene
+from ..walls import ghost_velocities, keep_inside, mirror_offsets
+from .active import active_particles
+from .context import StepContext
+from .galerkin import Projection, build_projection, compact_laplacian, difference_gradient
+from .gauge import compatible_boundary_flux, floating_groups, pin
+from .pressure_space import PressureSpace, pressure_space, surface_pressure
+from .state import StepState
+from .weights import ZeroSumSolver, pair_weights
+
+__all__ = [
+    "MIN_WALL_GAP",
+    "STAGES",
+    "StepContext",
+    "StepOperators",
+    "StepRecord",
+    "advance",
+    "ghost_field",
+    "projection_form",
+    "step_operators",
+    "time_step",
+    "wrap",
+]
+
+#: the stages of a step's time split (StepRecord.timings): the neighbour search; the pair
+#: weights and wall fits; the projection operators, their boundary data and the solve's
+#: set-up (preconditioner); the Krylov iterations; everything else
+STAGES = ("neighbours", "operators", "assembly", "solve", "rest")
+
+#: closest approach of a fluid particle to a wall face, in dx (the initial gap is 1/2)
+MIN_WALL_GAP = 0.25
+
+
+@dataclass
+class StepRecord:
+    """What one step did and cost.
+
+    ``iterations`` counts every attempt of the pressure solve; ``fallbacks`` names
+    the links of the fallback chain it needed, in order (empty when the
+    requested method and preconditioner converged); ``rtol`` is the tolerance it
+    was solved to (the scene's, its "auto" resolved).
+    """
+
+    t: float
+    dt: float
+    iterations: int
+    residual: float
+    converged: bool
+    max_div: float
+    kinetic_energy: float
+    timings: dict[str, float] = field(default_factory=dict)
+    fallbacks: list[str] = field(default_factory=list)
+    rtol: float = math.nan
+
+
+def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
+    """dt = min(cfl h / max|u|, the terms' limits (viscous, body force), dt_max).
+
+    max|u| runs over fluid and wall particles (a moving lid sets the pace).
+    """
+    speed = float(np.sqrt((ps.v**2).sum(axis=1).max())) if ps.n else 0.0
+    dt = scene.time.dt_max
+    if speed > 0:
+        dt = min(dt, scene.time.cfl * scene.h / speed)
+    dt = min(dt, physics.dt_limit(scene, ps))
+    if not np.isfinite(dt):
+        raise SolverBreakdownError(
+            "no time-step limit: the fluid is at rest and no term limits dt; set scene.time.dt_max"
+        )
+    return dt
+
+
+@dataclass
+class StepOperators:
+    """The position-dependent operators of a step (kept by fixed frames)."""
+
+    nl: NeighbourList
+    kgf: np.ndarray
+    weights: np.ndarray
+    space: PressureSpace
+    projection: Projection
+    groups: list[np.ndarray]
+
+
+def advance(
+    ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, state: StepState
+) -> StepRecord:
+    """Advance the particles by one step (in place); see the module docstring.
+
+    Only the fluid and the wall particles within reach of it take part (a tank's
+    walls above the water, or far from it in 3D, are most of its particles); the
+    others follow their wall's motion.
+    """
+    t_start = time.perf_counter()
+    active = active_particles(ps, scene, physics)
+    if active.all():
+        return _timed(_advance(ps, scene, physics, t, dt, state), t_start)
+    idx = np.flatnonzero(active)
+    part = ps.take(idx)
+    part_state = state.restricted(idx)
+    rec = _advance(part, scene, physics, t, dt, part_state)
+    ps.put(idx, part)
+    state.absorb(part_state, idx, ps.n)
+    idle = ~active
+    walls = StepContext(scene, ps, t, dt, None, np.zeros_like(ps.v), np.zeros_like(ps.v), ps.v)
+    physics.wall_velocity(walls)  # idle walls move with their wall
+    ps.x[idle] += walls.wall_displacement[idle]
+    return _timed(rec, t_start)
+
+
+def _timed(rec: StepRecord, t_start: float) -> StepRecord:
+    """The step's "rest": its whole time less the other stages."""
+    rec.timings["rest"] = 0.0
+    rec.timings["rest"] = time.perf_counter() - t_start - sum(rec.timings.values())
+    return rec
+
+
+def _advance(
+    ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, state: StepState
+) -> StepRecord:
+    timings = dict.fromkeys(STAGES[:-1], 0.0)
+    bad = ps.check_finite()
+    if bad is not None:
+        raise SolverBreakdownError(f"non-finite {bad} before the step at t = {t:.6g}")
+    periodic = _periodic(physics, scene)
+    fluid = ps.kind == FLUID
+    rho = scene.rho0
+    lagrangian = not physics.fixed_frame
+
+    u_old = ps.v.copy()
+    ctx, geo, r = _prepare(ps, scene, physics, t, dt, state, periodic, timings)
+    proj, space = geo.projection, geo.space
+    ub = ps.v.copy()  # wall velocities at t^{n+1}
+
+    # --- predictor -----------------------------------------------------------------------
+    f_idx = proj.fluid
+    accel = physics.acceleration(ctx)
+    if scene.time.scheme == "ab2":
+        accel = _adams_bashforth(accel, fluid, dt, state)
+    u_star = u_old[f_idx] + dt * accel[f_idx]
+
+    # --- projection ---------------------------------------------------------------------------
+    form = projection_form(scene, physics)
+    p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
+    u_hat = u_star - dt / rho * proj.gradient(p_old)
+    b = -(rho / dt) * proj.divergence(u_hat)
+    rtol = _rtol(scene, state, geo.nl, ps.p, space.unknowns)
+    res = _solve(proj, b, geo.groups, space, scene, state, rtol, timings)
+    dp = res.x
+    u_new = proj.correct(u_hat, dp, dt, rho)
+    p_unknown = p_old + dp
+    for group in geo.groups:  # a closed domain's pressure has zero mean
+        v = space.volume_of(group, ps.volume)
+        p_unknown[group] -= (v * p_unknown[group]).sum() / v.sum()
+    state.increment = np.zeros(ps.n)
+    state.increment[space.unknowns] = dp
+    div_after = proj.divergence(u_new) / ps.volume[space.unknowns]
+    p_all = space.extend(p_unknown, r)
+    ps.extra["divergence"] = np.zeros(ps.n)
+    ps.extra["divergence"][space.unknowns] = div_after
+    ps.p[:] = p_all
+    ps.v[f_idx] = u_new
+
+    # --- shifting, advection -------------------------------------------------------------
+    shift = physics.shift(ctx)
+    if shift is None:
+        shift = np.zeros_like(ps.x)
+    else:
+        _carry_fields(ps, scene, ctx, shift, np.where(fluid[:, None], ps.v, ub), p_all)
+    moves = dt * ps.v[f_idx] + shift[f_idx]
+    if lagrangian:
+        ps.x[f_idx] += moves
+    ps.x += ctx.wall_displacement
+    keep_inside(ps, scene.walls, scene.dx, MIN_WALL_GAP * scene.dx)
+    if periodic is not None:
+        wrap(ps.x, scene, periodic)
+    _check_step(ps, scene, t, moves if lagrangian else np.zeros((0, ps.dim)))
+    return StepRecord(
+        t=t + dt,
+        dt=dt,
+        iterations=res.iterations,
+        residual=res.residual_norm,
+        converged=res.converged,
+        max_div=float(np.abs(div_after).max()) if div_after.size else 0.0,
+        kinetic_energy=ps.kinetic_energy(),
+        timings=timings,
+        fallbacks=list(res.fallbacks),
+        rtol=rtol,
+    )
+
+
+def projection_form(scene: Scene, physics: Physics) -> str:
+    """The scene's projection form, "incremental" or "standard" (its "auto" resolved
+    from whether the scene names gravity and has walls)."""
+    return scene.projection.projection_form("gravity" in physics, bool(scene.walls))
+
+
+def step_operators(
+    ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, state: StepState
+) -> tuple[StepContext, StepOperators, np.ndarray]:
+    """The context, operators and affine pressure part of a step from (t, dt) at the
+    present positions, as :func:`advance` builds them (sets the walls' velocities at
+    t + dt and the free surface).  For diagnostics and tests of the projection."""
+    timings = dict.fromkeys(STAGES[:-1], 0.0)
+    return _prepare(ps, scene, physics, t, dt, state, _periodic(physics, scene), timings)
+
+
+def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
+    fluid, wall = ps.kind == FLUID, ps.kind == WALL
+    t0 = time.perf_counter()
+    static = physics.fixed_frame and not physics.free_surface
+    kept = state.geometry if static else None
+    nl = kept.nl if kept is not None else _neighbours(ps, scene, periodic)
+    timings["neighbours"] = time.perf_counter() - t0
+    ctx = StepContext(scene, ps, t, dt, nl, np.zeros_like(ps.v), np.zeros_like(ps.v), ps.v.copy())
+    physics.wall_velocity(ctx)
+    surface = physics.surface(ctx)
+    if surface is not None:
+        ctx.surface_mask, ctx.surface_normals = surface.mask, surface.normals
+        ps.extra["free_surface"] = surface.mask.astype(np.int8)
+    unknown = fluid if ctx.surface_mask is None else fluid & ~ctx.surface_mask
+    t0 = time.perf_counter()
+    if kept is None:
+        geo = _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timings)
+        if static:
+            state.geometry = geo
+    else:
+        geo = kept
+        timings["operators"] = time.perf_counter() - t0
+    ctx.kgf, ctx.weights, ctx.space = geo.kgf, geo.weights, geo.space
+    t0 = time.perf_counter()
+    body = physics.body_force(ps.dim)
+    acc_b = np.where(wall[:, None], body[None, :] - ctx.wall_acceleration, 0.0)
+    p_surface = None
+    if surface is not None:
+        level = surface_pressure(surface.level_normals, surface.distance, scene.rho0, body)
+        p_surface = np.where(surface.mask, level, 0.0)
+    r = geo.space.affine(acc_b, scene.rho0, p_surface)
+    geo.projection.set_boundary_data(nl, geo.weights, ps.v, r, ctx.surface_mask)
+    for group in geo.groups:
+        compatible_boundary_flux(geo.projection, nl, geo.weights, group)
+    timings["assembly"] += time.perf_counter() - t0
+    return ctx, geo, r
+
+
+def ghost_field(ps: ParticleSet, scene: Scene, physics: Physics) -> np.ndarray:
+    """The velocity of every particle, wall particles carrying their no-slip ghost
+    velocities (:func:`isph.flow.walls.ghost_velocities`) at the present positions: the
+    smooth field through the wall faces that probes and centrelines interpolate."""
+    nl = _neighbours(ps, scene, _periodic(physics, scene))
+    fluid, wall = ps.kind == FLUID, ps.kind == WALL
+    space = pressure_space(nl, fluid, fluid, wall, h=scene.h,
+                           mirror_offsets=mirror_offsets(ps, scene.walls, scene.dx))  # fmt: skip
+    return ghost_velocities(ps.v, space.ghost, space.wall_weight, wall)
+
+
+def _neighbours(ps: ParticleSet, scene: Scene, periodic) -> NeighbourList:
+    return find_neighbours(
+        ps.x, scene.h, support=get_kernel(scene.kernel).support, periodic=periodic,
+        box=(scene.lo, scene.hi) if periodic is not None else None,
+    )  # fmt: skip
+
+
+def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timings):
+    t0 = time.perf_counter()
+    nl = ctx.nl
+    kgf = ctx.kernel_gradient()
+    V = ps.volume
+    if state.zero_sums is None:
+        state.zero_sums = ZeroSumSolver()
+    weights = pair_weights(scene.projection.weights, nl, kgf, V, fluid, unknown, state.zero_sums)
+    space = pressure_space(nl, fluid, unknown, wall, h=scene.h,
+                           mirror_offsets=mirror_offsets(ps, scene.walls, scene.dx))  # fmt: skip
+    t1 = time.perf_counter()
+    eps = scene.projection.theta(ctx.surface_mask is not None)
+    S = compact_laplacian(nl, kgf, V, unknown, fluid) if eps > 0 else None
+    proj = build_projection(nl, weights, space, fluid, V, eps, S)
+    groups = floating_groups(proj.K)
+    timings["operators"] = t1 - t0
+    timings["assembly"] = time.perf_counter() - t1
+    return StepOperators(nl, kgf, weights, space, proj, groups)
+
+
+def _rtol(scene: Scene, state: StepState, nl: NeighbourList, p: np.ndarray, unknowns) -> float:
+    """The scene's rtol, its "auto" resolved from the last pressure (kept ``reuse_steps``)."""
+    s = scene.solver
+    if s.rtol != AUTO:
+        return float(s.rtol)
+    state.tolerance.max_age = s.reuse_steps
+    extent = float((scene.hi - scene.lo).max())
+    return state.tolerance.get(
+        lambda: step_rtol(nl, p, unknowns, h=scene.h, kernel=scene.kernel, extent=extent)
+    )
+
+
+def _solve(
+    proj: Projection, b, groups, space, scene, state: StepState, rtol: float, timings
+) -> SolveResult:
+    """K dp = b on the scene's backend, the closed groups pinned (one solve), through
+    the scene's fallback chain.
+
+    With scipy the preconditioner comes from the step state's cache (rebuilt every
+    ``reuse_steps`` steps); PETSc builds its own from the name in every solve (the
+    cache hands the name back).  An unconverged result (every link failed) is
+    returned as it is: the driver's retry is the last resort.
+    """
+    s = scene.solver
+    if b.size == 0:  # every fluid particle on the free surface (spray): nothing to solve
+        return SolveResult(
+            np.zeros(0),
+            True,
+            0,
+            0.0,
+            np.zeros(1),
+            s.method,
+            s.preconditioner,
+            "no pressure unknowns: every fluid particle is on the free surface",
+        )
+    t0 = time.perf_counter()
+    K, b = pin(proj.K, b, groups)
+    reuse = state.preconditioner
+    reuse.max_age = s.reuse_steps
+    M, _ = reuse.get(K, s.preconditioner, space.unknowns, backend=s.backend)
+    x0 = None
+    if state.increment is not None and state.increment.shape[0] == space.n_particles:
+        x0 = state.increment[space.unknowns]
+    t1 = time.perf_counter()
+    chain = s.chain()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        run = solve if chain is None else chain.solve
+        res = run(K, b, method=s.method, preconditioner=M, x0=x0, rtol=rtol,
+                  maxiter=s.maxiter, backend=s.backend)  # fmt: skip
+    timings["assembly"] += t1 - t0
+    timings["solve"] = time.perf_counter() - t1
+    return res
+
+
+def _carry_fields(ps, scene, ctx, shift, v_all, p_all) -> None:
+    """Velocity and pressure carried along with the shift dr to first order,
+    phi(x + dr) = phi + dr . grad phi (in place).
+
+    The gradient (``scene.projection.carry``): "least_squares", the quadratic
+    least-squares fit (second order; wall particles carry their ghost velocity,
+    the smooth extension), or "pairs", the pair weights' difference gradient.
+    "auto" takes the fit without a free surface (the pair gradient is first order
+    and dissipates a vortex far faster than its viscosity) and the pair gradient
+    with one (near a free surface the fit's velocity gradient amplifies the
+    particle noise until the flow breaks down); ``docs/projection.md`` has the
+    measurements."""
+    fluid, nl = ps.kind == FLUID, ctx.nl
+    if scene.projection.carry_gradient(ctx.surface_mask is not None) == "least_squares":
+        w, bad = ctx.least_squares()
+        w = w[:, : ps.dim]
+        grad_u = apply_weights(nl, w, ctx.mirrored(v_all))  # (n, d, d): d u_b / d x_a
+        grad_p = apply_weights(nl, w, p_all)
+    else:
+        bad = np.zeros(ps.n, dtype=np.bool_)
+        grad_u = difference_gradient(nl, ctx.weights, v_all, ps.volume)
+        grad_p = difference_gradient(nl, ctx.weights, p_all, ps.volume)
+    ok = fluid & ~bad
+    ps.v[ok] += np.einsum("ia,iab->ib", shift[ok], grad_u[ok])
+    ps.p[ok] += np.einsum("ia,ia->i", shift[ok], grad_p[ok])
+
+
+def _check_step(ps: ParticleSet, scene: Scene, t: float, moves: np.ndarray) -> None:
+    bad = ps.check_finite()
+    if bad is not None:
+        raise SolverBreakdownError(f"non-finite {bad} after the step at t = {t:.6g}")
+    jump = float(np.linalg.norm(moves, axis=1).max()) if moves.size else 0.0
+    if jump > scene.h:
+        raise SolverBreakdownError(
+            f"a fluid particle moved {jump / scene.dx:.3g} dx in the step at t = {t:.6g} "
+            "(more than h): the run has blown up"
+        )
+
+
+def _adams_bashforth(accel, fluid, dt, state: StepState) -> np.ndarray:
+    """Second-order Adams-Bashforth extrapolation of the fluid accelerations.
+
+    a* = a^n + (dt / (2 dt_old)) (a^n - a^{n-1}) (variable-step AB2).  Forward
+    Euler on the explicit convective and viscous terms carries a numerical
+    viscosity -|u|^2 dt / 2; AB2 removes it to third order.  The first step is Euler.
+    """
+    old, dt_old = state.acceleration, state.acceleration_dt
+    state.acceleration, state.acceleration_dt = accel.copy(), dt
+    if old is None or old.shape != accel.shape:
+        return accel
+    out = accel.copy()
+    out[fluid] += dt / (2.0 * dt_old) * (accel[fluid] - old[fluid])
+    return out
+
+
+def _periodic(physics: Physics, scene: Scene) -> np.ndarray | None:
+    mask = physics.periodic_axes(scene.dim)
+    return mask if mask.any() else None
+
+
+def wrap(x: np.ndarray, scene: Scene, periodic: np.ndarray) -> None:
+    """Wrap positions into the domain box along the periodic axes (in place)."""
+    lo, hi = scene.lo, scene.hi
+    for a in np.flatnonzero(periodic):
+        length = hi[a] - lo[a]
+        x[:, a] = lo[a] + np.mod(x[:, a] - lo[a], length)
+        x[x[:, a] >= hi[a], a] = lo[a]  # round-off of mod at the top face
