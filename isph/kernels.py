@@ -29,6 +29,7 @@ Registered kernels (``KERNELS``):
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -39,7 +40,7 @@ from numpy.polynomial import polynomial as npoly
 from .errors import InputError
 from .registry import Registry
 
-__all__ = ["DEFAULT_KERNEL", "KERNELS", "Kernel", "get_kernel", "kernel_value"]
+__all__ = ["DEFAULT_KERNEL", "KERNELS", "Kernel", "get_kernel", "kernel_value", "lattice_offsets"]
 
 DEFAULT_KERNEL = "quartic"
 
@@ -176,3 +177,12 @@ KERNELS.add(
 def get_kernel(kernel: str | Kernel) -> Kernel:
     """Look up a kernel by name (a :class:`Kernel` passes through)."""
     return kernel if isinstance(kernel, Kernel) else KERNELS.get(kernel)
+
+
+def lattice_offsets(kernel: str | Kernel, dim: int, h_over_dx: float) -> np.ndarray:
+    """The neighbours of a lattice point inside the kernel's support: offsets (m, dim)
+    in units of dx, the point itself left out (h = `h_over_dx` dx)."""
+    reach = get_kernel(kernel).support * float(h_over_dx)
+    n = int(np.ceil(reach)) + 1
+    pts = np.array([p for p in itertools.product(range(-n, n + 1), repeat=dim) if any(p)], float)
+    return pts[np.linalg.norm(pts, axis=1) < reach]

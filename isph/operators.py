@@ -55,6 +55,7 @@ __all__ = [
     "kernel_sums",
     "least_squares_weights",
     "neumann_laplacian_weights",
+    "shepard_sum",
     "small_adjugate",
 ]
 
@@ -577,6 +578,34 @@ def _kernel_sums(indptr, indices, dx, F, v, use, grad_c, div_r):
                 grad_c[i, a] += v[j] * g
                 s += dx[p, a] * g
             div_r[i] -= v[j] * s
+
+
+def shepard_sum(
+    nl: NeighbourList, volume: float | np.ndarray, kernel: str | Kernel = "quartic"
+) -> np.ndarray:
+    """The particle concentration C_i = sum_j V_j W_ij, self pair included.
+
+    1 up to the kernel's lattice error where the support is full and the particles
+    evenly spread; above 1 where they crowd, below where they thin out or the
+    support is cut (a free surface).
+    """
+    v = as_field(volume, nl.n, "volume", positive=True)
+    threads_for(nl.n)
+    bounds, w, _ = get_kernel(kernel).table(nl.dim)
+    out = np.zeros(nl.n)
+    _shepard(nl.indptr, nl.indices, nl.r, nl.h, nl.dim, bounds, w, v, out)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _shepard(indptr, indices, r, h, dim, bounds, w, v, out):
+    for i in prange(indptr.shape[0] - 1):
+        s = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            hij = 0.5 * (h[i] + h[j])
+            s += v[j] * kernel_value(r[p] / hij, bounds, w) / hij**dim
+        out[i] = s
 
 
 def interpolate(

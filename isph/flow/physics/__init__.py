@@ -8,7 +8,16 @@ keeps one list per hook, so the time step calls exactly the terms that exist
 effect a scene does not name is never constructed.
 """
 
-from . import eulerian, free_surface, gravity, moving_walls, periodic, shifting, viscosity  # noqa: F401  (registration)
+from . import (  # noqa: F401  (registration)
+    density_relaxation,
+    eulerian,
+    free_surface,
+    gravity,
+    moving_walls,
+    periodic,
+    shifting,
+    viscosity,
+)
 from .base import PHYSICS, Param, Physics, Term
 
 __all__ = ["PHYSICS", "Param", "Physics", "Term"]

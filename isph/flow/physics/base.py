@@ -24,6 +24,7 @@ HOOKS = (
     "surface",  # (ctx) -> free-surface rows of the pressure equation
     "body_force",  # () -> a uniform body force (gravity), for the wall pressures
     "acceleration",  # (ctx) -> non-pressure accelerations of every particle (predictor)
+    "divergence_source",  # (ctx) -> the divergence the projection is asked for (V_i div u_i)
     "dt_limit",  # (scene, particles) -> the largest stable time step of the term
     "shift",  # (ctx) -> particle shifts after the projection
     "fixed_frame",  # (attribute) the particles do not move (Eulerian frame)
@@ -163,6 +164,16 @@ class Physics:
         out = np.zeros_like(ctx.particles.v)
         for term in self._hooks["acceleration"]:
             out += term.acceleration(ctx)
+        return out
+
+    def divergence_source(self, ctx: Any) -> np.ndarray | None:
+        """The sum of the named divergence sources of every particle (V_i div u_i
+        asked of the projection), None without one."""
+        if not self.provides("divergence_source"):
+            return None
+        out = np.zeros(ctx.particles.n)
+        for term in self._hooks["divergence_source"]:
+            out += term.divergence_source(ctx)
         return out
 
     def dt_limit(self, scene: Scene, ps: Any) -> float:

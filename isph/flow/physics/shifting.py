@@ -7,7 +7,7 @@ import itertools
 
 import numpy as np
 
-from ...kernels import get_kernel
+from ...kernels import get_kernel, lattice_offsets
 from ...operators import apply_weights
 from .base import Param, Term, register
 
@@ -34,11 +34,8 @@ def monotone_limit(kernel: str, dim: int, h_over_dx: float) -> float:
     """
     k = get_kernel(kernel)
     h = float(h_over_dx)  # dx = 1
-    reach = k.support * h
-    n = int(np.ceil(reach)) + 1
-    pts = np.array([p for p in itertools.product(range(-n, n + 1), repeat=dim) if any(p)], float)
+    pts = lattice_offsets(k, dim, h)
     r = np.linalg.norm(pts, axis=1)
-    pts, r = pts[r < reach], r[r < reach]
     e = 1e-6 * h
     w1 = (k.W(r + e, h, dim) - k.W(r - e, h, dim)) / (2 * e)
     w2 = (k.W(r + e, h, dim) - 2 * k.W(r, h, dim) + k.W(r - e, h, dim)) / (e * e)

@@ -12,11 +12,12 @@ Per step, with the operators built at the positions x^n:
 4. projection, incremental (Goda 1979) unless the scene has walls and no gravity,
 
        u_hat = u* - (dt/rho) G p^n
-       K dp  = -(rho/dt) (C u_hat + c_B)
+       K dp  = -(rho/dt) (C u_hat + c_B - s)
        u^{n+1} = u_hat - (dt/rho) G dp,   p^{n+1} = p^n + dp
 
    where it is standard (p^n = 0, Chorin's projection; ``projection.form``,
-   :class:`isph.flow.scene.ProjectionSettings`).  K is
+   :class:`isph.flow.scene.ProjectionSettings`); s = 0 unless a named term asks
+   for a divergence (``density_relaxation``).  K is
    symmetric positive definite once a closed domain's constant is pinned; it goes
    to the scene's backend (``solver.backend``: isph's methods, QMR by default,
    whose sign-symmetric form costs what CG costs, or PETSc) through the scene's
@@ -193,6 +194,9 @@ def _advance(
     p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
     u_hat = u_star - dt / rho * proj.gradient(p_old)
     b = -(rho / dt) * proj.divergence(u_hat)
+    source = physics.divergence_source(ctx)
+    if source is not None:
+        b += (rho / dt) * _compatible(source[space.unknowns], geo.groups)
     rtol = _rtol(scene, state, geo.nl, ps.p, space.unknowns)
     res = _solve(proj, b, geo.groups, space, scene, state, rtol, timings)
     dp = res.x
@@ -383,6 +387,15 @@ def _solve(
     timings["assembly"] += t1 - t0
     timings["solve"] = time.perf_counter() - t1
     return res
+
+
+def _compatible(source: np.ndarray, groups: list[np.ndarray]) -> np.ndarray:
+    """A divergence source with zero sum over every closed group (the only part the
+    closed pressure equation can satisfy; the rest would go into the pin)."""
+    out = source.copy()
+    for group in groups:
+        out[group] -= source[group].mean()
+    return out
 
 
 def _carry_fields(ps, scene, ctx, shift, v_all, p_all) -> None:

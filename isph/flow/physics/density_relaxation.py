@@ -1,0 +1,82 @@
+"""Density relaxation: a source in the pressure equation that evens out the particle
+concentration."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from ...errors import InputError
+from ...kernels import get_kernel, lattice_offsets
+from ...operators import shepard_sum
+from .base import Param, Term, register
+
+__all__ = ["DensityRelaxation", "lattice_concentration"]
+
+
+@functools.lru_cache(maxsize=32)
+def lattice_concentration(kernel: str, dim: int, h_over_dx: float) -> float:
+    """C = sum_j V_j W_ij on an unbounded lattice (V = dx^d): the concentration of
+    evenly spread particles, 1 up to the kernel's lattice error."""
+    k = get_kernel(kernel)
+    h = float(h_over_dx)  # dx = 1
+    r = np.linalg.norm(lattice_offsets(k, dim, h), axis=1)
+    return float(k.W(np.zeros(1), h, dim)[0] + k.W(r, h, dim).sum())
+
+
+class DensityRelaxation(Term):
+    """Relax the particle concentration towards that of evenly spread particles.
+
+    The projection makes the velocity discretely divergence-free, but the
+    particles it moves still crowd and thin out (the discrete divergence is not
+    the rate of change of the concentration), and shifting evens them out only
+    as fast as its stability limit allows.  This term asks the projection for the
+    divergence that undoes the concentration error C_i / C_0 - 1 over a
+    relaxation time T,
+
+        V_i div u_i = V_i (C_i / C_0 - 1) / max(T, dt),   T = tau h / U,
+
+    C_i = sum_j V_j W_ij (:func:`isph.operators.shepard_sum`), C_0 the lattice's
+    (:func:`lattice_concentration`), U = max |u| over the fluid and the walls:
+    the mixed source of the pressure equation (divergence-free plus
+    density-invariant) of Asai et al. (2012), J. Appl. Mech. 15:263, and Khayyer &
+    Gotoh (2011), J. Comput. Phys. 230:3093, with the relaxation expressed in
+    time rather than per step, so that the steady state does not move with dt.
+    The source only adds to the right-hand side: the step's operators and their
+    non-expansive bound are unchanged.  In a closed domain the source's mean is
+    removed (the pressure equation is solvable only for a zero-mean divergence);
+    particles whose support meets a free surface get none (their concentration
+    is low because the support is cut, not because they thinned out).
+    """
+
+    NAME = "density_relaxation"
+    PARAMS = {
+        "tau": Param(
+            10.0, lambda v, s: 0 < float(v) < np.inf, "relaxation time in units of h / max|u|"
+        ),
+    }
+    HOOKS = ("divergence_source",)
+
+    def __init__(self, scene, **params) -> None:
+        super().__init__(scene, **params)
+        if "eulerian" in scene.effects:
+            raise InputError(
+                "effect 'density_relaxation' needs moving particles; the scene names "
+                "'eulerian' (fixed particles, whose concentration cannot change)"
+            )
+        self.c0 = lattice_concentration(scene.kernel, scene.dim, scene.h_factor)
+
+    def divergence_source(self, ctx) -> np.ndarray:
+        """The target V_i div u_i of every particle (zero off the fluid)."""
+        ps = ctx.particles
+        speed = float(np.sqrt((ps.v**2).sum(axis=1).max())) if ps.n else 0.0
+        rate = min(speed / (float(self.params["tau"]) * self.scene.h), 1.0 / ctx.dt)
+        c = shepard_sum(ctx.nl, ps.volume, self.scene.kernel)
+        out = np.where(ctx.fluid, rate * ps.volume * (c / self.c0 - 1.0), 0.0)
+        if ctx.surface_mask is not None:
+            out[ctx.near_surface()] = 0.0
+        return out
+
+
+register(DensityRelaxation)

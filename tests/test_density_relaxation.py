@@ -1,0 +1,99 @@
+"""Density relaxation (isph.flow.physics.density_relaxation): the concentration sum
+against a brute-force one, and the relaxation rate against its definition."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from isph.errors import InputError
+from isph.flow.build import build_particles
+from isph.flow.physics import Physics
+from isph.flow.physics.density_relaxation import lattice_concentration
+from isph.flow.scene import FluidBlock, Scene, TimeSettings
+from isph.flow.simulation import Simulation
+from isph.kernels import get_kernel
+from isph.neighbours import find_neighbours
+from isph.operators import shepard_sum
+
+DX = 1 / 20
+TAU = 10.0
+
+
+def test_shepard_sum_matches_a_brute_force_sum():
+    rng = np.random.default_rng(3)
+    x = rng.random((300, 2))
+    h, volume = 0.08, rng.uniform(0.5, 1.5, 300) * 1e-3
+    nl = find_neighbours(x, h, support=3.0)
+    r = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+    expected = (get_kernel("quartic").W(r, h, 2) * volume[None, :]).sum(axis=1)
+    np.testing.assert_allclose(shepard_sum(nl, volume), expected, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_lattice_concentration_is_the_sum_at_an_interior_lattice_point(dim):
+    n = 9
+    axes = [np.arange(n) * 1.0] * dim
+    x = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dim)
+    nl = find_neighbours(x, 1.3, support=3.0)
+    centre = int(np.flatnonzero((x == n // 2).all(axis=1))[0])
+    c = shepard_sum(nl, 1.0)[centre]
+    assert c == pytest.approx(lattice_concentration("quartic", dim, 1.3), rel=1e-12)
+    assert abs(c - 1.0) < 0.01  # the kernel is normalised up to its lattice error
+
+
+def _box(effects: dict) -> Scene:
+    """A doubly periodic box translating at u = (1, 0)."""
+    return Scene(
+        name="box", dim=2, dx=DX, domain=((0.0, 0.0), (1.0, 1.0)),
+        fluid=[FluidBlock((0.0, 0.0), (1.0, 1.0))],
+        effects={"periodic": {"axes": ["x", "y"]}, **effects},
+        initial_velocity=lambda x: np.tile([1.0, 0.0], (len(x), 1)),
+        time=TimeSettings(t_end=1.0),
+    )  # fmt: skip
+
+
+def _concentration_mode(sim: Simulation) -> float:
+    """Amplitude of the first Fourier mode in x of C / C_0 - 1 over the fluid."""
+    ps, scene = sim.particles, sim.scene
+    nl = find_neighbours(ps.x, scene.h, support=3.0, periodic=np.array([True, True]),
+                         box=(scene.lo, scene.hi))  # fmt: skip
+    e = shepard_sum(nl, ps.volume) / lattice_concentration("quartic", 2, scene.h_factor) - 1
+    phase = 2 * np.pi * ps.x[:, 0]
+    return 2 * float(np.hypot((e * np.cos(phase)).mean(), (e * np.sin(phase)).mean()))
+
+
+def _decay(effects: dict) -> np.ndarray:
+    """The mode's amplitude at t = 0, 0.25, .., 1 of particles crowded by a sine in x."""
+    scene = _box(effects).check()
+    ps = build_particles(scene, Physics(scene))
+    ps.x[:, 0] += 0.15 * DX * np.sin(2 * np.pi * ps.x[:, 0])
+    sim = Simulation(scene, particles=ps)
+    out = [_concentration_mode(sim)]
+    for k in range(1, 5):
+        sim.run(0.25 * k)
+        out.append(_concentration_mode(sim))
+    return np.array(out)
+
+
+def test_the_concentration_error_decays_at_the_stated_rate():
+    """dC/dt = -C div u with the asked-for div u = (C / C_0 - 1) U / (tau h): a smooth
+    error decays like exp(-U t / (tau h)); without the term it is carried unchanged."""
+    plain = _decay({})
+    assert plain[0] > 0.03
+    np.testing.assert_allclose(plain, plain[0], rtol=1e-9)
+    relaxed = _decay({"density_relaxation": {"tau": TAU}})
+    t = np.linspace(0.0, 1.0, 5)
+    rate = -np.polyfit(t, np.log(relaxed), 1)[0]
+    assert rate == pytest.approx(1.0 / (TAU * 1.3 * DX), rel=0.03)
+
+
+def test_an_unnamed_term_is_never_asked():
+    assert Physics(_box({})).divergence_source(None) is None
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(InputError, match="tau"):
+        Physics(_box({"density_relaxation": {"tau": 0.0}}))
+    with pytest.raises(InputError, match="eulerian"):
+        Physics(_box({"density_relaxation": {}, "eulerian": {}}))
