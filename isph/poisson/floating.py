@@ -9,7 +9,7 @@ lambda = r_b / r_c with r the residual of the pin's own (unpinned) equation,
 then u = u_b - lambda u_c, polished by one more solve if that misses rtol.
 
 Dirichlet rows (of components anchored elsewhere in the same system) are
-solved in the homogeneous form, as :func:`isph.poisson.solve_on_neighbours`
+solved in the homogeneous form, as :func:`isph.poisson.problem.solve_on_neighbours`
 does: their right-hand side and start values zeroed, their values put back
 at the end.
 
