@@ -63,8 +63,9 @@ def _concentration_mode(sim: Simulation) -> float:
     return 2 * float(np.hypot((e * np.cos(phase)).mean(), (e * np.sin(phase)).mean()))
 
 
-def _decay(effects: dict) -> np.ndarray:
-    """The mode's amplitude at t = 0, 0.25, .., 1 of particles crowded by a sine in x."""
+def _decay(effects: dict) -> tuple[np.ndarray, float]:
+    """The mode's amplitude at t = 0, 0.25, .., 1 of particles crowded by a sine in x,
+    and the largest departure of the velocity from the uniform (1, 0) at the end."""
     scene = _box(effects).check()
     ps = build_particles(scene, Physics(scene))
     ps.x[:, 0] += 0.15 * DX * np.sin(2 * np.pi * ps.x[:, 0])
@@ -73,27 +74,42 @@ def _decay(effects: dict) -> np.ndarray:
     for k in range(1, 5):
         sim.run(0.25 * k)
         out.append(_concentration_mode(sim))
-    return np.array(out)
+    f = sim.particles.fluid
+    return np.array(out), float(np.abs(sim.particles.v[f] - [1.0, 0.0]).max())
 
 
-def test_the_concentration_error_decays_at_the_stated_rate():
-    """dC/dt = -C div u with the asked-for div u = (C / C_0 - 1) U / (tau h): a smooth
-    error decays like exp(-U t / (tau h)); without the term it is carried unchanged."""
-    plain = _decay({})
+def test_without_the_term_the_error_is_carried_unchanged():
+    plain, drift = _decay({})
     assert plain[0] > 0.03
     np.testing.assert_allclose(plain, plain[0], rtol=1e-9)
-    relaxed = _decay({"density_relaxation": {"tau": TAU}})
+    assert drift < 1e-12
+
+
+@pytest.mark.parametrize("on", ["positions", "velocity"])
+def test_the_concentration_error_decays_at_the_stated_rate(on):
+    """dC/dt = -C div w with the asked-for div w = (C / C_0 - 1) U / (tau h): a smooth
+    error decays like exp(-U t / (tau h)).  Moving the positions leaves the uniform
+    velocity exactly as it was; moving the velocity leaves the compression in it."""
+    relaxed, drift = _decay({"density_relaxation": {"tau": TAU, "on": on}})
     t = np.linspace(0.0, 1.0, 5)
     rate = -np.polyfit(t, np.log(relaxed), 1)[0]
     assert rate == pytest.approx(1.0 / (TAU * 1.3 * DX), rel=0.03)
+    if on == "positions":
+        assert drift < 1e-12
+    else:
+        assert drift > 1e-4
 
 
 def test_an_unnamed_term_is_never_asked():
-    assert Physics(_box({})).divergence_source(None) is None
+    physics = Physics(_box({}))
+    assert physics.divergence_source(None, on="positions") is None
+    assert physics.divergence_source(None, on="velocity") is None
 
 
 def test_bad_settings_are_refused():
     with pytest.raises(InputError, match="tau"):
         Physics(_box({"density_relaxation": {"tau": 0.0}}))
+    with pytest.raises(InputError, match="on"):
+        Physics(_box({"density_relaxation": {"on": "pressure"}}))
     with pytest.raises(InputError, match="eulerian"):
         Physics(_box({"density_relaxation": {}, "eulerian": {}}))

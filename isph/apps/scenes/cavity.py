@@ -78,6 +78,9 @@ def make_scene(
         # limit 0.78 h^2), the step limited to keep it there at larger cfl (measured:
         # docs/projection.md, "The shifting limit")
         effects["shifting"] = {"A": 8.0, "max_shift": 0.25, "limit": "dt"}
+        # the concentration error the shifting leaves, relaxed by moving the particles
+        # (docs/projection.md, "Density relaxation")
+        effects["density_relaxation"] = {"tau": 10.0}
     return Scene(
         name="lid_driven_cavity",
         dim=2,

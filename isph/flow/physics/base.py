@@ -24,7 +24,7 @@ HOOKS = (
     "surface",  # (ctx) -> free-surface rows of the pressure equation
     "body_force",  # () -> a uniform body force (gravity), for the wall pressures
     "acceleration",  # (ctx) -> non-pressure accelerations of every particle (predictor)
-    "divergence_source",  # (ctx) -> the divergence the projection is asked for (V_i div u_i)
+    "divergence_source",  # (ctx) -> a divergence asked of the velocity or of a particle move
     "dt_limit",  # (scene, particles) -> the largest stable time step of the term
     "shift",  # (ctx) -> particle shifts after the projection
     "fixed_frame",  # (attribute) the particles do not move (Eulerian frame)
@@ -166,13 +166,15 @@ class Physics:
             out += term.acceleration(ctx)
         return out
 
-    def divergence_source(self, ctx: Any) -> np.ndarray | None:
-        """The sum of the named divergence sources of every particle (V_i div u_i
-        asked of the projection), None without one."""
-        if not self.provides("divergence_source"):
+    def divergence_source(self, ctx: Any, on: str) -> np.ndarray | None:
+        """The sum of the named divergence sources of every particle that act `on`
+        "velocity" (V_i div u_i asked of the projection) or "positions" (V_i div dx_i
+        asked of a move of the particles), None without one."""
+        terms = [t for t in self._hooks["divergence_source"] if t.source_on == on]
+        if not terms:
             return None
         out = np.zeros(ctx.particles.n)
-        for term in self._hooks["divergence_source"]:
+        for term in terms:
             out += term.divergence_source(ctx)
         return out
 

@@ -12,7 +12,10 @@ from ...kernels import get_kernel, lattice_offsets
 from ...operators import shepard_sum
 from .base import Param, Term, register
 
-__all__ = ["DensityRelaxation", "lattice_concentration"]
+__all__ = ["SOURCE_ON", "DensityRelaxation", "lattice_concentration"]
+
+#: what a divergence source moves: the particles alone, or the fluid's velocity
+SOURCE_ON = ("positions", "velocity")
 
 
 @functools.lru_cache(maxsize=32)
@@ -31,11 +34,10 @@ class DensityRelaxation(Term):
     The projection makes the velocity discretely divergence-free, but the
     particles it moves still crowd and thin out (the discrete divergence is not
     the rate of change of the concentration), and shifting evens them out only
-    as fast as its stability limit allows.  This term asks the projection for the
-    divergence that undoes the concentration error C_i / C_0 - 1 over a
-    relaxation time T,
+    as fast as its stability limit allows.  This term asks for the divergence
+    that undoes the concentration error C_i / C_0 - 1 over a relaxation time T,
 
-        V_i div u_i = V_i (C_i / C_0 - 1) / max(T, dt),   T = tau h / U,
+        V_i div w_i = V_i (C_i / C_0 - 1) / max(T, dt),   T = tau h / U,
 
     C_i = sum_j V_j W_ij (:func:`isph.operators.shepard_sum`), C_0 the lattice's
     (:func:`lattice_concentration`), U = max |u| over the fluid and the walls:
@@ -43,19 +45,29 @@ class DensityRelaxation(Term):
     density-invariant) of Asai et al. (2012), J. Appl. Mech. 15:263, and Khayyer &
     Gotoh (2011), J. Comput. Phys. 230:3093, with the relaxation expressed in
     time rather than per step, so that the steady state does not move with dt.
-    The source only adds to the right-hand side: the step's operators and their
-    non-expansive bound are unchanged.  In a closed domain the source's mean is
-    removed (the pressure equation is solvable only for a zero-mean divergence);
-    particles whose support meets a free surface get none (their concentration
-    is low because the support is cut, not because they thinned out).
+
+    ``on = "positions"`` (default): w is a transport velocity that moves the
+    particles only, dx = dt w = V^-1 C^T psi with K psi = dt V div w (a second
+    solve with the pressure solve's matrix, preconditioner and tolerance), added
+    to the shift and carried like it; the fluid's velocity keeps no trace of it.
+    ``on = "velocity"``: w is the fluid velocity, the source added to the
+    pressure equation's right-hand side (one solve, as Asai et al.); the
+    compressive velocity stays in the momentum and feeds kinetic energy into a
+    nearly inviscid flow (``docs/projection.md``).  Either way the source only
+    adds a right-hand side: the step's operators and their non-expansive bound
+    are unchanged.  In a closed domain the source's mean is removed (the
+    pressure equation is solvable only for a zero-mean divergence); particles
+    whose support meets a free surface get none (their concentration is low
+    because the support is cut, not because they thinned out).
     """
 
     NAME = "density_relaxation"
     PARAMS = {
-        "tau": Param(
-            10.0, lambda v, s: 0 < float(v) < np.inf, "relaxation time in units of h / max|u|"
-        ),
-    }
+        "tau": Param(10.0, lambda v, s: 0 < float(v) < np.inf,
+                     "relaxation time in units of h / max|u|"),
+        "on": Param("positions", lambda v, s: v in SOURCE_ON,
+                    "'positions' (a transport velocity) or 'velocity' (the fluid's)"),
+    }  # fmt: skip
     HOOKS = ("divergence_source",)
 
     def __init__(self, scene, **params) -> None:
@@ -66,9 +78,10 @@ class DensityRelaxation(Term):
                 "'eulerian' (fixed particles, whose concentration cannot change)"
             )
         self.c0 = lattice_concentration(scene.kernel, scene.dim, scene.h_factor)
+        self.source_on = self.params["on"]
 
     def divergence_source(self, ctx) -> np.ndarray:
-        """The target V_i div u_i of every particle (zero off the fluid)."""
+        """The target V_i div w_i of every particle (zero off the fluid)."""
         ps = ctx.particles
         speed = float(np.sqrt((ps.v**2).sum(axis=1).max())) if ps.n else 0.0
         rate = min(speed / (float(self.params["tau"]) * self.scene.h), 1.0 / ctx.dt)

@@ -194,11 +194,14 @@ def _advance(
     p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
     u_hat = u_star - dt / rho * proj.gradient(p_old)
     b = -(rho / dt) * proj.divergence(u_hat)
-    source = physics.divergence_source(ctx)
+    source = physics.divergence_source(ctx, on="velocity")
     if source is not None:
         b += (rho / dt) * _compatible(source[space.unknowns], geo.groups)
     rtol = _rtol(scene, state, geo.nl, ps.p, space.unknowns)
-    res = _solve(proj, b, geo.groups, space, scene, state, rtol, timings)
+    x0 = None
+    if state.increment is not None and state.increment.shape[0] == space.n_particles:
+        x0 = state.increment[space.unknowns]
+    res = _solve(proj, b, geo.groups, space, scene, state, rtol, timings, x0)
     dp = res.x
     u_new = proj.correct(u_hat, dp, dt, rho)
     p_unknown = p_old + dp
@@ -216,6 +219,11 @@ def _advance(
 
     # --- shifting, advection -------------------------------------------------------------
     shift = physics.shift(ctx)
+    source = physics.divergence_source(ctx, on="positions")
+    if source is not None:
+        moved = _displacement(proj, dt * source[space.unknowns], geo, space, scene, state, rtol,
+                              timings)  # fmt: skip
+        shift = moved if shift is None else shift + moved
     if shift is None:
         shift = np.zeros_like(ps.x)
     else:
@@ -347,7 +355,7 @@ def _rtol(scene: Scene, state: StepState, nl: NeighbourList, p: np.ndarray, unkn
 
 
 def _solve(
-    proj: Projection, b, groups, space, scene, state: StepState, rtol: float, timings
+    proj: Projection, b, groups, space, scene, state: StepState, rtol: float, timings, x0=None
 ) -> SolveResult:
     """K dp = b on the scene's backend, the closed groups pinned (one solve), through
     the scene's fallback chain.
@@ -374,9 +382,6 @@ def _solve(
     reuse = state.preconditioner
     reuse.max_age = s.reuse_steps
     M, _ = reuse.get(K, s.preconditioner, space.unknowns, backend=s.backend)
-    x0 = None
-    if state.increment is not None and state.increment.shape[0] == space.n_particles:
-        x0 = state.increment[space.unknowns]
     t1 = time.perf_counter()
     chain = s.chain()
     with warnings.catch_warnings():
@@ -385,8 +390,20 @@ def _solve(
         res = run(K, b, method=s.method, preconditioner=M, x0=x0, rtol=rtol,
                   maxiter=s.maxiter, backend=s.backend)  # fmt: skip
     timings["assembly"] += t1 - t0
-    timings["solve"] = time.perf_counter() - t1
+    timings["solve"] += time.perf_counter() - t1
     return res
+
+
+def _displacement(proj: Projection, target, geo, space, scene, state, rtol, timings):
+    """The particle displacement dx = V^-1 C^T psi, K psi = `target`, whose tested
+    divergence C dx is the target's (exactly where K = Q): a move of the particles
+    alone, not of their velocities.  Solved with the pressure solve's matrix,
+    preconditioner and tolerance; returns (n, d), zero off the fluid."""
+    res = _solve(proj, _compatible(target, geo.groups), geo.groups, space, scene, state, rtol,
+                 timings)  # fmt: skip
+    out = np.zeros((space.n_particles, proj.dim))
+    out[proj.fluid] = -proj.gradient(res.x, affine=False)
+    return out
 
 
 def _compatible(source: np.ndarray, groups: list[np.ndarray]) -> np.ndarray:
