@@ -45,11 +45,12 @@ def lid_speed(t: float) -> np.ndarray:
 
 
 def oscillating_lid(t_end: float = 0.1) -> Scene:
-    """Closed cavity whose lid slides back and forth."""
+    """Closed cavity whose lid slides back and forth (Lagrangian, shifted and relaxed)."""
     return Scene(
         name="oscillating_lid", dim=2, dx=DX, domain=((0.0, 0.0), (1.0, 1.0)),
         fluid=[FluidBlock((0.0, 0.0), (1.0, 1.0))], walls=("x-", "x+", "y-", "y+"),
-        effects={"viscosity": {"nu": 0.05}, "moving_walls": {"velocity": {"y+": lid_speed}}},
+        effects={"viscosity": {"nu": 0.05}, "moving_walls": {"velocity": {"y+": lid_speed}},
+                 "shifting": {}, "density_relaxation": {}},
         time=TimeSettings(t_end=t_end),
     )  # fmt: skip
 

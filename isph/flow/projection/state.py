@@ -113,6 +113,10 @@ class ToleranceCache:
         self.value, self.age = meta.get("value"), int(meta.get("age", 0))
 
 
+#: the per-particle arrays of the step state (sliced to a step's active part, saved)
+PER_PARTICLE = ("increment", "relaxation", "acceleration")
+
+
 @dataclass
 class StepState:
     """Step-to-step memory of the projection step.
@@ -121,6 +125,8 @@ class StepState:
     ----------
     increment : ndarray (n,) or None
         The last pressure increment of every particle (warm start of the next solve).
+    relaxation : ndarray (n,) or None
+        The last potential of the density relaxation's move (its warm start).
     acceleration, acceleration_dt
         The last explicit accelerations (n, d) and their dt (Adams-Bashforth 2).
     preconditioner : PreconditionerCache
@@ -132,6 +138,7 @@ class StepState:
     """
 
     increment: np.ndarray | None = None
+    relaxation: np.ndarray | None = None
     acceleration: np.ndarray | None = None
     acceleration_dt: float | None = None
     preconditioner: PreconditionerCache = field(default_factory=PreconditionerCache)
@@ -146,8 +153,9 @@ class StepState:
         if zs is not None:
             zs = dataclasses.replace(zs, last=None if zs.last is None else zs.last[idx])
         return StepState(
-            increment=None if self.increment is None else self.increment[idx],
-            acceleration=None if self.acceleration is None else self.acceleration[idx],
+            **{
+                k: None if getattr(self, k) is None else getattr(self, k)[idx] for k in PER_PARTICLE
+            },
             acceleration_dt=self.acceleration_dt,
             preconditioner=self.preconditioner,
             tolerance=self.tolerance,
@@ -165,7 +173,8 @@ class StepState:
             out[idx] = a
             return out
 
-        self.increment, self.acceleration = full(part.increment), full(part.acceleration)
+        for k in PER_PARTICLE:
+            setattr(self, k, full(getattr(part, k)))
         self.acceleration_dt, self.preconditioner = part.acceleration_dt, part.preconditioner
         self.tolerance = part.tolerance
         self.zero_sums, self.geometry = part.zero_sums, part.geometry
@@ -175,7 +184,7 @@ class StepState:
     def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """(arrays, JSON-able meta) of everything but the transient geometry."""
         arrays: dict[str, np.ndarray] = {}
-        for name in ("increment", "acceleration"):
+        for name in PER_PARTICLE:
             value = getattr(self, name)
             if value is not None:
                 arrays[name] = value.copy()
@@ -190,8 +199,8 @@ class StepState:
         return arrays, meta
 
     def load_state_dict(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
-        self.increment = _array(arrays.get("increment"))
-        self.acceleration = _array(arrays.get("acceleration"))
+        for name in PER_PARTICLE:
+            setattr(self, name, _array(arrays.get(name)))
         self.acceleration_dt = meta.get("acceleration_dt")
         pre = "preconditioner."
         self.preconditioner = PreconditionerCache(max_age=int(meta.get("max_age", 10)))

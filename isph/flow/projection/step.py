@@ -398,9 +398,14 @@ def _displacement(proj: Projection, target, geo, space, scene, state, rtol, timi
     """The particle displacement dx = V^-1 C^T psi, K psi = `target`, whose tested
     divergence C dx is the target's (exactly where K = Q): a move of the particles
     alone, not of their velocities.  Solved with the pressure solve's matrix,
-    preconditioner and tolerance; returns (n, d), zero off the fluid."""
+    preconditioner and tolerance from the last step's psi; returns (n, d), zero off
+    the fluid."""
+    last = state.relaxation
+    x0 = last[space.unknowns] if last is not None and last.shape[0] == space.n_particles else None
     res = _solve(proj, _compatible(target, geo.groups), geo.groups, space, scene, state, rtol,
-                 timings)  # fmt: skip
+                 timings, x0)  # fmt: skip
+    state.relaxation = np.zeros(space.n_particles)
+    state.relaxation[space.unknowns] = res.x
     out = np.zeros((space.n_particles, proj.dim))
     out[proj.fluid] = -proj.gradient(res.x, affine=False)
     return out
