@@ -75,6 +75,11 @@ class ParticleSet:
         f = self.fluid
         return float(0.5 * (self.m[f] * (self.v[f] ** 2).sum(axis=1)).sum())
 
+    def max_speed(self, mask: np.ndarray | None = None) -> float:
+        """The largest |v| over the particles (those in `mask`); 0 for none."""
+        v = self.v if mask is None else self.v[mask]
+        return float(np.sqrt((v**2).sum(axis=1).max())) if v.shape[0] else 0.0
+
     def counts(self) -> dict[str, int]:
         """Particles of each kind."""
         return {name: int((self.kind == k).sum()) for k, name in KIND_NAMES.items()}

@@ -14,13 +14,14 @@ import numpy as np
 
 from .projection import StepRecord
 
-__all__ = ["LINK_SEPARATOR", "column", "record_columns", "records_from_columns"]
+__all__ = ["LINK_SEPARATOR", "column", "record_columns", "records_from_columns", "scalar_fields"]
 
 #: joins a step's fallback links in a record column (link names hold no comma)
 LINK_SEPARATOR = ","
 
 
-def _scalar_fields() -> list[str]:
+def scalar_fields() -> list[str]:
+    """The record fields that are one number or string a step (all but the timings)."""
     return [f.name for f in fields(StepRecord) if f.name != "timings"]
 
 
@@ -36,7 +37,7 @@ def column(records: list[StepRecord], name: str) -> np.ndarray:
 def record_columns(records: list[StepRecord]) -> dict[str, np.ndarray]:
     """Step records as arrays: ``records.<field>``, ``records.timings.<key>``
     (a stage a step did not time is NaN)."""
-    cols = {f"records.{k}": column(records, k) for k in _scalar_fields()}
+    cols = {f"records.{k}": column(records, k) for k in scalar_fields()}
     for k in sorted({k for r in records for k in r.timings}):
         cols[f"records.timings.{k}"] = np.asarray([r.timings.get(k, np.nan) for r in records])
     return cols
@@ -44,9 +45,7 @@ def record_columns(records: list[StepRecord]) -> dict[str, np.ndarray]:
 
 def records_from_columns(arrays: dict[str, np.ndarray]) -> list[StepRecord]:
     """Inverse of :func:`record_columns` (NaN timings are left out)."""
-    cols = {
-        k: arrays[f"records.{k}"].tolist() for k in _scalar_fields() if f"records.{k}" in arrays
-    }
+    cols = {k: arrays[f"records.{k}"].tolist() for k in scalar_fields() if f"records.{k}" in arrays}
     if "fallbacks" in cols:
         cols["fallbacks"] = [_links(v) for v in cols["fallbacks"]]
     pre = "records.timings."

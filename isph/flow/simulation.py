@@ -9,7 +9,6 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable
-from dataclasses import asdict
 
 import numpy as np
 
@@ -18,7 +17,7 @@ from ..particles import ParticleSet
 from .build import build_particles
 from .physics import Physics
 from .projection import STAGES, StepRecord, StepState, advance, projection_form, time_step
-from .records import column, record_columns, records_from_columns
+from .records import column, record_columns, records_from_columns, scalar_fields
 from .scene import Scene
 
 __all__ = ["Simulation", "landing_times", "reached"]
@@ -150,8 +149,7 @@ class Simulation:
         """Per-step records as columns."""
         if not self.records:
             return {}
-        names = [k for k in asdict(self.records[0]) if k != "timings"]
-        return {k: column(self.records, k) for k in names}
+        return {k: column(self.records, k) for k in scalar_fields()}
 
     # --- state save / restore (checkpoints, rollback of a failed step) ---------------
 

@@ -51,6 +51,8 @@ class Term:
     NAME: ClassVar[str] = ""
     PARAMS: ClassVar[dict[str, Param]] = {}
     HOOKS: ClassVar[tuple[str, ...]] = ()
+    #: what a ``divergence_source`` term's divergence moves: "velocity" or "positions"
+    source_on: str = "velocity"
 
     def __init__(self, scene: Scene, **params: Any) -> None:
         self.scene = scene

@@ -83,7 +83,7 @@ class DensityRelaxation(Term):
     def divergence_source(self, ctx) -> np.ndarray:
         """The target V_i div w_i of every particle (zero off the fluid)."""
         ps = ctx.particles
-        speed = float(np.sqrt((ps.v**2).sum(axis=1).max())) if ps.n else 0.0
+        speed = ps.max_speed()
         rate = min(speed / (float(self.params["tau"]) * self.scene.h), 1.0 / ctx.dt)
         c = shepard_sum(ctx.nl, ps.volume, self.scene.kernel)
         out = np.where(ctx.fluid, rate * ps.volume * (c / self.c0 - 1.0), 0.0)

@@ -107,7 +107,7 @@ class Shifting(Term):
         """dt <= cap / (A h U_max) with ``limit = "dt"`` (Lind's law), else no limit."""
         if self.params["limit"] != "dt" or self.params["kind"] != "lind" or not ps.fluid.any():
             return np.inf
-        speed = float(np.sqrt((ps.v[ps.fluid] ** 2).sum(axis=1).max()))
+        speed = ps.max_speed(ps.fluid)
         if speed == 0.0:
             return np.inf
         return self._cap() / (float(self.params["A"]) * scene.h * speed)

@@ -85,7 +85,8 @@ MIN_WALL_GAP = 0.25
 class StepRecord:
     """What one step did and cost.
 
-    ``iterations`` counts every attempt of the pressure solve; ``fallbacks`` names
+    ``iterations`` counts every attempt of the pressure solve (the "solve" timing
+    also holds the density relaxation's solve, when a scene names it); ``fallbacks`` names
     the links of the fallback chain it needed, in order (empty when the
     requested method and preconditioner converged); ``rtol`` is the tolerance it
     was solved to (the scene's, its "auto" resolved).
@@ -108,7 +109,7 @@ def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
 
     max|u| runs over fluid and wall particles (a moving lid sets the pace).
     """
-    speed = float(np.sqrt((ps.v**2).sum(axis=1).max())) if ps.n else 0.0
+    speed = ps.max_speed()
     dt = scene.time.dt_max
     if speed > 0:
         dt = min(dt, scene.time.cfl * scene.h / speed)
@@ -198,18 +199,15 @@ def _advance(
     if source is not None:
         b += (rho / dt) * _compatible(source[space.unknowns], geo.groups)
     rtol = _rtol(scene, state, geo.nl, ps.p, space.unknowns)
-    x0 = None
-    if state.increment is not None and state.increment.shape[0] == space.n_particles:
-        x0 = state.increment[space.unknowns]
-    res = _solve(proj, b, geo.groups, space, scene, state, rtol, timings, x0)
+    res = _solve(proj, b, geo.groups, space, scene, state, rtol, timings,
+                 _on_unknowns(state.increment, space))  # fmt: skip
     dp = res.x
     u_new = proj.correct(u_hat, dp, dt, rho)
     p_unknown = p_old + dp
     for group in geo.groups:  # a closed domain's pressure has zero mean
         v = space.volume_of(group, ps.volume)
         p_unknown[group] -= (v * p_unknown[group]).sum() / v.sum()
-    state.increment = np.zeros(ps.n)
-    state.increment[space.unknowns] = dp
+    state.increment = _on_particles(dp, space)
     div_after = proj.divergence(u_new) / ps.volume[space.unknowns]
     p_all = space.extend(p_unknown, r)
     ps.extra["divergence"] = np.zeros(ps.n)
@@ -400,14 +398,26 @@ def _displacement(proj: Projection, target, geo, space, scene, state, rtol, timi
     alone, not of their velocities.  Solved with the pressure solve's matrix,
     preconditioner and tolerance from the last step's psi; returns (n, d), zero off
     the fluid."""
-    last = state.relaxation
-    x0 = last[space.unknowns] if last is not None and last.shape[0] == space.n_particles else None
     res = _solve(proj, _compatible(target, geo.groups), geo.groups, space, scene, state, rtol,
-                 timings, x0)  # fmt: skip
-    state.relaxation = np.zeros(space.n_particles)
-    state.relaxation[space.unknowns] = res.x
+                 timings, _on_unknowns(state.relaxation, space))  # fmt: skip
+    state.relaxation = _on_particles(res.x, space)
     out = np.zeros((space.n_particles, proj.dim))
     out[proj.fluid] = -proj.gradient(res.x, affine=False)
+    return out
+
+
+def _on_unknowns(kept: np.ndarray | None, space: PressureSpace) -> np.ndarray | None:
+    """A kept per-particle solution on this step's unknowns (a warm start), None when
+    there is none or it belongs to another particle set."""
+    if kept is None or kept.shape[0] != space.n_particles:
+        return None
+    return kept[space.unknowns]
+
+
+def _on_particles(x: np.ndarray, space: PressureSpace) -> np.ndarray:
+    """A solution on the unknowns spread to every particle (zero elsewhere), to keep."""
+    out = np.zeros(space.n_particles)
+    out[space.unknowns] = x
     return out
 
 
