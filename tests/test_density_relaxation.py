@@ -100,6 +100,16 @@ def test_the_concentration_error_decays_at_the_stated_rate(on):
         assert drift > 1e-4
 
 
+def test_the_move_is_solved_to_its_own_tolerance():
+    """The positions form's solve stops at the term's rtol (looser than the pressure's),
+    the velocity form has no solve of its own; at a tight rtol the decay is the same."""
+    assert Physics(_box({"density_relaxation": {}})).source_rtol("positions") == 1e-2
+    assert Physics(_box({"density_relaxation": {"on": "velocity"}})).source_rtol("positions") == 0
+    loose, _ = _decay({"density_relaxation": {"tau": TAU}})
+    tight, _ = _decay({"density_relaxation": {"tau": TAU, "rtol": 1e-10}})
+    np.testing.assert_allclose(loose, tight, rtol=0.01)
+
+
 def test_an_unnamed_term_is_never_asked():
     physics = Physics(_box({}))
     assert physics.divergence_source(None, on="positions") is None
@@ -111,5 +121,7 @@ def test_bad_settings_are_refused():
         Physics(_box({"density_relaxation": {"tau": 0.0}}))
     with pytest.raises(InputError, match="on"):
         Physics(_box({"density_relaxation": {"on": "pressure"}}))
+    with pytest.raises(InputError, match="rtol"):
+        Physics(_box({"density_relaxation": {"rtol": 1.0}}))
     with pytest.raises(InputError, match="eulerian"):
         Physics(_box({"density_relaxation": {}, "eulerian": {}}))

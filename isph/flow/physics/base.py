@@ -53,6 +53,8 @@ class Term:
     HOOKS: ClassVar[tuple[str, ...]] = ()
     #: what a ``divergence_source`` term's divergence moves: "velocity" or "positions"
     source_on: str = "velocity"
+    #: the relative residual a "positions" source's solve needs (0: the pressure solve's)
+    source_rtol: float = 0.0
 
     def __init__(self, scene: Scene, **params: Any) -> None:
         self.scene = scene
@@ -179,6 +181,12 @@ class Physics:
         for term in terms:
             out += term.divergence_source(ctx)
         return out
+
+    def source_rtol(self, on: str) -> float:
+        """The loosest relative residual the divergence sources acting `on` accept
+        for their solve (0 without one: the pressure solve's)."""
+        terms = [t for t in self._hooks["divergence_source"] if t.source_on == on]
+        return max((t.source_rtol for t in terms), default=0.0)
 
     def dt_limit(self, scene: Scene, ps: Any) -> float:
         """The smallest of the terms' stable time steps (inf without one)."""

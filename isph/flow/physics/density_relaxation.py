@@ -48,8 +48,12 @@ class DensityRelaxation(Term):
 
     ``on = "positions"`` (default): w is a transport velocity that moves the
     particles only, dx = dt w = V^-1 C^T psi with K psi = dt V div w (a second
-    solve with the pressure solve's matrix, preconditioner and tolerance), added
+    solve with the pressure solve's matrix and preconditioner, to ``rtol``), added
     to the shift and carried like it; the fluid's velocity keeps no trace of it.
+    The move needs no tight solve: each step's source is measured afresh from the
+    concentration, so a residual is corrected by the next steps as any other
+    concentration error (rtol 1e-2 takes 3.5 warm-started iterations a step in
+    the cavity at nx 50 against 10 at the pressure solve's tolerance).
     ``on = "velocity"``: w is the fluid velocity, the source added to the
     pressure equation's right-hand side (one solve, as Asai et al.); the
     compressive velocity stays in the momentum and feeds kinetic energy into a
@@ -67,6 +71,9 @@ class DensityRelaxation(Term):
                      "relaxation time in units of h / max|u|"),
         "on": Param("positions", lambda v, s: v in SOURCE_ON,
                     "'positions' (a transport velocity) or 'velocity' (the fluid's)"),
+        "rtol": Param(1e-2, lambda v, s: 0 < float(v) < 1,
+                      "relative residual of the positions form's solve (at least the "
+                      "pressure solve's)"),
     }  # fmt: skip
     HOOKS = ("divergence_source",)
 
@@ -79,6 +86,7 @@ class DensityRelaxation(Term):
             )
         self.c0 = lattice_concentration(scene.kernel, scene.dim, scene.h_factor)
         self.source_on = self.params["on"]
+        self.source_rtol = float(self.params["rtol"])
 
     def divergence_source(self, ctx) -> np.ndarray:
         """The target V_i div w_i of every particle (zero off the fluid)."""

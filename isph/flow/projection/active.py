@@ -14,7 +14,13 @@ __all__ = ["active_particles"]
 
 def active_particles(ps: ParticleSet, scene: Scene, physics: Physics) -> np.ndarray:
     """The fluid and every wall particle with fluid in a neighbouring cell of edge
-    kappa h (a superset of the walls in reach of the fluid's kernel supports)."""
+    kappa h (a superset of the walls in reach of the fluid's kernel supports).
+
+    The cells with fluid are marked on a dense grid over the particles' bounding box
+    (one cell of margin; a periodic axis wraps), dilated by one cell along each axis
+    in turn (the 3^d block as d one-dimensional passes), and every wall particle
+    reads its own cell.
+    """
     fluid = ps.kind == FLUID
     if fluid.all():
         return fluid
@@ -22,19 +28,13 @@ def active_particles(ps: ParticleSet, scene: Scene, physics: Physics) -> np.ndar
     cells = np.floor((ps.x - scene.lo) / size).astype(np.int64)
     periodic = physics.periodic_axes(scene.dim)
     counts = np.maximum(np.ceil((scene.hi - scene.lo) / size).astype(np.int64), 1)
-    span = cells.max(axis=0) - cells.min(axis=0) + 3
     base = cells.min(axis=0) - 1
-
-    def key(c: np.ndarray) -> np.ndarray:
-        c = np.where(periodic, np.mod(c, counts), c) - np.where(periodic, 0, base)
-        k = np.zeros(c.shape[0], dtype=np.int64)
-        for a in range(c.shape[1]):
-            k = k * (span[a] + counts[a]) + c[:, a]
-        return k
-
-    near = [key(cells[fluid] + np.array(o)) for o in np.ndindex(*(3,) * scene.dim)]
-    occupied = np.unique(np.concatenate(near) if near else np.zeros(0, np.int64))
+    cells = np.where(periodic, np.mod(cells, counts), cells - base)
+    shape = np.where(periodic, counts, cells.max(axis=0) + 2)
+    grid = np.zeros(tuple(shape), dtype=bool)
+    grid[tuple(cells[fluid].T)] = True
+    for a in range(scene.dim):  # the margin keeps the non-periodic rolls from wrapping
+        grid = grid | np.roll(grid, 1, axis=a) | np.roll(grid, -1, axis=a)
     out = fluid.copy()
-    wall = ~fluid
-    out[wall] = np.isin(key(cells[wall] + 1), occupied)
+    out[~fluid] = grid[tuple(cells[~fluid].T)]
     return out

@@ -219,8 +219,9 @@ def _advance(
     shift = physics.shift(ctx)
     source = physics.divergence_source(ctx, on="positions")
     if source is not None:
-        moved = _displacement(proj, dt * source[space.unknowns], geo, space, scene, state, rtol,
-                              timings)  # fmt: skip
+        move_rtol = max(rtol, physics.source_rtol("positions"))
+        moved = _displacement(proj, dt * source[space.unknowns], geo, space, scene, state,
+                              move_rtol, timings)  # fmt: skip
         shift = moved if shift is None else shift + moved
     if shift is None:
         shift = np.zeros_like(ps.x)
@@ -395,8 +396,8 @@ def _solve(
 def _displacement(proj: Projection, target, geo, space, scene, state, rtol, timings):
     """The particle displacement dx = V^-1 C^T psi, K psi = `target`, whose tested
     divergence C dx is the target's (exactly where K = Q): a move of the particles
-    alone, not of their velocities.  Solved with the pressure solve's matrix,
-    preconditioner and tolerance from the last step's psi; returns (n, d), zero off
+    alone, not of their velocities.  Solved with the pressure solve's matrix and
+    preconditioner to `rtol` from the last step's psi; returns (n, d), zero off
     the fluid."""
     res = _solve(proj, _compatible(target, geo.groups), geo.groups, space, scene, state, rtol,
                  timings, _on_unknowns(state.relaxation, space))  # fmt: skip
