@@ -30,7 +30,7 @@ SMOKE = {
     ),
     "hydrostatic_3d": (
         ["--nx", "4", "--t-end", "0.05"], 4**3,
-        {"max_pressure_error_over_rho_g_H": 5e-3, "max_speed_over_sqrt_gH": 2e-3},  # 5e-4, 2e-4
+        {"max_pressure_error_over_rho_g_H": 1e-10, "max_speed_over_sqrt_gH": 1e-10},  # 3e-15, 7e-16
         "pressure.csv",
     ),
     "dam_break": (  # a column nx wide and 2 nx high

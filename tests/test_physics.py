@@ -259,3 +259,23 @@ def test_shifting_dt_limit_keeps_the_coefficient_below_the_cap() -> None:
     sim = Simulation(scene)
     sim.particles.v[sim.particles.fluid] = (0.5, 0.0)
     assert time_step(sim.particles, scene, sim.physics) == pytest.approx(0.2 * scene.h)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_surface_level_is_tangent_to_every_wall_beside_it(dim: int) -> None:
+    """A tank at rest: the detected normals of the surface particles beside the walls
+    tilt away from them (grad C sees the walls above the water), the level normals
+    are exactly vertical, also beside the edge of two walls in 3D (removing only the
+    summed wall normal left them at z = 0.9955 there)."""
+    from isph.flow.projection import step_operators
+
+    sim = Simulation(hy.make_scene(5, 1.0, dim=dim))
+    ctx, _, _ = step_operators(sim.particles, sim.scene, sim.physics, 0.0, 1e-3,
+                               sim.step_state)  # fmt: skip
+    surface = sim.physics.surface(ctx)
+    on = surface.mask
+    up = np.eye(dim)[-1]
+    assert on.sum() == 5 ** (dim - 1)
+    assert np.abs(surface.normals[on] - up).max() > 0.1
+    np.testing.assert_allclose(surface.level_normals[on], np.tile(up, (on.sum(), 1)),
+                               atol=1e-12)  # fmt: skip

@@ -28,13 +28,15 @@ def test_hydrostatic_pressure_and_rest() -> None:
 
 
 def test_hydrostatic_3d() -> None:
+    # at rest to round-off (4e-15, 3e-15) since the surface level is tangent to both
+    # walls of a vertical edge; the level tilted there had driven 5e-4 sqrt(gH)
     sim = Simulation(hydrostatic.make_scene(5, 0.3, dim=3))
     speed = hydrostatic.MaxSpeed()
     sim.observers.append(speed)
     sim.run()
     err = hydrostatic.validate(sim, speed)
-    assert err["max_pressure_error_over_rho_g_H"] < 0.01
-    assert err["max_speed_over_sqrt_gH"] < 1e-3
+    assert err["max_pressure_error_over_rho_g_H"] < 1e-10
+    assert err["max_speed_over_sqrt_gH"] < 1e-10
 
 
 def test_poiseuille_early_times_against_series() -> None:

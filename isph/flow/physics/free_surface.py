@@ -12,6 +12,10 @@ from .base import Param, Term, register
 #: Lee et al. (2008) thresholds on div r (about d inside the fluid, d/2 at a surface)
 DEFAULT_THRESHOLD = {2: 1.5, 3: 2.4}
 
+#: an eigenvalue of sum_j n_j n_j^T over the walls in a support above this fraction of
+#: the largest is a wall direction the surface level is made tangent to
+WALL_DIRECTION = 1e-3
+
 
 @dataclass
 class Surface:
@@ -80,23 +84,41 @@ class FreeSurface(Term):
 
 
 def _tangent_to_walls(ctx, normals: np.ndarray, surface: np.ndarray) -> None:
-    """A free surface meets a wall at right angles: drop the wall-normal part of the
-    surface normal where wall particles are in the support (they reach above the
+    """A free surface meets a wall at right angles: drop the part of the surface
+    normal along every wall direction in the support (wall particles reach above the
     fluid and tilt grad C there).  In place.  Only for the surface level: as the
-    direction of tangential shifting it let a dam-break toe run into the floor."""
+    direction of tangential shifting it let a dam-break toe run into the floor.
+
+    The wall directions are the range of N_i = sum_j n_j n_j^T over the wall
+    particles j in the support (eigenvalues above ``WALL_DIRECTION`` of the largest):
+    one plane wall gives one, the edge of two walls in 3D two, and the normal is
+    projected onto the rest.  Removing only the summed wall normal, as for one wall,
+    left the level tilted beside a 3D edge (z-component 0.9955 in a tank at rest,
+    nx 5), enough to drive a steady current of 3e-4 sqrt(gH) from the first step.
+    Where the walls span every direction (a curved wall, a corner) the summed normal
+    is removed as before.
+    """
     ps, nl = ctx.particles, ctx.nl
-    wall_normal = apply_weights(nl, np.ones(nl.nnz), ps.normal * ctx.wall[:, None])
-    size = np.linalg.norm(wall_normal, axis=1)
-    beside = surface & (size > 0)
+    d = ps.dim
+    n_wall = ps.normal * ctx.wall[:, None]
+    outer = apply_weights(nl, np.ones(nl.nnz), np.einsum("ia,ib->iab", n_wall, n_wall))
+    beside = surface & (np.einsum("iaa->i", outer.reshape(-1, d, d)) > 0)
     if not beside.any():
         return
-    nw = wall_normal[beside] / size[beside, None]
-    n = normals[beside] - np.einsum("ia,ia->i", normals[beside], nw)[:, None] * nw
-    length = np.linalg.norm(n, axis=1)
+    lam, vec = np.linalg.eigh(outer.reshape(-1, d, d)[beside])
+    wall_dir = lam > WALL_DIRECTION * lam[:, -1:]  # (m, d): which eigenvectors are walls
+    n = normals[beside]
+    along = np.einsum("ia,iak->ik", n, vec) * wall_dir  # components along wall directions
+    projected = n - np.einsum("iak,ik->ia", vec, along)
+    summed = apply_weights(nl, np.ones(nl.nnz), n_wall)[beside]
+    summed /= np.linalg.norm(summed, axis=1, keepdims=True).clip(1e-300)
+    single = n - np.einsum("ia,ia->i", n, summed)[:, None] * summed
+    projected = np.where(wall_dir.all(axis=1)[:, None], single, projected)
+    length = np.linalg.norm(projected, axis=1)
     ok = length > 1e-6
-    n[ok] /= length[ok, None]
-    n[~ok] = normals[beside][~ok]
-    normals[beside] = n
+    projected[ok] /= length[ok, None]
+    projected[~ok] = n[~ok]
+    normals[beside] = projected
 
 
 register(FreeSurface)
