@@ -18,7 +18,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, particle_list
 
 __all__ = ["FLUID", "KIND_NAMES", "WALL", "ParticleSet"]
 
@@ -113,6 +113,51 @@ class ParticleSet:
             if k not in self.extra or self.extra[k].shape[1:] != v.shape[1:]:
                 self.extra[k] = np.zeros((self.n, *v.shape[1:]), dtype=v.dtype)
             self.extra[k][idx] = v
+
+    def check(self, dim: int) -> ParticleSet:
+        """Refuse an inconsistent set, naming the array and the particles; returns self.
+
+        Every array has n rows and the shape of its field (x, v, normal (n, dim); p,
+        rho, m, kind, wall (n,)); every value is finite; rho and m are positive; kind
+        holds known kinds and at least one fluid particle; no two particles share a
+        position (a pair at distance 0 has no direction: its kernel gradient is
+        undefined).  What a scene adds (no fluid inside a wall) is
+        :func:`isph.flow.build.check_particles`.
+        """
+        x = np.asarray(self.x)
+        if x.ndim != 2 or x.shape[1] != dim:
+            raise InputError(f"particle array x has shape {x.shape}; expected (n, {dim})")
+        n = x.shape[0]
+        if n == 0:
+            raise InputError("particle array x is empty: no particles")
+        shapes = {"v": (n, dim), "normal": (n, dim), "p": (n,), "rho": (n,), "m": (n,),
+                  "kind": (n,), "wall": (n,)}  # fmt: skip
+        for name, shape in shapes.items():
+            got = np.shape(getattr(self, name))
+            if got != shape:
+                raise InputError(f"particle array {name} has shape {got}; expected {shape}")
+        for name in ("x", "v", "p", "rho", "m", "normal"):
+            values = np.asarray(getattr(self, name), dtype=float).reshape(n, -1)
+            bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+            if bad.size:
+                raise InputError(f"particle array {name} is not finite at {particle_list(bad)}")
+        for name in ("rho", "m"):
+            bad = np.flatnonzero(~(np.asarray(getattr(self, name)) > 0))
+            if bad.size:
+                raise InputError(f"particle array {name} is not positive at {particle_list(bad)}")
+        bad = np.flatnonzero(~np.isin(self.kind, list(KIND_NAMES)))
+        if bad.size:
+            raise InputError(
+                f"particle array kind holds unknown kinds at {particle_list(bad)}; valid: "
+                + ", ".join(f"{k} ({name})" for k, name in KIND_NAMES.items())
+            )
+        if not (self.kind == FLUID).any():
+            raise InputError("particle array kind has no fluid particle")
+        _, group, count = np.unique(x, axis=0, return_inverse=True, return_counts=True)
+        same = np.flatnonzero(count[group.ravel()] > 1)
+        if same.size:
+            raise InputError(f"particle array x: {particle_list(same)} share a position")
+        return self
 
     def check_finite(self) -> str | None:
         """Name of the first state array holding NaN/inf, or None."""

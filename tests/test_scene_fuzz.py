@@ -8,6 +8,7 @@ import argparse
 import copy
 import math
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -119,4 +120,88 @@ def test_a_bad_scene_leaves_the_output_folder_alone(tmp_path_factory, spoil) -> 
     with pytest.raises(InputError):
         run_case(scene, args)
     after = sorted((p.relative_to(out), p.read_bytes()) for p in out.rglob("*") if p.is_file())
+    assert after == before
+
+
+# --- particle arrays ---------------------------------------------------------------------
+
+
+def _particles():
+    """The particles of the valid scene (rebuilt per example: the mutations write)."""
+    scene = Scene.from_dict(valid())
+    return scene, Simulation(scene).particles
+
+
+@st.composite
+def bad_particles(draw):
+    """(scene, a particle set with one array made bad, the array the error must name)."""
+    scene, ps = _particles()
+    n, d = ps.n, ps.dim
+    fluid = np.flatnonzero(ps.fluid)
+    i = draw(st.sampled_from(fluid))
+    kind = draw(st.sampled_from(
+        ["non-finite", "non-positive", "rows", "dimension", "kind", "no fluid", "coincident",
+         "inside a wall"]))  # fmt: skip
+    if kind == "non-finite":
+        name = draw(st.sampled_from(["x", "v", "p", "rho", "m", "normal"]))
+        values = getattr(ps, name)
+        values[(draw(st.integers(0, n - 1)),) + ((draw(st.integers(0, d - 1)),)
+                                                 if values.ndim == 2 else ())] = draw(
+            st.sampled_from([math.nan, math.inf, -math.inf]))  # fmt: skip
+        return scene, ps, name
+    if kind == "non-positive":
+        name = draw(st.sampled_from(["rho", "m"]))
+        getattr(ps, name)[draw(st.integers(0, n - 1))] = draw(st.sampled_from([0.0, -1.0]))
+        return scene, ps, name
+    if kind == "rows":
+        name = draw(st.sampled_from(["v", "p", "rho", "m", "kind", "normal", "wall"]))
+        setattr(ps, name, getattr(ps, name)[: n - draw(st.integers(1, 3))])
+        return scene, ps, name
+    if kind == "dimension":
+        ps.x = np.c_[ps.x, np.zeros(n)]
+        return scene, ps, "x"
+    if kind == "kind":
+        ps.kind[draw(st.integers(0, n - 1))] = draw(st.sampled_from([2, -1, 7]))
+        return scene, ps, "kind"
+    if kind == "no fluid":
+        ps.kind[:] = 1
+        return scene, ps, "kind"
+    if kind == "coincident":  # onto another fluid particle or onto a wall particle
+        ps.x[i] = ps.x[draw(st.sampled_from([j for j in range(n) if j != i]))]
+        return scene, ps, "x"
+    ps.x[i, 0] = -draw(st.floats(1e-9, 0.5))  # beyond the x- face at x = 0
+    return scene, ps, "x"
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(bad_particles())
+def test_a_bad_particle_array_is_refused_naming_it(case) -> None:
+    scene, ps, name = case
+    with pytest.raises(InputError) as err:
+        Simulation(scene, particles=ps)
+    assert f"particle array {name}" in str(err.value), str(err.value)
+
+
+def test_a_corrupted_checkpoint_is_refused_and_the_run_folder_kept(tmp_path) -> None:
+    """Resuming from a checkpoint whose positions hold a NaN: refused naming x and
+    the particle, every file of the run as it was."""
+    from isph.io import list_checkpoints, load_checkpoint, save_checkpoint
+
+    scene = Scene.from_dict(valid())
+    args = argparse.Namespace(out=str(tmp_path), quiet=True, case="box", checkpoint_every=0.05)
+    run_case(scene, args)
+    folder = tmp_path / "checkpoints"
+    path = list_checkpoints(folder)[-1][1]
+    arrays, meta = load_checkpoint(path)
+    arrays["particles.x"][5, 1] = math.nan
+    save_checkpoint(path, arrays, meta)
+    before = sorted((p.relative_to(tmp_path), p.read_bytes()) for p in tmp_path.rglob("*")
+                    if p.is_file())  # fmt: skip
+    resumed = argparse.Namespace(out=str(tmp_path), quiet=True, case="box",
+                                 resume=str(tmp_path))  # fmt: skip
+    with pytest.raises(SystemExit, match=r"cannot resume: particle array x is not finite at "
+                       "particle 5"):  # fmt: skip
+        run_case(Scene.from_dict(valid()), resumed)
+    after = sorted((p.relative_to(tmp_path), p.read_bytes()) for p in tmp_path.rglob("*")
+                   if p.is_file())  # fmt: skip
     assert after == before

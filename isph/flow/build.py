@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError, particle_list
 from ..geometry import SIDES, box_walls, jitter, lattice, side_axis
 from ..particles import FLUID, WALL, ParticleSet
 from .physics import Physics
 from .projection import wrap
 from .scene import Scene
+from .walls import inside_walls
 
-__all__ = ["build_particles"]
+__all__ = ["build_particles", "check_particles"]
 
 
 def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
@@ -43,4 +45,17 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
         ps.v[ps.fluid] = np.asarray(scene.initial_velocity(ps.x[ps.fluid]), dtype=float)
     if scene.initial_pressure is not None:
         ps.p[ps.fluid] = np.asarray(scene.initial_pressure(ps.x[ps.fluid]), dtype=float)
+    return ps
+
+
+def check_particles(ps: ParticleSet, scene: Scene) -> ParticleSet:
+    """Refuse a particle set a run of `scene` cannot start from, naming the array and
+    the particles (:meth:`ParticleSet.check`, with the scene's dimension), or the
+    wall whose face fluid particles lie beyond; returns `ps`."""
+    ps.check(scene.dim)
+    for side, inside in inside_walls(ps, scene.walls, scene.dx).items():
+        raise InputError(
+            f"particle array x: fluid {particle_list(inside)} inside the {side} wall "
+            "(beyond its face)"
+        )
     return ps

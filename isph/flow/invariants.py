@@ -7,7 +7,7 @@ after each step it checks what must hold exactly, whatever the flow does:
   the start, bit for bit;
 * no NaN or inf in positions, velocities or pressures;
 * no fluid particle inside a wall: every fluid coordinate on the fluid side of
-  every wall face (:func:`isph.flow.walls.wall_faces`; the step holds particles a
+  every wall face (:func:`isph.flow.walls.inside_walls`; the step holds particles a
   quarter spacing inside).
 
 A violation raises :class:`InvariantError` naming the step, the time and the
@@ -23,9 +23,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import SolverBreakdownError, particle_list
-from ..geometry import side_axis
 from ..particles import FLUID
-from .walls import wall_faces
+from .walls import inside_walls
 
 if TYPE_CHECKING:
     from .simulation import Simulation
@@ -66,11 +65,5 @@ class InvariantCheck:
                 raise InvariantError(
                     f"non-finite {name} {where} at {particle_list(np.flatnonzero(bad))}"
                 )
-        x = ps.x[fluid]
-        for side, face in wall_faces(ps, scene.walls, scene.dx).items():
-            a, sgn = side_axis(side)
-            inside = np.flatnonzero(sgn * (x[:, a] - face) > 0.0)
-            if inside.size:
-                raise InvariantError(
-                    f"fluid inside the {side} wall {where}: {particle_list(fluid[inside])}"
-                )
+        for side, inside in inside_walls(ps, scene.walls, scene.dx).items():
+            raise InvariantError(f"fluid inside the {side} wall {where}: {particle_list(inside)}")

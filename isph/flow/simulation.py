@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import SolverBreakdownError
 from ..particles import ParticleSet
-from .build import build_particles
+from .build import build_particles, check_particles
 from .physics import Physics
 from .projection import STAGES, StepRecord, StepState, advance, projection_form, time_step
 from .records import column, record_columns, records_from_columns, scalar_fields
@@ -43,14 +43,17 @@ class Simulation:
     scene : Scene
         Checked on construction (:meth:`Scene.check`).
     particles : ParticleSet, optional
-        Initial state (default: built from the scene).
+        Initial state (default: built from the scene), checked on construction
+        (:func:`isph.flow.build.check_particles`).
     """
 
     def __init__(self, scene: Scene, particles: ParticleSet | None = None) -> None:
         self.scene = scene.check()
         self.physics = Physics(scene)
         self.particles = (
-            particles if particles is not None else build_particles(scene, self.physics)
+            check_particles(particles, scene)
+            if particles is not None
+            else build_particles(scene, self.physics)
         )
         self.t = 0.0
         self.steps = 0

@@ -17,7 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..geometry import SIDES, side_axis
-from ..particles import WALL, ParticleSet
+from ..particles import FLUID, WALL, ParticleSet
 
 __all__ = [
     "ghost_velocities",
@@ -37,6 +37,19 @@ def wall_faces(ps: ParticleSet, walls: tuple[str, ...], dx: float) -> dict[str, 
             inner = ps.x[on, a].max() if sgn < 0 else ps.x[on, a].min()
             faces[side] = float(inner) - sgn * 0.5 * dx
     return faces
+
+
+def inside_walls(ps: ParticleSet, walls: tuple[str, ...], dx: float) -> dict[str, np.ndarray]:
+    """The fluid particles on the wall side of each wall face (side -> indices; only
+    sides with some)."""
+    fluid = np.flatnonzero(ps.kind == FLUID)
+    out = {}
+    for side, face in wall_faces(ps, walls, dx).items():
+        a, sgn = side_axis(side)
+        inside = fluid[sgn * (ps.x[fluid, a] - face) > 0.0]
+        if inside.size:
+            out[side] = inside
+    return out
 
 
 def mirror_offsets(ps: ParticleSet, walls: tuple[str, ...], dx: float) -> np.ndarray:
