@@ -54,6 +54,7 @@ __all__ = [
     "kernel_gradient_factor",
     "kernel_sums",
     "least_squares_weights",
+    "neighbour_range",
     "neumann_laplacian_weights",
     "shepard_sum",
     "small_adjugate",
@@ -606,6 +607,25 @@ def _shepard(indptr, indices, r, h, dim, bounds, w, v, out):
             hij = 0.5 * (h[i] + h[j])
             s += v[j] * kernel_value(r[p] / hij, bounds, w) / hij**dim
         out[i] = s
+
+
+def neighbour_range(nl: NeighbourList, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(min_j u_j, max_j u_j) over every row's neighbours j, the particle itself
+    included: each (n,) for `u` (n,), (n, k) componentwise for `u` (n, k)."""
+    uu = np.ascontiguousarray(u, dtype=np.float64).reshape(nl.n, -1)
+    lo, hi = uu.copy(), uu.copy()
+    _neighbour_range(nl.indptr, nl.indices, uu, lo, hi)
+    return lo.reshape(np.shape(u)), hi.reshape(np.shape(u))
+
+
+@njit(cache=True)
+def _neighbour_range(indptr, indices, u, lo, hi):
+    for i in range(indptr.shape[0] - 1):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            for c in range(u.shape[1]):
+                lo[i, c] = min(lo[i, c], u[j, c])
+                hi[i, c] = max(hi[i, c], u[j, c])
 
 
 def interpolate(

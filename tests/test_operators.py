@@ -321,3 +321,21 @@ def test_isolated_particle_raises_with_its_index() -> None:
     nl = find_neighbours(x, 1.3 * dx)
     with pytest.raises(NeighbourError, match=r"particle 10\b"):
         corrected_gradient_weights(nl, dx * dx)
+
+
+def test_neighbour_range_matches_brute_force() -> None:
+    from isph.operators import neighbour_range
+
+    rng = np.random.default_rng(3)
+    x = rng.random((300, 2))
+    u = rng.standard_normal((300, 2))
+    nl = find_neighbours(x, 0.06, support=2.0)
+    lo, hi = neighbour_range(nl, u)
+    lo1, hi1 = neighbour_range(nl, u[:, 0])
+    d = np.linalg.norm(x[:, None] - x[None], axis=2)
+    for i in range(x.shape[0]):
+        near = d[i] < 0.12
+        np.testing.assert_array_equal(lo[i], u[near].min(axis=0))
+        np.testing.assert_array_equal(hi[i], u[near].max(axis=0))
+    np.testing.assert_array_equal(lo1, lo[:, 0])
+    np.testing.assert_array_equal(hi1, hi[:, 0])

@@ -335,3 +335,35 @@ def test_active_particles_hold_every_wall_particle_in_reach_of_the_fluid(periodi
     assert np.all(active[wall & near])
     if not periodic:  # the side walls above the water are left out
         assert not np.all(active[wall])
+
+
+def test_the_shift_carry_is_exact_for_linear_fields_and_makes_no_new_extremum():
+    """The carry phi + dr . grad phi of a linear velocity and pressure is phi(x + dr)
+    wherever the support is inside the fluid (the limit leaves it alone); a noisy
+    field's carried values stay within the range over each support."""
+    from isph.flow.projection.step import _carry_fields
+    from isph.operators import neighbour_range
+
+    sim = shaken(Simulation(cavity(16)), 0.2)
+    ctx, _, _ = operators(sim)
+    ps, scene = sim.particles, sim.scene
+    rng = np.random.default_rng(5)
+    shift = np.where(ps.fluid[:, None], rng.uniform(-0.1, 0.1, ps.x.shape) * scene.dx, 0.0)
+    A, c = np.array([[0.3, -1.2], [0.7, 0.4]]), np.array([2.0, -0.5])
+    inner = ps.fluid & np.all((ps.x > 3.5 * scene.h) & (ps.x < 1 - 3.5 * scene.h), axis=1)
+    for noise in (0.0, 0.3):
+        v = ps.x @ A.T + 0.1 + noise * rng.standard_normal(ps.x.shape)
+        p = ps.x @ c + 1.0 + noise * rng.standard_normal(ps.n)
+        ps.v[:], ps.p[:] = v, p
+        lo_v, hi_v = neighbour_range(ctx.nl, ctx.mirrored(v))
+        lo_p, hi_p = neighbour_range(ctx.nl, p)
+        _carry_fields(ps, scene, ctx, shift, v.copy(), p.copy())
+        f = ps.fluid
+        assert np.all((ps.v[f] >= lo_v[f]) & (ps.v[f] <= hi_v[f]))
+        assert np.all((ps.p[f] >= lo_p[f]) & (ps.p[f] <= hi_p[f]))
+        if noise == 0.0:
+            moved = ps.x[inner] + shift[inner]
+            np.testing.assert_allclose(ps.v[inner], moved @ A.T + 0.1, atol=1e-12)
+            np.testing.assert_allclose(ps.p[inner], moved @ c + 1.0, atol=1e-12)
+        else:  # the limit acted somewhere
+            assert np.any(ps.v[f] == lo_v[f]) or np.any(ps.v[f] == hi_v[f])

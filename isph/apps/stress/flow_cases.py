@@ -1,6 +1,6 @@
 """The simulator under stress: tanks at rest, dam breaks onto a dry and a wet
 floor, a nearly inviscid vortex at the default cfl and at the largest accepted,
-and time steps forced past their limits.
+the lid-driven cavity at Re 3200, and time steps forced past their limits.
 
 Each row runs :class:`isph.flow.simulation.Simulation` on a scene built here (tanks
 with or without a floor layer, a vortex started from the exact Taylor-Green
@@ -18,11 +18,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ...errors import InputError
 from ...flow.scene import MAX_CFL, FluidBlock, Scene, TimeSettings
 from ...flow.simulation import Simulation
-from ..scenes import taylor_green
+from ..scenes import cavity, taylor_green
 from .base import Measurement, hard_case
 
 G, RHO = 9.81, 1000.0
@@ -199,6 +200,56 @@ def vortex_default(quick: bool) -> Measurement:
            f"{VORTEX}; cfl {MAX_CFL:g}, the largest a scene accepts")  # fmt: skip
 def vortex_limit(quick: bool) -> Measurement:
     return _inviscid_vortex(MAX_CFL, quick)
+
+
+@dataclass
+class Regularity:
+    """Observer of a cavity run: the smallest distance between two particles over dx
+    (every `every` steps, a k-d tree over all particles), the largest fluid speed over
+    the lid's U, abs(div u) after the projection over U / dx and kinetic energy over
+    rho U^2 L^2 / 2 (U = L = 1)."""
+
+    dx: float
+    every: int = 25
+    min_gap: float = math.inf
+    max_speed: float = 0.0
+    max_div: float = 0.0
+    max_energy: float = 0.0
+    unconverged: int = 0
+
+    def __call__(self, sim: Simulation, record) -> None:
+        ps = sim.particles
+        self.max_speed = max(self.max_speed, ps.max_speed(ps.fluid))
+        self.max_div = max(self.max_div, record.max_div * self.dx)
+        self.max_energy = max(self.max_energy, 2.0 * record.kinetic_energy / sim.scene.rho0)
+        self.unconverged += not record.converged
+        if sim.steps % self.every == 0:
+            gap = cKDTree(ps.x).query(ps.x[ps.fluid], k=2)[0][:, 1].min()
+            self.min_gap = min(self.min_gap, float(gap) / self.dx)
+
+
+@hard_case("cavity, Re 3200", "simulator",
+           "the Lagrangian lid-driven cavity at Re 3200, nx 50 to t = 100 (quick: nx 25, "
+           "t = 5): finite, every solve converged, kinetic energy below rho U^2 L^2 / 2 (all "
+           "the fluid at the lid's speed), fluid speed below 1.5 U, no two particles closer "
+           "than 0.05 dx, max abs(div u) after the projection below 0.2 U / dx")  # fmt: skip
+def cavity_3200(quick: bool) -> Measurement:
+    nx, t_end = (25, 5.0) if quick else (50, 100.0)
+    sim = Simulation(cavity.make_scene(nx, 3200.0, t_end))
+    watch = Regularity(sim.scene.dx)
+    sim.observers.append(watch)
+    sim.run()
+    finite = bool(np.isfinite(sim.particles.v).all())
+    ok = (finite and watch.unconverged == 0 and watch.max_energy < 1.0
+          and watch.max_speed < 1.5 and watch.min_gap > 0.05
+          and watch.max_div < 0.2)  # fmt: skip
+    return Measurement(
+        f"nx {nx}, t = {t_end:g}, {sim.steps} steps: finite {finite}, {watch.unconverged} "
+        f"unconverged, max energy {watch.max_energy:.3g} rho U^2 L^2 / 2, max speed "
+        f"{watch.max_speed:.3g} U, min distance {watch.min_gap:.3f} dx, max abs(div u) "
+        f"{watch.max_div:.2g} U / dx",
+        ok,
+    )
 
 
 @hard_case("time step above the limit", "simulator",

@@ -43,7 +43,7 @@ import numpy as np
 from ...errors import SolverBreakdownError
 from ...kernels import get_kernel
 from ...neighbours import NeighbourList, find_neighbours
-from ...operators import apply_weights
+from ...operators import apply_weights, neighbour_range
 from ...particles import FLUID, WALL, ParticleSet
 from ...poisson import ConvergenceWarning, SolveResult, solve
 from ...poisson.tolerance import AUTO, step_rtol
@@ -433,7 +433,8 @@ def _compatible(source: np.ndarray, groups: list[np.ndarray]) -> np.ndarray:
 
 def _carry_fields(ps, scene, ctx, shift, v_all, p_all) -> None:
     """Velocity and pressure carried along with the shift dr to first order,
-    phi(x + dr) = phi + dr . grad phi (in place).
+    phi(x + dr) = phi + dr . grad phi, limited to the range of phi over the
+    particle's neighbours (in place).
 
     The gradient (``scene.projection.carry``): "least_squares", the quadratic
     least-squares fit (second order; wall particles carry their ghost velocity,
@@ -442,20 +443,37 @@ def _carry_fields(ps, scene, ctx, shift, v_all, p_all) -> None:
     and dissipates a vortex far faster than its viscosity) and the pair gradient
     with one (near a free surface the fit's velocity gradient amplifies the
     particle noise until the flow breaks down); ``docs/projection.md`` has the
-    measurements."""
+    measurements.
+
+    The limit (each component clipped to [min_j phi_j, max_j phi_j] over the
+    support, the particle and the field the gradient is taken of included, the
+    bound of Barth & Jespersen 1989, AIAA 89-0366) makes the carry an
+    interpolation that cannot create a new extremum: unlimited, the carry of a
+    particle sliding against a wall extrapolates across the unresolved wall layer
+    and feeds its own velocity (cavity Re 3200, nx 25: a particle under the lid
+    sped up by 4 % a step to 3.8 U).  A smooth field's carry is within the range
+    (dr is a fraction of the spacing), so the limit acts only where the field is
+    not resolved.
+    """
     fluid, nl = ps.kind == FLUID, ctx.nl
     if scene.projection.carry_gradient(ctx.surface_mask is not None) == "least_squares":
         w, bad = ctx.least_squares()
         w = w[:, : ps.dim]
-        grad_u = apply_weights(nl, w, ctx.mirrored(v_all))  # (n, d, d): d u_b / d x_a
+        v_field = ctx.mirrored(v_all)
+        grad_u = apply_weights(nl, w, v_field)  # (n, d, d): d u_b / d x_a
         grad_p = apply_weights(nl, w, p_all)
     else:
         bad = np.zeros(ps.n, dtype=np.bool_)
+        v_field = v_all
         grad_u = difference_gradient(nl, ctx.weights, v_all, ps.volume)
         grad_p = difference_gradient(nl, ctx.weights, p_all, ps.volume)
     ok = fluid & ~bad
-    ps.v[ok] += np.einsum("ia,iab->ib", shift[ok], grad_u[ok])
-    ps.p[ok] += np.einsum("ia,ia->i", shift[ok], grad_p[ok])
+    v_lo, v_hi = neighbour_range(nl, v_field)
+    p_lo, p_hi = neighbour_range(nl, p_all)
+    v = ps.v[ok] + np.einsum("ia,iab->ib", shift[ok], grad_u[ok])
+    p = ps.p[ok] + np.einsum("ia,ia->i", shift[ok], grad_p[ok])
+    ps.v[ok] = np.clip(v, v_lo[ok], v_hi[ok])
+    ps.p[ok] = np.clip(p, p_lo[ok], p_hi[ok])
 
 
 def _check_step(ps: ParticleSet, scene: Scene, t: float, moves: np.ndarray) -> None:
