@@ -367,3 +367,33 @@ def test_the_shift_carry_is_exact_for_linear_fields_and_makes_no_new_extremum():
             np.testing.assert_allclose(ps.p[inner], moved @ c + 1.0, atol=1e-12)
         else:  # the limit acted somewhere
             assert np.any(ps.v[f] == lo_v[f]) or np.any(ps.v[f] == hi_v[f])
+
+
+def test_floating_groups_are_the_closed_connected_components():
+    """Against scipy's connected components: a random permutation of three graph
+    Laplacians (row sums zero: closed) and one with a grounded node (not closed)."""
+    import scipy.sparse as sp
+
+    from isph.flow.projection.gauge import floating_groups
+
+    rng = np.random.default_rng(7)
+    blocks = []
+    for k, size in enumerate((5, 9, 4, 7)):
+        a = sp.random(size, size, density=0.6, random_state=k)
+        a = a + a.T + sp.diags(np.ones(size - 1), 1) + sp.diags(np.ones(size - 1), -1)
+        lap = sp.diags(np.asarray(a.sum(axis=1)).ravel()) - a
+        if k == 1:
+            lap = lap + sp.diags(np.r_[1.0, np.zeros(size - 1)])  # grounded: not closed
+        blocks.append(lap)
+    K = sp.block_diag(blocks).tocsr()
+    perm = rng.permutation(K.shape[0])
+    K = K[perm][:, perm].tocsr()
+    ncomp, labels = sp.csgraph.connected_components(K, directed=False)
+    expected = sorted(
+        tuple(np.flatnonzero(labels == c))
+        for c in range(ncomp)
+        if np.allclose(K[labels == c].sum(axis=1), 0.0, atol=1e-12)
+    )
+    got = floating_groups(K)
+    assert sorted(tuple(g) for g in got) == expected
+    assert len(got) == 3 and sum(len(g) for g in got) == 5 + 4 + 7

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from ...neighbours import NeighbourList
 from .galerkin import Projection, symmetric_gradient
@@ -31,17 +32,55 @@ __all__ = ["compatible_boundary_flux", "floating_groups", "pin"]
 
 
 def floating_groups(K: sp.csr_matrix, rtol: float = 1e-9) -> list[np.ndarray]:
-    """Connected components c of K with K 1_c = 0 (to `rtol` of the diagonal)."""
+    """Connected components c of K with K 1_c = 0 (to `rtol` of the diagonal), each
+    as its unknowns in ascending order.
+
+    K's pattern is symmetric, so its rows are its graph's adjacency lists: one
+    breadth-first pass labels the components and checks the row sums (numba;
+    ``scipy.sparse.csgraph.connected_components`` and two reductions of K cost
+    three times as much in the step).
+    """
     if K.shape[0] == 0:
         return []
-    ncomp, labels = sp.csgraph.connected_components(K, directed=False)
-    row_sum = np.abs(np.asarray(K.sum(axis=1)).ravel())
-    scale = np.abs(K.diagonal())
-    closed = np.ones(ncomp, dtype=bool)
-    np.logical_and.at(closed, labels, row_sum <= rtol * scale)
+    K = sp.csr_matrix(K)
+    labels, closed = _closed_components(K.indptr, K.indices, K.data, rtol)
     order = np.argsort(labels, kind="stable")
-    bounds = np.searchsorted(labels[order], np.arange(ncomp + 1))
+    bounds = np.searchsorted(labels[order], np.arange(closed.size + 1))
     return [order[bounds[c] : bounds[c + 1]] for c in np.flatnonzero(closed)]
+
+
+@njit(cache=True)
+def _closed_components(indptr, indices, data, rtol):
+    """(component label of every row, closed flag of every component) of a CSR
+    matrix with a symmetric pattern; closed: every row sum within rtol |a_ii|."""
+    n = indptr.shape[0] - 1
+    labels = np.full(n, -1, dtype=np.int64)
+    closed = np.ones(n, dtype=np.bool_)
+    queue = np.empty(n, dtype=np.int64)
+    ncomp = 0
+    for start in range(n):
+        if labels[start] >= 0:
+            continue
+        labels[start] = ncomp
+        head, tail = 0, 1
+        queue[0] = start
+        while head < tail:
+            i = queue[head]
+            head += 1
+            total, diag = 0.0, 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                total += data[p]
+                if j == i:
+                    diag = data[p]
+                elif labels[j] < 0:
+                    labels[j] = ncomp
+                    queue[tail] = j
+                    tail += 1
+            if not abs(total) <= rtol * abs(diag):
+                closed[ncomp] = False
+        ncomp += 1
+    return labels, closed[:ncomp]
 
 
 def pin(K: sp.csr_matrix, b: np.ndarray, groups: list[np.ndarray]):
