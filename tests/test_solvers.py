@@ -234,8 +234,12 @@ def test_singular_inconsistent_system_is_reported(method: str) -> None:
     with pytest.warns(ConvergenceWarning):
         res = solve(A, b, method=method, preconditioner="none", maxiter=200)
     assert not res.converged and np.isfinite(res.x).all() and np.isfinite(res.residuals).all()
-    # no x does better than the component of b orthogonal to range(A) = constants^perp
-    assert res.residual_norm >= abs(b.mean()) * 10 / np.linalg.norm(b) * (1 - 1e-9)
+    # no x does better than the component of b orthogonal to range(A) = constants^perp,
+    # up to the rounding of b - A x, which grows with x: GMRES drifts along the null
+    # space of an inconsistent system (|x| ~ 4e8 here with numpy 2.4 / scipy 1.17)
+    rounding = 4 * np.finfo(float).eps * sp.linalg.norm(A) * np.linalg.norm(res.x)
+    floor = abs(b.mean()) * 10 / np.linalg.norm(b)
+    assert res.residual_norm >= floor * (1 - 1e-9) - rounding / np.linalg.norm(b)
 
 
 @pytest.mark.parametrize("method", SOLVERS.names())
