@@ -340,7 +340,7 @@ def test_active_particles_hold_every_wall_particle_in_reach_of_the_fluid(periodi
 def test_the_shift_carry_is_exact_for_linear_fields_and_makes_no_new_extremum():
     """The carry phi + dr . grad phi of a linear velocity and pressure is phi(x + dr)
     wherever the support is inside the fluid (the limit leaves it alone); a noisy
-    field's carried values stay within the range over each support."""
+    velocity's carried values stay within its range over each support."""
     from isph.flow.projection.step import _carry_fields
     from isph.operators import neighbour_range
 
@@ -356,11 +356,9 @@ def test_the_shift_carry_is_exact_for_linear_fields_and_makes_no_new_extremum():
         p = ps.x @ c + 1.0 + noise * rng.standard_normal(ps.n)
         ps.v[:], ps.p[:] = v, p
         lo_v, hi_v = neighbour_range(ctx.nl, ctx.mirrored(v))
-        lo_p, hi_p = neighbour_range(ctx.nl, p)
         _carry_fields(ps, scene, ctx, shift, v.copy(), p.copy())
         f = ps.fluid
         assert np.all((ps.v[f] >= lo_v[f]) & (ps.v[f] <= hi_v[f]))
-        assert np.all((ps.p[f] >= lo_p[f]) & (ps.p[f] <= hi_p[f]))
         if noise == 0.0:
             moved = ps.x[inner] + shift[inner]
             np.testing.assert_allclose(ps.v[inner], moved @ A.T + 0.1, atol=1e-12)

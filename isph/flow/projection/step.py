@@ -433,7 +433,7 @@ def _compatible(source: np.ndarray, groups: list[np.ndarray]) -> np.ndarray:
 
 def _carry_fields(ps, scene, ctx, shift, v_all, p_all) -> None:
     """Velocity and pressure carried along with the shift dr to first order,
-    phi(x + dr) = phi + dr . grad phi, limited to the range of phi over the
+    phi(x + dr) = phi + dr . grad phi, the velocity limited to its range over the
     particle's neighbours (in place).
 
     The gradient (``scene.projection.carry``): "least_squares", the quadratic
@@ -445,15 +445,16 @@ def _carry_fields(ps, scene, ctx, shift, v_all, p_all) -> None:
     particle noise until the flow breaks down); ``docs/projection.md`` has the
     measurements.
 
-    The limit (each component clipped to [min_j phi_j, max_j phi_j] over the
-    support, the particle and the field the gradient is taken of included, the
-    bound of Barth & Jespersen 1989, AIAA 89-0366) makes the carry an
-    interpolation that cannot create a new extremum: unlimited, the carry of a
-    particle sliding against a wall extrapolates across the unresolved wall layer
-    and feeds its own velocity (cavity Re 3200, nx 25: a particle under the lid
-    sped up by 4 % a step to 3.8 U).  A smooth field's carry is within the range
-    (dr is a fraction of the spacing), so the limit acts only where the field is
-    not resolved.
+    The velocity's carry is limited: each component clipped to [min_j u_j, max_j u_j]
+    over the support (the particle and the ghost velocities the gradient is taken of
+    included; the bound of Barth & Jespersen 1989, AIAA 89-0366), an interpolation
+    that cannot create a new extremum.  Unlimited, the carry of a particle sliding
+    against a wall extrapolates across the unresolved wall layer and feeds its own
+    velocity (cavity Re 3200, nx 25: a particle under the lid sped up by 4 % a step
+    to 3.8 U).  A smooth field's carry is within the range (dr is a fraction of the
+    spacing), so the limit acts only where the field is not resolved.  The pressure
+    is carried unlimited: clipping it moved the dam-break front (relative RMS 6.2 %
+    -> 6.8 %) and no instability was seen to come from it.
     """
     fluid, nl = ps.kind == FLUID, ctx.nl
     if scene.projection.carry_gradient(ctx.surface_mask is not None) == "least_squares":
@@ -469,11 +470,9 @@ def _carry_fields(ps, scene, ctx, shift, v_all, p_all) -> None:
         grad_p = difference_gradient(nl, ctx.weights, p_all, ps.volume)
     ok = fluid & ~bad
     v_lo, v_hi = neighbour_range(nl, v_field)
-    p_lo, p_hi = neighbour_range(nl, p_all)
     v = ps.v[ok] + np.einsum("ia,iab->ib", shift[ok], grad_u[ok])
-    p = ps.p[ok] + np.einsum("ia,ia->i", shift[ok], grad_p[ok])
     ps.v[ok] = np.clip(v, v_lo[ok], v_hi[ok])
-    ps.p[ok] = np.clip(p, p_lo[ok], p_hi[ok])
+    ps.p[ok] += np.einsum("ia,ia->i", shift[ok], grad_p[ok])
 
 
 def _check_step(ps: ParticleSet, scene: Scene, t: float, moves: np.ndarray) -> None:
