@@ -243,9 +243,12 @@ def test_scene_names_the_backend() -> None:
 
 
 def _cavity_run(steps: int, **solver) -> Simulation:
-    """`steps` steps of the Lagrangian lid-driven cavity (nx = 12, Re = 100)."""
+    """`steps` steps of the Lagrangian lid-driven cavity (nx = 12, Re = 100), both
+    solves of a step (pressure and density relaxation) to CAVITY_RTOL."""
     scene = cavity.make_scene(nx=12, re=100.0, t_end=1.0)
     scene.solver = dataclasses.replace(scene.solver, rtol=CAVITY_RTOL, **solver)
+    scene.effects["density_relaxation"] = {**scene.effects["density_relaxation"],
+                                           "rtol": CAVITY_RTOL}  # fmt: skip
     sim = Simulation(scene)
     for _ in range(steps):
         sim.step()
