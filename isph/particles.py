@@ -137,8 +137,7 @@ class ParticleSet:
             if got != shape:
                 raise InputError(f"particle array {name} has shape {got}; expected {shape}")
         for name in ("x", "v", "p", "rho", "m", "normal"):
-            values = np.asarray(getattr(self, name), dtype=float).reshape(n, -1)
-            bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+            bad = self.non_finite(name)
             if bad.size:
                 raise InputError(f"particle array {name} is not finite at {particle_list(bad)}")
         for name in ("rho", "m"):
@@ -158,6 +157,11 @@ class ParticleSet:
         if same.size:
             raise InputError(f"particle array x: {particle_list(same)} share a position")
         return self
+
+    def non_finite(self, name: str) -> np.ndarray:
+        """Indices of the particles whose array `name` holds NaN or inf."""
+        values = np.asarray(getattr(self, name), dtype=float).reshape(self.n, -1)
+        return np.flatnonzero(~np.isfinite(values).all(axis=1))
 
     def check_finite(self) -> str | None:
         """Name of the first state array holding NaN/inf, or None."""

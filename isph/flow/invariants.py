@@ -59,11 +59,8 @@ class InvariantCheck:
                 f"mass not conserved {where}: the mass of {particle_list(fluid[changed])} changed"
             )
         for name in ("x", "v", "p"):
-            values = getattr(ps, name)
-            bad = ~np.isfinite(values.reshape(ps.n, -1)).all(axis=1)
-            if bad.any():
-                raise InvariantError(
-                    f"non-finite {name} {where} at {particle_list(np.flatnonzero(bad))}"
-                )
+            bad = ps.non_finite(name)
+            if bad.size:
+                raise InvariantError(f"non-finite {name} {where} at {particle_list(bad)}")
         for side, inside in inside_walls(ps, scene.walls, scene.dx).items():
             raise InvariantError(f"fluid inside the {side} wall {where}: {particle_list(inside)}")

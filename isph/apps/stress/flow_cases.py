@@ -75,20 +75,21 @@ class RunWatch:
 
     def __call__(self, sim: Simulation, record) -> None:
         ps = sim.particles
-        v, x = ps.v[ps.fluid], ps.x[ps.fluid]
-        self.max_speed = max(self.max_speed, float(np.linalg.norm(v, axis=1).max()))
+        x = ps.x[ps.fluid]
+        self.max_speed = max(self.max_speed, ps.max_speed(ps.fluid))
         self.energy.append(record.kinetic_energy)
         self.unconverged += not record.converged
         out = (x < self.lo - 1e-12).any(axis=1) | (x > self.hi + 1e-12).any(axis=1)
         self.outside = max(self.outside, int(out.sum()))
 
 
-def _run(scene: Scene, open_top: bool = True) -> tuple[Simulation, RunWatch]:
+def _run(scene: Scene, open_top: bool = True,
+         watch_type: type[RunWatch] = RunWatch) -> tuple[Simulation, RunWatch]:  # fmt: skip
     sim = Simulation(scene)
     hi = np.array(scene.hi, dtype=float)
     if open_top:
         hi[-1] = np.inf  # a splash may rise above the domain box; it may not leave sideways
-    watch = RunWatch(np.array(scene.lo, dtype=float), hi)
+    watch = watch_type(np.array(scene.lo, dtype=float), hi)
     watch.energy.append(sim.particles.kinetic_energy())
     sim.observers.append(watch)
     sim.run()
@@ -203,29 +204,22 @@ def vortex_limit(quick: bool) -> Measurement:
 
 
 @dataclass
-class Regularity:
-    """Observer of a cavity run: the smallest distance between two particles over dx
-    (every `every` steps, a k-d tree over all particles), the largest fluid speed over
-    the lid's U, abs(div u) after the projection over U / dx and kinetic energy over
-    rho U^2 L^2 / 2 (U = L = 1)."""
+class Regularity(RunWatch):
+    """:class:`RunWatch` of a cavity run, adding the smallest distance between two
+    particles over dx (every `every` steps, a k-d tree over all particles) and the
+    largest abs(div u) after the projection over U / dx (U = L = 1)."""
 
-    dx: float
     every: int = 25
     min_gap: float = math.inf
-    max_speed: float = 0.0
     max_div: float = 0.0
-    max_energy: float = 0.0
-    unconverged: int = 0
 
     def __call__(self, sim: Simulation, record) -> None:
-        ps = sim.particles
-        self.max_speed = max(self.max_speed, ps.max_speed(ps.fluid))
-        self.max_div = max(self.max_div, record.max_div * self.dx)
-        self.max_energy = max(self.max_energy, 2.0 * record.kinetic_energy / sim.scene.rho0)
-        self.unconverged += not record.converged
+        super().__call__(sim, record)
+        ps, dx = sim.particles, sim.scene.dx
+        self.max_div = max(self.max_div, record.max_div * dx)
         if sim.steps % self.every == 0:
             gap = cKDTree(ps.x).query(ps.x[ps.fluid], k=2)[0][:, 1].min()
-            self.min_gap = min(self.min_gap, float(gap) / self.dx)
+            self.min_gap = min(self.min_gap, float(gap) / dx)
 
 
 @hard_case("cavity, Re 3200", "simulator",
@@ -235,17 +229,16 @@ class Regularity:
            "than 0.05 dx, max abs(div u) after the projection below 0.2 U / dx")  # fmt: skip
 def cavity_3200(quick: bool) -> Measurement:
     nx, t_end = (25, 5.0) if quick else (50, 100.0)
-    sim = Simulation(cavity.make_scene(nx, 3200.0, t_end))
-    watch = Regularity(sim.scene.dx)
-    sim.observers.append(watch)
-    sim.run()
+    scene = cavity.make_scene(nx, 3200.0, t_end)
+    sim, watch = _run(scene, open_top=False, watch_type=Regularity)
+    energy = 2.0 * max(watch.energy) / scene.rho0  # over rho U^2 L^2 / 2
     finite = bool(np.isfinite(sim.particles.v).all())
-    ok = (finite and watch.unconverged == 0 and watch.max_energy < 1.0
+    ok = (finite and watch.unconverged == 0 and energy < 1.0
           and watch.max_speed < 1.5 and watch.min_gap > 0.05
           and watch.max_div < 0.2)  # fmt: skip
     return Measurement(
         f"nx {nx}, t = {t_end:g}, {sim.steps} steps: finite {finite}, {watch.unconverged} "
-        f"unconverged, max energy {watch.max_energy:.3g} rho U^2 L^2 / 2, max speed "
+        f"unconverged, max energy {energy:.3g} rho U^2 L^2 / 2, max speed "
         f"{watch.max_speed:.3g} U, min distance {watch.min_gap:.3f} dx, max abs(div u) "
         f"{watch.max_div:.2g} U / dx",
         ok,

@@ -174,7 +174,7 @@ class Physics:
         """The sum of the named divergence sources of every particle that act `on`
         "velocity" (V_i div u_i asked of the projection) or "positions" (V_i div dx_i
         asked of a move of the particles), None without one."""
-        terms = [t for t in self._hooks["divergence_source"] if t.source_on == on]
+        terms = self._source_terms(on)
         if not terms:
             return None
         out = np.zeros(ctx.particles.n)
@@ -185,8 +185,10 @@ class Physics:
     def source_rtol(self, on: str) -> float:
         """The loosest relative residual the divergence sources acting `on` accept
         for their solve (0 without one: the pressure solve's)."""
-        terms = [t for t in self._hooks["divergence_source"] if t.source_on == on]
-        return max((t.source_rtol for t in terms), default=0.0)
+        return max((t.source_rtol for t in self._source_terms(on)), default=0.0)
+
+    def _source_terms(self, on: str) -> list[Term]:
+        return [t for t in self._hooks["divergence_source"] if t.source_on == on]
 
     def dt_limit(self, scene: Scene, ps: Any) -> float:
         """The smallest of the terms' stable time steps (inf without one)."""
