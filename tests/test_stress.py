@@ -94,3 +94,47 @@ def test_cli_runs_and_writes(tmp_path, capsys) -> None:
     assert main(["stress", "--list"]) == 0
     listed = capsys.readouterr().out
     assert all(name in listed for name in CASES)
+
+
+def test_a_long_row_continues_from_its_checkpoint_as_if_never_stopped(tmp_path, monkeypatch):
+    """The resumable cavity row's run, stopped at t = 0.3 and run again to 0.5,
+    ends in the state (particles and the watch's sums) of one run to 0.5."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from isph.apps.scenes import cavity
+    from isph.apps.stress import flow_cases
+
+    monkeypatch.setattr(flow_cases, "CHECKPOINT_EVERY", 0.1)
+    scene = cavity.make_scene(10, 3200.0, 0.5)
+
+    def run(t_end: float, directory):
+        return flow_cases._run(replace(scene, time=replace(scene.time, t_end=t_end)),
+                               open_top=False, watch_type=flow_cases.Regularity,
+                               directory=directory)  # fmt: skip
+
+    whole, seen = run(0.5, tmp_path / "whole")
+    run(0.3, tmp_path / "parts")
+    parts, watched = run(0.5, tmp_path / "parts")
+    assert watched.resumed_at == [pytest.approx(0.3)] and seen.resumed_at == []
+    assert parts.steps == whole.steps > 0
+    np.testing.assert_array_equal(parts.particles.x, whole.particles.x)
+    np.testing.assert_array_equal(parts.particles.v, whole.particles.v)
+    state, expected = watched.state(), seen.state()
+    state.pop("resumed_at"), expected.pop("resumed_at")
+    assert state == expected and len(state["energy"]) == whole.steps + 1
+
+
+def test_the_stress_command_keeps_a_long_rows_run_in_its_folder(tmp_path, monkeypatch) -> None:
+    """A resumable case gets ``<out>/runs/<slug>`` in full mode, nothing in quick mode."""
+    got = []
+
+    def long_case(quick: bool, directory=None) -> Measurement:
+        got.append(directory)
+        return Measurement("ran", True)
+
+    case = StressCase("long one, Re 5", "simulator", "c", long_case, resumable=True)
+    run_case(case, quick=False, workdir=tmp_path)
+    run_case(case, quick=True, workdir=tmp_path)
+    assert got == [tmp_path / "runs" / "long_one_re_5", None]

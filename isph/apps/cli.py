@@ -93,7 +93,10 @@ def _stress_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--case", action="append", metavar="NAME",
                    help="run only this hard case (repeatable; see --list)")  # fmt: skip
     p.add_argument("--list", action="store_true", help="list the hard cases and exit")
-    p.add_argument("--out", default="output/stress", help="folder of stress.md and stress.csv")
+    p.add_argument("--out", default="output/stress",
+                   help="folder of stress.md and stress.csv, and of the long rows' "
+                   "checkpoints (runs/<case>: run again to continue, delete to start "
+                   "afresh)")  # fmt: skip
 
 
 def _stress(args: argparse.Namespace) -> int:
@@ -108,7 +111,7 @@ def _stress(args: argparse.Namespace) -> int:
             print(f"{name:38s} {case.group:10s} {'/'.join(case.modes):10s} {case.criterion}")
         return 0
     command = "isph stress" + "".join(f" {shlex.quote(a)}" for a in sys.argv[2:])
-    rows = run_stress(quick=args.quick, names=args.case)
+    rows = run_stress(quick=args.quick, names=args.case, workdir=Path(args.out))
     when = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     header = f"`{command}`, {when}, {'quick' if args.quick else 'full'} mode\n"
     for path in write_report(rows, Path(args.out), header):

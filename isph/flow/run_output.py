@@ -26,7 +26,9 @@ from __future__ import annotations
 import math
 import os
 import warnings
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -193,6 +195,11 @@ class RunOutput:
             PVDSeries(self.directory, SERIES)  # deletes the old run's frames
             pvd.unlink()
         self.last_checkpoint: Path | None = latest_checkpoint(self.checkpoint_dir)
+        #: state of the run's observers, stored in each checkpoint's meta as "observers"
+        #: (an observer that sums over the run survives a resume; JSON-able values)
+        self.observer_state: Callable[[], dict[str, Any]] | None = None
+        #: the "observers" entry of the checkpoint this output resumed from ({} if none)
+        self.resumed_observers: dict[str, Any] = {}
         self._next_frame = math.inf
         self._next_checkpoint = math.inf
 
@@ -260,6 +267,8 @@ class RunOutput:
             "checkpoint_every": self.checkpoint_every,
             "frames": len(self.frame_times),
         }
+        if self.observer_state is not None:
+            meta["observers"] = self.observer_state()
         path = checkpoint_path(self.checkpoint_dir, sim.steps)
         self.last_checkpoint = save_checkpoint(path, arrays, meta, keep=self.keep)
         return self.last_checkpoint
@@ -338,4 +347,5 @@ def resume(
         neighbours=neighbours,
         resume_time=sim.t,
     )
+    out.resumed_observers = meta.get("observers", {})
     return sim, out.attach(sim)

@@ -15,6 +15,7 @@ import traceback
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from ...registry import Registry
 
@@ -40,13 +41,23 @@ class StressCase:
         ``run(quick: bool) -> Measurement``; `quick` selects the small sizes.
     modes : tuple of str
         ``("quick", "full")`` or ``("full",)`` for cases too long for CI.
+    resumable : bool
+        The full size runs for hours: it is called ``run(quick, directory=...)``
+        and checkpoints there, continuing from the folder's last checkpoint when
+        run again (:func:`run_case`).
     """
 
     name: str
     group: str
     criterion: str
-    run: Callable[[bool], Measurement]
+    run: Callable[..., Measurement]
     modes: tuple[str, ...] = ("quick", "full")
+    resumable: bool = False
+
+    @property
+    def slug(self) -> str:
+        """The name as a folder name ("cavity, Re 3200" -> "cavity_re_3200")."""
+        return "_".join("".join(c if c.isalnum() else " " for c in self.name.lower()).split())
 
 
 @dataclass(frozen=True)
@@ -70,26 +81,35 @@ CASES: Registry[StressCase] = Registry("stress case", argument="case")
 
 
 def hard_case(
-    name: str, group: str, criterion: str, *, full_only: bool = False
-) -> Callable[[Callable[[bool], Measurement]], Callable[[bool], Measurement]]:
-    """Decorator: register ``run(quick) -> Measurement`` as the hard case `name`."""
+    name: str, group: str, criterion: str, *, full_only: bool = False, resumable: bool = False
+) -> Callable[[Callable[..., Measurement]], Callable[..., Measurement]]:
+    """Decorator: register ``run(quick) -> Measurement`` as the hard case `name`
+    (``run(quick, directory=None)`` if `resumable`)."""
 
-    def add(run: Callable[[bool], Measurement]) -> Callable[[bool], Measurement]:
+    def add(run: Callable[..., Measurement]) -> Callable[..., Measurement]:
         modes = ("full",) if full_only else ("quick", "full")
-        CASES.add(name, StressCase(name, group, criterion, run, modes))
+        CASES.add(name, StressCase(name, group, criterion, run, modes, resumable))
         return run
 
     return add
 
 
-def run_case(case: StressCase, quick: bool) -> StressRow:
-    """Run one case in the given mode and time it (warnings silenced: rows report)."""
+def run_case(case: StressCase, quick: bool, workdir: Path | None = None) -> StressRow:
+    """Run one case in the given mode and time it (warnings silenced: rows report).
+
+    A resumable case's full size checkpoints in ``workdir/runs/<slug>`` (if
+    `workdir` is given) and continues from there when run again; delete that
+    folder to run it afresh.
+    """
     mode = "quick" if quick else "full"
+    kwargs = {}
+    if case.resumable and not quick and workdir is not None:
+        kwargs["directory"] = Path(workdir) / "runs" / case.slug
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            m = case.run(quick)
+            m = case.run(quick, **kwargs)
     except Exception as exc:  # the suite reports every case, whatever one of them does
         last = traceback.extract_tb(exc.__traceback__)[-1]
         m = Measurement(

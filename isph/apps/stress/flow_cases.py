@@ -15,18 +15,23 @@ grows.  Quick sizes run in CI; the full sizes are the stress issue's
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ...errors import InputError
+from ...errors import InputError, SolverBreakdownError
+from ...flow.driver import Driver
+from ...flow.run_output import CHECKPOINTS, RunOutput, resume
 from ...flow.scene import MAX_CFL, FluidBlock, Scene, TimeSettings
 from ...flow.simulation import Simulation
+from ...io import latest_checkpoint
 from ..scenes import cavity, taylor_green
 from .base import Measurement, hard_case
 
 G, RHO = 9.81, 1000.0
+CHECKPOINT_EVERY = 1.0  # simulated time between a resumable row's checkpoints
 
 
 def tank(dim: int, nx: int, t_end: float, layer: float | None = None,
@@ -72,6 +77,16 @@ class RunWatch:
     unconverged: int = 0
     outside: int = 0
     energy: list[float] = field(default_factory=list)  # [0]: the initial state, then each step
+    resumed_at: list[float] = field(default_factory=list)  # times the run continued from
+
+    def state(self) -> dict[str, object]:
+        """What the watch has summed so far (for a checkpoint; the box is not state)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("lo", "hi")}
+
+    def restore(self, state: dict[str, object]) -> None:
+        """Continue from :meth:`state` (of the checkpoint a run resumes from)."""
+        for name, value in state.items():
+            setattr(self, name, value)
 
     def __call__(self, sim: Simulation, record) -> None:
         ps = sim.particles
@@ -83,16 +98,34 @@ class RunWatch:
         self.outside = max(self.outside, int(out.sum()))
 
 
-def _run(scene: Scene, open_top: bool = True,
-         watch_type: type[RunWatch] = RunWatch) -> tuple[Simulation, RunWatch]:  # fmt: skip
-    sim = Simulation(scene)
+def _run(scene: Scene, open_top: bool = True, watch_type: type[RunWatch] = RunWatch,
+         directory: Path | None = None) -> tuple[Simulation, RunWatch]:  # fmt: skip
+    """Run `scene` watched.
+
+    With `directory` the run checkpoints there every CHECKPOINT_EVERY (the watch's
+    sums in each checkpoint) and continues from the folder's last checkpoint if
+    it has one; an unconverged solve then stops the run (SolverBreakdownError).
+    """
     hi = np.array(scene.hi, dtype=float)
     if open_top:
         hi[-1] = np.inf  # a splash may rise above the domain box; it may not leave sideways
     watch = watch_type(np.array(scene.lo, dtype=float), hi)
-    watch.energy.append(sim.particles.kinetic_energy())
-    sim.observers.append(watch)
-    sim.run()
+    out = None
+    if directory is not None and latest_checkpoint(Path(directory) / CHECKPOINTS):
+        sim, out = resume(directory, scene, every=0.0, checkpoint_every=CHECKPOINT_EVERY)
+        watch.restore(out.resumed_observers["watch"])
+        watch.resumed_at.append(sim.t)
+    else:
+        sim = Simulation(scene)
+        watch.energy.append(sim.particles.kinetic_energy())
+        if directory is not None:
+            out = RunOutput(directory, 0.0, CHECKPOINT_EVERY)
+    sim.observers.insert(0, watch)  # before the output: a checkpoint holds its step's sums
+    if out is None:
+        sim.run()
+    else:
+        out.observer_state = lambda: {"watch": watch.state()}
+        Driver(sim, out, progress=False, fallback=None).run()
     return sim, watch
 
 
@@ -223,14 +256,18 @@ class Regularity(RunWatch):
 
 
 @hard_case("cavity, Re 3200", "simulator",
-           "the Lagrangian lid-driven cavity at Re 3200, nx 50 to t = 100 (quick: nx 25, "
+           "the Lagrangian lid-driven cavity at Re 3200, nx 100 to t = 100 (quick: nx 25, "
            "t = 5): finite, every solve converged, kinetic energy below rho U^2 L^2 / 2 (all "
            "the fluid at the lid's speed), fluid speed below 1.5 U, no two particles closer "
-           "than 0.05 dx, max abs(div u) after the projection below 0.2 U / dx")  # fmt: skip
-def cavity_3200(quick: bool) -> Measurement:
-    nx, t_end = (25, 5.0) if quick else (50, 100.0)
+           "than 0.05 dx, max abs(div u) after the projection below 0.2 U / dx",
+           resumable=True)  # fmt: skip
+def cavity_3200(quick: bool, directory: Path | None = None) -> Measurement:
+    nx, t_end = (25, 5.0) if quick else (100, 100.0)
     scene = cavity.make_scene(nx, 3200.0, t_end)
-    sim, watch = _run(scene, open_top=False, watch_type=Regularity)
+    try:
+        sim, watch = _run(scene, open_top=False, watch_type=Regularity, directory=directory)
+    except SolverBreakdownError as exc:  # only with a directory; without, counted below
+        return Measurement(f"nx {nx}: stopped, {exc}", False)
     energy = 2.0 * max(watch.energy) / scene.rho0  # over rho U^2 L^2 / 2
     finite = bool(np.isfinite(sim.particles.v).all())
     ok = (finite and watch.unconverged == 0 and energy < 1.0
@@ -240,7 +277,8 @@ def cavity_3200(quick: bool) -> Measurement:
         f"nx {nx}, t = {t_end:g}, {sim.steps} steps: finite {finite}, {watch.unconverged} "
         f"unconverged, max energy {energy:.3g} rho U^2 L^2 / 2, max speed "
         f"{watch.max_speed:.3g} U, min distance {watch.min_gap:.3f} dx, max abs(div u) "
-        f"{watch.max_div:.2g} U / dx",
+        f"{watch.max_div:.2g} U / dx"
+        + "".join(f"; continued from a checkpoint at t = {t:.4g}" for t in watch.resumed_at),
         ok,
     )
 

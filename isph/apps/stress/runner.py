@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from .base import CASES, StressRow, run_case
 from .report import format_text
@@ -27,11 +28,13 @@ def run_stress(
     quick: bool = False,
     names: Sequence[str] | None = None,
     echo: Callable[[str], None] = print,
+    workdir: Path | None = None,
 ) -> list[StressRow]:
-    """Run the cases of the mode (or `names`), echoing each row as it is done."""
+    """Run the cases of the mode (or `names`), echoing each row as it is done
+    (the long rows checkpoint under `workdir`, see :func:`~.base.run_case`)."""
     rows = []
     for name in cases_for(quick, names):
-        row = run_case(CASES.get(name), quick)
+        row = run_case(CASES.get(name), quick, workdir)
         echo(format_text(row))
         rows.append(row)
     passed = sum(r.passed for r in rows)

@@ -18,8 +18,10 @@ from .records import group_by, markdown_table, pareto_front, ratio_stats
 __all__ = ["flow_summary_lines", "preset_pairs", "write_flow_report"]
 
 TITLES = {
-    "cavity": ("lid-driven cavity, Re 100",
-               "RMS error vs the grid-converged solution (u and v; Ghia et al. 1982 beside)"),
+    "cavity": (
+        "lid-driven cavity, Re 100",
+        "RMS error vs the grid-converged solution (u and v; Ghia et al. 1982 beside)",
+    ),
     "taylor-green": ("Taylor-Green vortex, Re 100", "L1 velocity error vs analytic, t end"),
 }
 BASE = "qmr+amg 1e-8"
