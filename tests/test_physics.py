@@ -131,9 +131,9 @@ def test_physics_periodic_axes() -> None:
     assert not Physics(SCENES["hydrostatic"]).periodic_axes(2).any()
 
 
-def _viscous_operator(name: str, jitter: float, field=None) -> tuple:
+def _viscous_operator(name: str, jitter: float, field=None, n: int = 24) -> tuple:
     """(nu Lap u from the operator `name`, exact nu Lap u, interior mask, u) on a free
-    24 x 24 block, nu = 0.5; by default u = (x^2 + 3xy, y^2 - x), nu Lap u = (1, 1)."""
+    n x n block, nu = 0.5; by default u = (x^2 + 3xy, y^2 - x), nu Lap u = (1, 1)."""
     from isph.flow.physics.viscosity import OPERATORS
     from isph.flow.projection.context import StepContext
     from isph.flow.scene import FluidBlock, Scene
@@ -141,7 +141,7 @@ def _viscous_operator(name: str, jitter: float, field=None) -> tuple:
     from isph.neighbours import find_neighbours
 
     block = FluidBlock((0.0, 0.0), (1.0, 1.0))
-    scene = Scene(name="block", dim=2, dx=1 / 24, domain=(block.lo, block.hi), fluid=[block],
+    scene = Scene(name="block", dim=2, dx=1 / n, domain=(block.lo, block.hi), fluid=[block],
                   effects={"viscosity": {"nu": 0.5}})  # fmt: skip
     ps = Simulation(scene).particles
     ps.x += jitter * scene.dx * np.random.default_rng(3).uniform(-1, 1, ps.x.shape)
@@ -166,6 +166,27 @@ def test_morris_misses_by_the_lattice_moment_on_a_lattice() -> None:
     lap, exact, inner, _ = _viscous_operator("morris", 0.0)
     ratio = lap[inner] / exact[inner]
     assert np.ptp(ratio) < 1e-9 and 0.95 < ratio.mean() < 0.99
+
+
+def test_on_disordered_particles_only_the_consistent_viscosity_converges() -> None:
+    """u = (sin 2x cos 2y, -cos 2x sin 2y), nu Lap u = -4 u (nu = 0.5), on particles
+    jittered by 0.2 dx.  Halving dx (h / dx fixed): Morris's relative error grows
+    (1.35 -> 2.76 measured: its weights are a moment of the arrangement, which a fixed
+    relative jitter keeps; 0.033 on the lattice), the least-squares one falls
+    (0.0039 -> 0.0018), which is why the cavity, whose moving particles are never a
+    lattice, names the least-squares operator."""
+
+    def field(x: np.ndarray) -> np.ndarray:
+        s, c = np.sin(2 * x), np.cos(2 * x)
+        return np.c_[s[:, 0] * c[:, 1], -c[:, 0] * s[:, 1]]
+
+    def error(name: str, n: int) -> float:
+        lap, _, inner, u = _viscous_operator(name, 0.2, field, n)
+        return float(np.linalg.norm(lap[inner] + 4.0 * u[inner]) / np.linalg.norm(4.0 * u[inner]))
+
+    morris, consistent = [[error(name, n) for n in (24, 48)] for name in ("morris", "consistent")]
+    assert morris[1] > morris[0] > 0.5, morris
+    assert consistent[0] < 0.01 and consistent[0] / consistent[1] > 1.8, consistent
 
 
 def test_viscosity_auto_takes_morris_only_with_shifting() -> None:

@@ -70,7 +70,10 @@ def make_scene(
     Scene
     """
     effects = {
-        "viscosity": {"nu": 1.0 / re},
+        # least squares (exact for quadratics on any particles) rather than the "auto"
+        # Morris sum of shifting scenes: Morris's error on the moving particles does not
+        # fall with dx (docs/accuracy.md, "The viscous operator")
+        "viscosity": {"nu": 1.0 / re, "operator": "consistent"},
         "moving_walls": {"velocity": {"y+": (1.0, 0.0)}},
     }
     if frame == "eulerian":
