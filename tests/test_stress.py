@@ -124,6 +124,10 @@ def test_a_long_row_continues_from_its_checkpoint_as_if_never_stopped(tmp_path, 
     state, expected = watched.state(), seen.state()
     state.pop("resumed_at"), expected.pop("resumed_at")
     assert state == expected and len(state["energy"]) == whole.steps + 1
+    other = replace(scene, effects={**scene.effects, "viscosity": {"nu": 1e-3}})
+    fresh, restarted = flow_cases._run(other, open_top=False, watch_type=flow_cases.Regularity,
+                                       directory=tmp_path / "parts")  # fmt: skip
+    assert restarted.resumed_at == [] and fresh.t == pytest.approx(0.5)  # not the Re 3200 run
 
 
 def test_the_stress_command_keeps_a_long_rows_run_in_its_folder(tmp_path, monkeypatch) -> None:

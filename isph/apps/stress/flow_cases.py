@@ -14,6 +14,7 @@ grows.  Quick sizes run in CI; the full sizes are the stress issue's
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -26,7 +27,7 @@ from ...flow.driver import Driver
 from ...flow.run_output import CHECKPOINTS, RunOutput, resume
 from ...flow.scene import MAX_CFL, FluidBlock, Scene, TimeSettings
 from ...flow.simulation import Simulation
-from ...io import latest_checkpoint
+from ...io import latest_checkpoint, load_meta
 from ..scenes import cavity, taylor_green
 from .base import Measurement, hard_case
 
@@ -98,6 +99,20 @@ class RunWatch:
         self.outside = max(self.outside, int(out.sum()))
 
 
+def _continues(directory: Path, scene: Scene) -> bool:
+    """Whether `directory` holds a watched run of `scene` to continue (the same scene
+    but for its end time; another scene's run, e.g. of older defaults, is started
+    afresh, its checkpoints removed)."""
+    path = latest_checkpoint(directory / CHECKPOINTS)
+    if path is None:
+        return False
+    meta = load_meta(path)
+    stored, current = meta.get("scene", {}), json.loads(json.dumps(scene.to_dict()))
+    for d in (stored, current):
+        d.get("time", {}).pop("t_end", None)
+    return stored == current and "watch" in meta.get("observers", {})
+
+
 def _run(scene: Scene, open_top: bool = True, watch_type: type[RunWatch] = RunWatch,
          directory: Path | None = None) -> tuple[Simulation, RunWatch]:  # fmt: skip
     """Run `scene` watched.
@@ -111,7 +126,7 @@ def _run(scene: Scene, open_top: bool = True, watch_type: type[RunWatch] = RunWa
         hi[-1] = np.inf  # a splash may rise above the domain box; it may not leave sideways
     watch = watch_type(np.array(scene.lo, dtype=float), hi)
     out = None
-    if directory is not None and latest_checkpoint(Path(directory) / CHECKPOINTS):
+    if directory is not None and _continues(Path(directory), scene):
         sim, out = resume(directory, scene, every=0.0, checkpoint_every=CHECKPOINT_EVERY)
         watch.restore(out.resumed_observers["watch"])
         watch.resumed_at.append(sim.t)
