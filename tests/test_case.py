@@ -142,6 +142,48 @@ def test_run_case_resumes_a_run(tmp_path, capsys):
     assert summary["validation"] == straight["validation"]
 
 
+class Tally:
+    """A stateful observer: the times of the steps it saw."""
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+
+    def __call__(self, sim, record) -> None:
+        self.times.append(sim.t)
+
+    def state(self) -> dict:
+        return {"times": list(self.times)}
+
+    def restore(self, state: dict) -> None:
+        self.times = list(state["times"])
+
+
+def test_a_resumed_run_keeps_its_observers_state(tmp_path):
+    """Stopped at t = 0.1 and resumed to 0.2, an observer with state() / restore()
+    has seen every step of the run, as in one run to 0.2 (a plain one only its own)."""
+    out, kept, plain, whole = tmp_path / "tg", Tally(), [], Tally()
+    run_case(taylor_green(), parse(f"--out {out} --t-end 0.1 --quiet".split()),
+             observers=[Tally()])  # fmt: skip
+    summary = run_case(taylor_green(), parse(f"--resume {out} --t-end 0.2 --quiet".split()),
+                       observers=[kept, lambda sim, rec: plain.append(sim.t)])  # fmt: skip
+    run_case(taylor_green(), parse(f"--out {tmp_path / 's'} --checkpoint-every 0.1 --quiet"
+                                   .split()), observers=[whole])  # fmt: skip
+    assert kept.times == whole.times and len(kept.times) == summary["steps"]
+    assert plain == whole.times[-len(plain) :] and 0 < len(plain) < summary["steps"]
+
+
+def test_the_cavity_window_state_round_trips() -> None:
+    from isph.apps.scenes.cavity import CenterlineWindow
+
+    window = CenterlineWindow(100.0, 0.0)
+    window.samples = [(0.25, *(np.arange(4.0) * k for k in range(1, 5)))]
+    back = CenterlineWindow(100.0, 0.0)
+    back.restore(json.loads(json.dumps(window.state())))
+    assert back.samples[0][0] == 0.25
+    for a, b in zip(back.samples[0][1:], window.samples[0][1:], strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_run_case_lands_on_the_stops_and_calls_the_observers(tmp_path):
     seen = []
     summary = run_case(

@@ -194,6 +194,18 @@ def apply_arguments(scene: Scene, args: argparse.Namespace) -> Scene:
     ).check()
 
 
+def _keep_states(output: RunOutput, observers: list[Callable[..., None]]) -> None:
+    """Store the state of the observers that have one (``state``/``restore``) in the
+    output's checkpoints, keyed by position, and restore it from the checkpoint the
+    output resumed from."""
+    stateful = {str(k): o for k, o in enumerate(observers) if hasattr(o, "state")}
+    for key, observer in stateful.items():
+        if key in output.resumed_observers:
+            observer.restore(output.resumed_observers[key])
+    if stateful:
+        output.observer_state = lambda: {k: o.state() for k, o in stateful.items()}
+
+
 def _arguments(args: argparse.Namespace) -> dict[str, Any]:
     """The options as JSON-able values (anything else by its str)."""
     simple = (str, int, float, bool, type(None))
@@ -213,7 +225,10 @@ def run_case(
 
     `observers` (``f(sim, record)``) are called after every accepted step; the
     run lands exactly on every time in `stops` (and on the frame and checkpoint
-    times).  A resumed run's observers see only the steps after the checkpoint.
+    times).  A resumed run's observers see only the steps after the checkpoint;
+    an observer with ``state() -> dict`` (JSON-able) and ``restore(dict)`` has its
+    state kept in every checkpoint and restored on resume (the cavity's averaging
+    window: its samples before the checkpoint count).
 
     The summary (:func:`isph.flow.summary.run_summary`: particles, steps, wall_time_s,
     ms_per_step, active_effects, time split, solver statistics, status, output
@@ -242,7 +257,11 @@ def run_case(
         output = RunOutput(settings.directory, settings.every, settings.checkpoint_every)
     if getattr(args, "check_invariants", False):
         sim.observers.append(InvariantCheck(sim))
-    sim.observers.extend(observers)
+    observers = list(observers)
+    _keep_states(output, observers)
+    # before the output (already attached on resume): a checkpoint holds its step's states
+    at = sim.observers.index(output) if output in sim.observers else len(sim.observers)
+    sim.observers[at:at] = observers
     out_dir = output.directory
     driver = Driver(sim, output, progress=not quiet)
     extra = {"arguments": _arguments(args), "command": list(sys.argv)}

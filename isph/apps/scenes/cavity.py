@@ -187,6 +187,17 @@ class CenterlineWindow:
         k = ys.size
         self.samples.append((sim.t, u[:k], v[:k], u[k:], v[k:]))
 
+    def state(self) -> dict[str, Any]:
+        """The samples so far, JSON-able (a checkpoint keeps them, so a resumed run
+        averages over its whole window)."""
+        return {"samples": [[s[0], *(a.tolist() for a in s[1:])] for s in self.samples]}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """Continue from :meth:`state`."""
+        self.samples = [
+            (float(s[0]), *(np.asarray(a, float) for a in s[1:])) for s in state["samples"]
+        ]
+
     def __call__(self, sim: Simulation, record: StepRecord) -> None:
         t = sim.t
         if t >= self.start - 1e-9 and abs(t / SAMPLE_EVERY - round(t / SAMPLE_EVERY)) < 1e-6:
