@@ -194,18 +194,6 @@ def apply_arguments(scene: Scene, args: argparse.Namespace) -> Scene:
     ).check()
 
 
-def _keep_states(output: RunOutput, observers: list[Callable[..., None]]) -> None:
-    """Store the state of the observers that have one (``state``/``restore``) in the
-    output's checkpoints, keyed by position, and restore it from the checkpoint the
-    output resumed from."""
-    stateful = {str(k): o for k, o in enumerate(observers) if hasattr(o, "state")}
-    for key, observer in stateful.items():
-        if key in output.resumed_observers:
-            observer.restore(output.resumed_observers[key])
-    if stateful:
-        output.observer_state = lambda: {k: o.state() for k, o in stateful.items()}
-
-
 def _arguments(args: argparse.Namespace) -> dict[str, Any]:
     """The options as JSON-able values (anything else by its str)."""
     simple = (str, int, float, bool, type(None))
@@ -257,11 +245,7 @@ def run_case(
         output = RunOutput(settings.directory, settings.every, settings.checkpoint_every)
     if getattr(args, "check_invariants", False):
         sim.observers.append(InvariantCheck(sim))
-    observers = list(observers)
-    _keep_states(output, observers)
-    # before the output (already attached on resume): a checkpoint holds its step's states
-    at = sim.observers.index(output) if output in sim.observers else len(sim.observers)
-    sim.observers[at:at] = observers
+    output.add_observers(sim, observers)
     out_dir = output.directory
     driver = Driver(sim, output, progress=not quiet)
     extra = {"arguments": _arguments(args), "command": list(sys.argv)}

@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -195,9 +195,8 @@ class RunOutput:
             PVDSeries(self.directory, SERIES)  # deletes the old run's frames
             pvd.unlink()
         self.last_checkpoint: Path | None = latest_checkpoint(self.checkpoint_dir)
-        #: state of the run's observers, stored in each checkpoint's meta as "observers"
-        #: (an observer that sums over the run survives a resume; JSON-able values)
-        self.observer_state: Callable[[], dict[str, Any]] | None = None
+        #: the observers whose state each checkpoint keeps (:meth:`add_observers`)
+        self._stateful: dict[str, Any] = {}
         #: the "observers" entry of the checkpoint this output resumed from ({} if none)
         self.resumed_observers: dict[str, Any] = {}
         self._next_frame = math.inf
@@ -238,6 +237,20 @@ class RunOutput:
             sim.observers.append(self)
         return self
 
+    def add_observers(self, sim: Simulation, observers: Iterable[Callable[..., None]]) -> None:
+        """Attach `observers` to `sim` ahead of this output, so that a checkpoint holds
+        the state after its own step.  Those with ``state() -> dict`` (JSON-able) and
+        ``restore(dict)`` have their state stored in every checkpoint (by position
+        among `observers`) and restored from the checkpoint this output resumed from:
+        an observer that sums over the run survives a resume."""
+        observers = list(observers)
+        self._stateful = {str(k): o for k, o in enumerate(observers) if hasattr(o, "state")}
+        for key, observer in self._stateful.items():
+            if key in self.resumed_observers:
+                observer.restore(self.resumed_observers[key])
+        at = sim.observers.index(self) if self in sim.observers else len(sim.observers)
+        sim.observers[at:at] = observers
+
     def __call__(self, sim: Simulation, record: object = None) -> None:
         """Observer: the frame and checkpoint due at the simulation's time."""
         if self.frames is not None and reached(sim.t, self._next_frame):
@@ -267,8 +280,8 @@ class RunOutput:
             "checkpoint_every": self.checkpoint_every,
             "frames": len(self.frame_times),
         }
-        if self.observer_state is not None:
-            meta["observers"] = self.observer_state()
+        if self._stateful:
+            meta["observers"] = {k: o.state() for k, o in self._stateful.items()}
         path = checkpoint_path(self.checkpoint_dir, sim.steps)
         self.last_checkpoint = save_checkpoint(path, arrays, meta, keep=self.keep)
         return self.last_checkpoint

@@ -110,7 +110,7 @@ def _continues(directory: Path, scene: Scene) -> bool:
     stored, current = meta.get("scene", {}), json.loads(json.dumps(scene.to_dict()))
     for d in (stored, current):
         d.get("time", {}).pop("t_end", None)
-    return stored == current and "watch" in meta.get("observers", {})
+    return stored == current and "0" in meta.get("observers", {})  # the watch's sums
 
 
 def _run(scene: Scene, open_top: bool = True, watch_type: type[RunWatch] = RunWatch,
@@ -125,22 +125,22 @@ def _run(scene: Scene, open_top: bool = True, watch_type: type[RunWatch] = RunWa
     if open_top:
         hi[-1] = np.inf  # a splash may rise above the domain box; it may not leave sideways
     watch = watch_type(np.array(scene.lo, dtype=float), hi)
-    out = None
-    if directory is not None and _continues(Path(directory), scene):
+    out, resumed = None, directory is not None and _continues(Path(directory), scene)
+    if resumed:
         sim, out = resume(directory, scene, every=0.0, checkpoint_every=CHECKPOINT_EVERY)
-        watch.restore(out.resumed_observers["watch"])
-        watch.resumed_at.append(sim.t)
     else:
         sim = Simulation(scene)
         watch.energy.append(sim.particles.kinetic_energy())
         if directory is not None:
             out = RunOutput(directory, 0.0, CHECKPOINT_EVERY)
-    sim.observers.insert(0, watch)  # before the output: a checkpoint holds its step's sums
     if out is None:
+        sim.observers.append(watch)
         sim.run()
-    else:
-        out.observer_state = lambda: {"watch": watch.state()}
-        Driver(sim, out, progress=False, fallback=None).run()
+        return sim, watch
+    out.add_observers(sim, [watch])  # restores the watch's sums on resume
+    if resumed:
+        watch.resumed_at.append(sim.t)
+    Driver(sim, out, progress=False, fallback=None).run()
     return sim, watch
 
 
