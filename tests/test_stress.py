@@ -130,7 +130,7 @@ def test_a_long_row_continues_from_its_checkpoint_as_if_never_stopped(tmp_path, 
     assert restarted.resumed_at == [] and fresh.t == pytest.approx(0.5)  # not the Re 3200 run
 
 
-def test_the_stress_command_keeps_a_long_rows_run_in_its_folder(tmp_path, monkeypatch) -> None:
+def test_the_stress_command_keeps_a_long_rows_run_in_its_folder(tmp_path) -> None:
     """A resumable case gets ``<out>/runs/<slug>`` in full mode, nothing in quick mode."""
     got = []
 
