@@ -98,7 +98,8 @@ def test_cli_runs_and_writes(tmp_path, capsys) -> None:
 
 def test_a_long_row_continues_from_its_checkpoint_as_if_never_stopped(tmp_path, monkeypatch):
     """The resumable cavity row's run, stopped at t = 0.3 and run again to 0.5,
-    ends in the state (particles and the watch's sums) of one run to 0.5."""
+    ends in the state (particles and the watch's sums) of one run to 0.5; run once
+    more, it takes no step and keeps its sums."""
     from dataclasses import replace
 
     import numpy as np
@@ -124,6 +125,12 @@ def test_a_long_row_continues_from_its_checkpoint_as_if_never_stopped(tmp_path, 
     state, expected = watched.state(), seen.state()
     state.pop("resumed_at"), expected.pop("resumed_at")
     assert state == expected and len(state["energy"]) == whole.steps + 1
+    # a finished run, run again, takes no step and reports the same sums
+    again, reread = run(0.5, tmp_path / "whole")
+    assert again.steps == whole.steps and reread.resumed_at == [pytest.approx(0.5)]
+    state = reread.state()
+    state.pop("resumed_at")
+    assert state == expected
     other = replace(scene, effects={**scene.effects, "viscosity": {"nu": 1e-3}})
     fresh, restarted = flow_cases._run(other, open_top=False, watch_type=flow_cases.Regularity,
                                        directory=tmp_path / "parts")  # fmt: skip
