@@ -189,6 +189,48 @@ def test_on_disordered_particles_only_the_consistent_viscosity_converges() -> No
     assert consistent[0] < 0.01 and consistent[0] / consistent[1] > 1.8, consistent
 
 
+def _beside_walls(nx: int, monkeypatch) -> dict[str, float]:
+    """RMS error over max abs(Lap u) of the least-squares viscous operator with the
+    step's no-slip ghost velocities, u = (16 x (1 - x) y (1 - y), 0) (zero on the walls,
+    at rest), on the cavity's particles jittered by 0.2 dx: from one spacing off the
+    walls inward, in the first layer along the walls, and in the corners."""
+    from isph.flow.physics import viscosity as visc
+
+    sim = Simulation(cav.make_scene(nx, 100.0, 1.0, frame="lagrangian"))
+    ps, dx = sim.particles, sim.scene.dx
+    fluid = ps.kind == 0
+    ps.x[fluid] += 0.2 * dx * np.random.default_rng(5).uniform(-1, 1, (fluid.sum(), 2))
+    seen, accelerate = {}, visc.Viscosity.acceleration
+
+    def grab(self, ctx):  # the step's context (neighbours, ghost fits) and positions
+        seen["ctx"], seen["x"] = ctx, ctx.particles.x.copy()
+        return accelerate(self, ctx)
+
+    monkeypatch.setattr(visc.Viscosity, "acceleration", grab)
+    sim.step()
+    ctx, (x, y) = seen["ctx"], seen["x"].T
+    u = np.zeros_like(seen["x"])
+    u[ctx.fluid, 0] = 16 * (x * (1 - x) * y * (1 - y))[ctx.fluid]
+    error = np.abs(visc.OPERATORS["consistent"](ctx, ctx.mirrored(u), 1.0)[:, 0]
+                   + 32 * (x * (1 - x) + y * (1 - y))) / 16  # fmt: skip
+    layer = np.minimum.reduce([x, 1 - x, y, 1 - y]) / dx
+    corner = np.maximum(np.minimum(x, 1 - x), np.minimum(y, 1 - y)) / dx < 3
+    bands = {"inside": layer >= 1, "first layer": (layer < 1) & ~corner,
+             "corners": (layer < 1) & corner}  # fmt: skip
+    return {k: float(np.sqrt(np.mean(error[ctx.fluid & m] ** 2))) for k, m in bands.items()}
+
+
+def test_beside_no_slip_walls_the_least_squares_viscosity_converges(monkeypatch) -> None:
+    """Measured: inside 0.0038 -> 0.0018, first layer 0.0116 -> 0.0068 (nx 24 -> 48),
+    corners 0.08 -> 0.07 (the lid's corners are singular anyway); on the Re 1000 run's
+    own particles Morris's sum is 7-16 % off there and 2-3 % weak (docs/accuracy.md)."""
+    coarse, fine = _beside_walls(24, monkeypatch), _beside_walls(48, monkeypatch)
+    assert coarse["inside"] < 0.006 and fine["inside"] < 0.6 * coarse["inside"], (coarse, fine)
+    assert coarse["first layer"] < 0.02, coarse
+    assert fine["first layer"] < 0.75 * coarse["first layer"], (coarse, fine)
+    assert fine["corners"] < 0.15, fine
+
+
 def test_viscosity_auto_takes_morris_only_with_shifting() -> None:
     from isph.flow.physics.viscosity import Viscosity
 
