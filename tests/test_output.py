@@ -21,7 +21,7 @@ from isph.io import list_checkpoints, load_checkpoint, read_frame, read_pvd
 from isph.kernels import get_kernel
 
 FIELDS = {"velocity", "speed", "pressure", "density", "mass", "volume", "kind", "wall", "normal",
-          "neighbours", "divergence"}  # fmt: skip
+          "neighbours", "divergence", "id"}  # fmt: skip
 
 
 class Recorder:

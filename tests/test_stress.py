@@ -106,8 +106,10 @@ def test_a_long_row_continues_from_its_checkpoint_as_if_never_stopped(tmp_path, 
 
     from isph.apps.scenes import cavity
     from isph.apps.stress import flow_cases
+    from isph.flow import order
 
     monkeypatch.setattr(flow_cases, "CHECKPOINT_EVERY", 0.1)
+    monkeypatch.setattr(order, "REORDER_EVERY", 7)  # re-sorts on both sides of the stop
     scene = cavity.make_scene(10, 3200.0, 0.5)
 
     def run(t_end: float, directory):

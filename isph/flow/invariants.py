@@ -40,20 +40,27 @@ class InvariantCheck:
     """Observer: check the invariants after every step of `sim` (see the module)."""
 
     def __init__(self, sim: Simulation) -> None:
-        ps = sim.particles
-        self.fluid = np.flatnonzero(ps.kind == FLUID)
-        self.mass = ps.m[self.fluid].copy()
+        self.fluid, self.mass = self._fluid_masses(sim.particles)
+
+    @staticmethod
+    def _fluid_masses(ps) -> tuple[np.ndarray, np.ndarray]:
+        """(ids of the fluid particles, their masses), in id order (the particles'
+        order changes when a run re-sorts them, :mod:`isph.flow.order`)."""
+        fluid = np.flatnonzero(ps.kind == FLUID)
+        ids = ps.extra["id"][fluid] if "id" in ps.extra else fluid
+        o = np.argsort(ids, kind="stable")
+        return ids[o], ps.m[fluid][o]
 
     def __call__(self, sim: Simulation, record: object = None) -> None:
         ps, scene = sim.particles, sim.scene
         where = f"after step {sim.steps} (t = {sim.t:.6g})"
-        fluid = np.flatnonzero(ps.kind == FLUID)
+        fluid, mass = self._fluid_masses(ps)
         if not np.array_equal(fluid, self.fluid):
             raise InvariantError(
                 f"mass not conserved {where}: {fluid.size} fluid particles, {self.fluid.size} "
                 "at the start"
             )
-        changed = np.flatnonzero(ps.m[fluid] != self.mass)
+        changed = np.flatnonzero(mass != self.mass)
         if changed.size:
             raise InvariantError(
                 f"mass not conserved {where}: the mass of {particle_list(fluid[changed])} changed"

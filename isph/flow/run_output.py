@@ -70,6 +70,7 @@ FRAME_FIELDS = {
     "normal": ("outward normal of the fluid domain at wall particles", "-"),
     "neighbours": ("particles inside the kernel support, self excluded (int32)", "-"),
     "divergence": ("div u after the projection of the last step (0 off the fluid)", "1/s"),
+    "id": ("the particle's index at the start (moving particles are re-sorted)", "-"),
     "free_surface": ("1 on the last step's surface particles (int8, free-surface scenes)", "-"),
     "<extra>": ("every per-particle array of particles.extra, under its own name", "-"),
 }

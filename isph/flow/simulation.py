@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import SolverBreakdownError
 from ..particles import ParticleSet
 from .build import build_particles, check_particles
+from .order import reorder_if_due
 from .physics import Physics
 from .projection import STAGES, StepRecord, StepState, advance, projection_form, time_step
 from .records import column, record_columns, records_from_columns, scalar_fields
@@ -65,6 +66,7 @@ class Simulation:
         # diagnostics each step overwrites, present from the start so that every
         # frame of a series holds the same arrays
         ps = self.particles
+        ps.extra.setdefault("id", np.arange(ps.n))  # follows a particle through re-sorts
         ps.extra.setdefault("divergence", np.zeros(ps.n))
         if self.physics.free_surface:
             ps.extra.setdefault("free_surface", np.zeros(ps.n, dtype=np.int8))
@@ -89,6 +91,7 @@ class Simulation:
                 "velocities or accelerations have grown without bound"
             )
         t0 = time.perf_counter()
+        reorder_if_due(self)
         rec = advance(self.particles, self.scene, self.physics, self.t, dt, self.step_state)
         self.wall_time += time.perf_counter() - t0
         self.t = rec.t if abs(rec.t - until) > 1e-12 * max(1.0, abs(until)) else until

@@ -163,6 +163,15 @@ class StepState:
             geometry=self.geometry,
         )
 
+    def permuted(self, order: np.ndarray) -> StepState:
+        """The state of the particles put in `order` (:meth:`ParticleSet.permute`): the
+        per-particle arrays permuted, the preconditioner rebuilt on its next use (it
+        was factorised in the old order); a fixed frame's kept geometry is dropped."""
+        out = self.restricted(order)
+        out.preconditioner = PreconditionerCache(max_age=self.preconditioner.max_age)
+        out.geometry = None
+        return out
+
     def absorb(self, part: StepState, idx: np.ndarray, n: int) -> None:
         """Take over the state a restricted step left (zero off `idx`)."""
 
