@@ -68,8 +68,13 @@ def test_the_invariant_check_follows_particles_through_a_resort(monkeypatch) -> 
         sim.step()
     ps = sim.particles
     k = int(np.flatnonzero(ps.kind == 0)[5])
+    assert ps.extra["id"][k] != k  # its place changed: the message must give the id
     ps.m[k] *= 1.0 + 1e-12
     with pytest.raises(InvariantError, match=f"mass of particle {ps.extra['id'][k]} changed"):
+        check(sim)
+    ps.m[k] = check.mass[np.searchsorted(check.fluid, ps.extra["id"][k])]
+    ps.v[k, 0] = np.nan
+    with pytest.raises(InvariantError, match=f"non-finite v .* at particle {ps.extra['id'][k]}$"):
         check(sim)
 
 

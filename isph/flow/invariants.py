@@ -11,7 +11,8 @@ after each step it checks what must hold exactly, whatever the flow does:
   quarter spacing inside).
 
 A violation raises :class:`InvariantError` naming the step, the time and the
-particles, so the driver stops the run with the last good state saved.
+particles (by ``extra["id"]``, their index at the start: moving particles are
+re-sorted, :mod:`isph.flow.order`), so the driver stops the run with the last good state saved.
 ``isph run CASE --check-invariants`` (or ``sim.observers.append(InvariantCheck(sim))``)
 turns it on; it costs a few array passes a step.
 """
@@ -68,6 +69,11 @@ class InvariantCheck:
         for name in ("x", "v", "p"):
             bad = ps.non_finite(name)
             if bad.size:
-                raise InvariantError(f"non-finite {name} {where} at {particle_list(bad)}")
+                raise InvariantError(f"non-finite {name} {where} at {_named(ps, bad)}")
         for side, inside in inside_walls(ps, scene.walls, scene.dx).items():
-            raise InvariantError(f"fluid inside the {side} wall {where}: {particle_list(inside)}")
+            raise InvariantError(f"fluid inside the {side} wall {where}: {_named(ps, inside)}")
+
+
+def _named(ps, idx: np.ndarray) -> str:
+    """The particles `idx` (places in the arrays) named by their ids."""
+    return particle_list(ps.extra["id"][idx] if "id" in ps.extra else idx)
