@@ -108,10 +108,9 @@ class ParticleSet:
     def permute(self, order: np.ndarray) -> None:
         """Put the particles in `order` (a permutation of 0..n-1), every array and extra
         in place: particle ``order[k]`` becomes particle k."""
+        moved = self.take(order)
         for f in fields(self):
-            if f.name != "extra":
-                setattr(self, f.name, np.ascontiguousarray(getattr(self, f.name)[order]))
-        self.extra = {k: np.ascontiguousarray(v[order]) for k, v in self.extra.items()}
+            setattr(self, f.name, getattr(moved, f.name))
 
     def put(self, idx: np.ndarray, part: ParticleSet) -> None:
         """Write the state of `part` (x, v, p and the extras) back to the particles `idx`;

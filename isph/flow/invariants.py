@@ -48,7 +48,7 @@ class InvariantCheck:
         """(ids of the fluid particles, their masses), in id order (the particles'
         order changes when a run re-sorts them, :mod:`isph.flow.order`)."""
         fluid = np.flatnonzero(ps.kind == FLUID)
-        ids = ps.extra["id"][fluid] if "id" in ps.extra else fluid
+        ids = ps.extra["id"][fluid]  # every Simulation's particles carry ids
         o = np.argsort(ids, kind="stable")
         return ids[o], ps.m[fluid][o]
 
@@ -76,4 +76,4 @@ class InvariantCheck:
 
 def _named(ps, idx: np.ndarray) -> str:
     """The particles `idx` (places in the arrays) named by their ids."""
-    return particle_list(ps.extra["id"][idx] if "id" in ps.extra else idx)
+    return particle_list(ps.extra["id"][idx])
