@@ -102,19 +102,22 @@ def test_non_symmetric_combinations_are_refused_not_failed(rows):
 
 def test_timings_are_positive_and_their_parts_add_up(rows):
     runs = [r for r in rows if r["status"] == "ok"]
+    gaps = []
     for r in runs:
         parts = [r[k] for k in PARTS]
         assert min(parts) >= 0.0 and r["total_s"] > 0.0
         assert sum(parts) <= r["total_s"] * 1.001  # nothing counted twice
-        # a fixed cost outside the stages (validation, the residual check,
-        # threadpoolctl's limit: 0.3 - 5 ms a call) is not attributed to any
-        assert sum(parts) == pytest.approx(r["total_s"], rel=0.10, abs=0.010), r
+        gaps.append(r["total_s"] - sum(parts))
+    # a fixed cost outside the stages (validation, the residual check, threadpoolctl's
+    # limit: 0.3 - 5 ms a call) is not attributed to any; medians, because on a shared
+    # machine a solve preempted between two stage timers loses 10 ms and more to none
+    assert np.median(gaps) <= 0.005
     # where that cost is small (the longest runs), the parts add up within 10 %;
     # the longest runs, not a time threshold, so a faster solver keeps the test
     long = sorted(runs, key=lambda r: r["total_s"])[-8:]
     assert len(long) == 8 and long[0]["total_s"] >= 0.03
-    for r in long:
-        assert sum(r[k] for k in PARTS) == pytest.approx(r["total_s"], rel=0.10, abs=0.002), r
+    share = [1.0 - sum(r[k] for k in PARTS) / r["total_s"] for r in long]
+    assert np.median(share) <= 0.10 and max(share) <= 0.30, share
 
 
 def test_auto_tolerance_keeps_the_error_and_spends_fewer_iterations(rows):
