@@ -6,19 +6,29 @@ preconditioner set-up), then the median over timed steps of the time per
 step, per particle-step, and of its split into neighbours, assembly, solve
 and the rest (the stages of :data:`isph.flow.projection.STAGES`); the Eulerian
 cavity (fixed particles) for comparison with the Lagrangian default, and a 3D
-dam break.  ``--out FILE`` also writes the table (``docs/bench/step.txt``).
+dam break.  ``--checkpoint FILE`` times the steps of a run restored from one of its
+checkpoints instead (its scene from the checkpoint): a long run's flow and particle
+order, which the first steps of a scene do not show.  ``--out FILE`` also writes the
+table (``docs/bench/step.txt``).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
 from ...config import one_blas_thread
 from ...flow.projection import STAGES
+from ...flow.run_output import load_simulation
+from ...flow.scene import Scene
 from ...flow.simulation import Simulation
+from ...io.checkpoint import load_meta
 from ..scenes import cavity, dam_break, taylor_green
 
 __all__ = ["add_arguments", "run"]
@@ -31,6 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-3d", type=int, default=100,
                    help="the largest nx that also runs the 3D dam break (nx 200 is 1.25e5 "
                    "particles: minutes a step; default 100)")  # fmt: skip
+    p.add_argument("--checkpoint", default=None, metavar="FILE",
+                   help="time the steps of the run restored from this checkpoint (its "
+                   "scene, flow and particle order) instead of the scenes at --sizes")  # fmt: skip
     p.add_argument("--out", default=None, help="also write the table to this file")
 
 
@@ -45,9 +58,20 @@ def _scenes(nx: int, with_3d: bool = True) -> dict:
     return scenes
 
 
-def bench_scene(scene, steps: int, warmup: int) -> dict:
+def restored(path: str | Path) -> Simulation:
+    """The simulation in the state of the checkpoint at `path`, of the scene it holds
+    (its end time lifted: the run may have ended there)."""
+    scene = Scene.from_dict(load_meta(path)["scene"])
+    return load_simulation(path, replace(scene, time=replace(scene.time, t_end=math.inf)))
+
+
+def bench_scene(scene: Scene, steps: int, warmup: int) -> dict:
+    """:func:`bench_simulation` of a new simulation of `scene`."""
+    return bench_simulation(Simulation(scene), steps, warmup)
+
+
+def bench_simulation(sim: Simulation, steps: int, warmup: int) -> dict:
     """Median step time, split, iterations and dt of `steps` steps after `warmup` steps."""
-    sim = Simulation(scene)
     for _ in range(warmup):
         sim.step()
     wall, parts = [], {k: [] for k in STAGES}
@@ -87,21 +111,30 @@ def run(args: argparse.Namespace) -> int:
     )
     say(header)
     say("-" * len(header))
+
+    def row(name: str, nx: int | str, make: Callable[[], Simulation]) -> None:
+        try:  # the simulation is made here: a scene that fails to build is a row too
+            r = bench_simulation(make(), args.steps, args.warmup)
+        except Exception as exc:  # a blow-up is a result too
+            say(f"{name:22s} {nx:>4}  failed: {str(exc)[:60]}")
+            return
+        s = r["split_ms"]
+        say(
+            f"{name:22s} {nx:>4} {r['fluid_particles']:7d} {r['ms_per_step']:9.1f} "
+            f"{r['us_per_particle_step']:9.2f} "
+            + " ".join(f"{s[k]:10.1f}" for k in STAGES)
+            + f" {r['iterations']:6.0f}"
+        )
+
     with one_blas_thread():
-        for nx in sizes:
-            for name, scene in _scenes(nx, nx <= args.max_3d).items():
-                try:
-                    r = bench_scene(scene, args.steps, args.warmup)
-                except Exception as exc:  # a blow-up is a result too
-                    say(f"{name:22s} {nx:4d}  failed: {str(exc)[:60]}")
-                    continue
-                s = r["split_ms"]
-                say(
-                    f"{name:22s} {nx:4d} {r['fluid_particles']:7d} {r['ms_per_step']:9.1f} "
-                    f"{r['us_per_particle_step']:9.2f} "
-                    + " ".join(f"{s[k]:10.1f}" for k in STAGES)
-                    + f" {r['iterations']:6.0f}"
-                )
+        if args.checkpoint:
+            sim = restored(args.checkpoint)
+            say(f"(from {args.checkpoint}: t = {sim.t:g}, step {sim.steps})")
+            row(Path(args.checkpoint).parent.parent.name[:22], "-", lambda: sim)
+        else:
+            for nx in sizes:
+                for name, scene in _scenes(nx, nx <= args.max_3d).items():
+                    row(name, nx, lambda scene=scene: Simulation(scene))
     say(f"(times in ms per step, medians; split = {' / '.join(STAGES)})")
     if args.out:
         with open(args.out, "w") as fh:
