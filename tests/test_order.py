@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from isph.apps.scenes import cavity as cav
+from isph.apps.scenes import dam_break
 from isph.flow import order
 from isph.flow.invariants import InvariantCheck, InvariantError
 from isph.flow.simulation import Simulation
@@ -57,6 +58,29 @@ def test_a_resorted_run_is_the_same_run_particle_by_particle(monkeypatch) -> Non
     for name, bound in (("x", 1e-5), ("v", 5e-5), ("p", 5e-4), ("kind", 0), ("m", 0)):
         a, b = getattr(plain.particles, name), getattr(sorted_.particles, name)[back]
         assert np.abs(b - a).max() <= bound, (name, np.abs(b - a).max())
+
+
+def test_a_resorted_free_surface_run_is_the_same_run(monkeypatch) -> None:
+    """The dam break (free surface, gravity, incremental pressure; nx 10, pressure rtol
+    1e-12) re-sorted every 7 steps against never, 40 steps (before the impact): the
+    surface flags and every other field the same by id."""
+    runs = []
+    for every in (10**9, 7):
+        monkeypatch.setattr(order, "REORDER_EVERY", every)
+        scene = dam_break.make_scene(10, 10.0, dim=2)
+        sim = Simulation(replace(scene, solver=replace(scene.solver, rtol=1e-12)))
+        for _ in range(40):
+            sim.step()
+        runs.append(sim)
+    plain, sorted_ = (r.particles for r in runs)
+    back = np.argsort(sorted_.extra["id"])
+    assert not np.array_equal(back, np.arange(back.size))
+    # measured: x 2.4e-11, v 1.6e-10, p 9.3e-6 (of 1.8e4), divergence 3.5e-10
+    for name, bound in (("x", 1e-8), ("v", 1e-7), ("p", 1e-2), ("kind", 0), ("m", 0)):
+        a, b = getattr(plain, name), getattr(sorted_, name)[back]
+        assert np.abs(b - a).max() <= bound, (name, np.abs(b - a).max())
+    assert np.array_equal(plain.extra["free_surface"], sorted_.extra["free_surface"][back])
+    assert plain.extra["free_surface"].any()
 
 
 def test_the_invariant_check_follows_particles_through_a_resort(monkeypatch) -> None:
