@@ -170,6 +170,24 @@ def test_amg_nonsymmetric_transpose_is_the_transposed_cycle() -> None:
     assert np.abs(dense - dense.T).max() > 1e-3  # a genuinely non-symmetric operator
 
 
+def test_amg_of_the_same_matrix_is_the_same_preconditioner() -> None:
+    """The non-symmetric set-up's eigenvalue estimates start from PyAMG's random
+    vectors: two builds differed (a stagnating solve took 451-627 iterations from one
+    call to the next).  Seeded, they agree bitwise, and the caller's global generator
+    is left where it was."""
+    A = MATRICES["nonsymmetric"]
+    r = np.random.default_rng(3).standard_normal(A.shape[0])
+    np.random.seed(7)  # noqa: NPY002 - the global generator PyAMG draws from
+    expected = np.random.rand(4)  # noqa: NPY002
+    np.random.seed(7)  # noqa: NPY002
+    first = PRECONDITIONERS.get("amg")(A, max_coarse=10)
+    assert np.array_equal(np.random.rand(4), expected)  # noqa: NPY002
+    second = PRECONDITIONERS.get("amg")(A, max_coarse=10)
+    assert not first.symmetric and len(first.levels) > 1
+    assert np.array_equal(first.matvec(r), second.matvec(r))
+    assert np.array_equal(first.rmatvec(r), second.rmatvec(r))
+
+
 def test_preconditioners_work_with_scipy_solvers() -> None:
     A = MATRICES["nonsymmetric"]
     b = np.ones(A.shape[0])

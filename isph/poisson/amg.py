@@ -9,7 +9,8 @@ through PyAMG's levels with damped Jacobi (:class:`_AMG`).  See
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -225,6 +226,25 @@ def _symmetric_levels(ml) -> list | None:
     return levels
 
 
+@contextmanager
+def _seeded_global_generator(seed: int = 0) -> Iterator[None]:
+    """NumPy's global generator seeded, the caller's state restored after.
+
+    PyAMG draws the start vectors of its eigenvalue estimates (the non-symmetric
+    set-up's Jacobi weights, ``approximate_spectral_radius``) from the global
+    generator, so two builds on the same matrix differed (its docs ask for
+    ``numpy.random.seed``): a stagnating qmr + amg solve took 451-627 iterations
+    from one call to the next.  Seeded, the same matrix gives the same preconditioner.
+    """
+    # the legacy global generator is the one PyAMG calls (np.random.rand)
+    state = np.random.get_state()  # noqa: NPY002
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        yield
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+
+
 @PRECONDITIONERS.register("amg")
 def build_amg(A: object, *, max_coarse: int = 100, sweeps: int = 1) -> Preconditioner:
     """Smoothed-aggregation AMG (PyAMG [3]_), one V-cycle from a zero guess.
@@ -244,7 +264,15 @@ def build_amg(A: object, *, max_coarse: int = 100, sweeps: int = 1) -> Precondit
     = A^{-T}(I - \\omega A^T D^{-1})`, the transposed cycle is the V-cycle on
     :math:`A_l^T` with prolongation :math:`R_l^T`, restriction :math:`P_l^T`,
     the same :math:`\\omega_l` and pre/post sweep counts swapped.
+    Deterministic: the set-up runs with NumPy's global generator seeded
+    (:func:`_seeded_global_generator`).
     """
+    with _seeded_global_generator():
+        return _build_amg(A, max_coarse, sweeps)
+
+
+def _build_amg(A: object, max_coarse: int, sweeps: int) -> Preconditioner:
+    """The set-up of :func:`build_amg`."""
     import pyamg
     from pyamg.util.linalg import approximate_spectral_radius
 
