@@ -35,5 +35,5 @@ def test_a_checkpoint_bench_times_the_steps_of_the_restored_run(tmp_path):
     # the same steps, restored on their own (5 of them: the median is one of them)
     again = load_simulation(path, cavity.make_scene(16, 100.0, 1.0))  # past the run's end
     iterations = [again.step().iterations for _ in range(6)][1:]
-    assert float(cells[-1]) == np.median(iterations)
+    assert float(cells[lines[0].split().index("iters")]) == np.median(iterations)
     assert again.steps == meta["steps"] + 6

@@ -170,7 +170,7 @@ def test_the_divergence_constraint_holds_after_a_step(theta):
     dp = sim.step_state.increment[proj.space.unknowns]
     Cs = proj.C / np.sqrt(np.repeat(proj.volume, proj.dim))
     Q = Cs @ Cs.T
-    defect = proj.divergence(u) + dt / scene.rho0 * ((proj.K - Q) @ dp)
+    defect = proj.divergence(u) + dt / scene.rho0 * ((proj.K.tocsr() - Q) @ dp)
     assert np.abs(defect).max() < 1e-8 * np.abs(proj.c_b).max()
     if theta > 0:  # the stabilisation leaves a defect of its own
         assert np.abs(proj.divergence(u)).max() > 10 * np.abs(defect).max()
@@ -274,7 +274,7 @@ def test_every_registered_method_solves_the_pressure_system(method, precondition
     u = sim.particles.v[proj.fluid]
     b = -proj.divergence(u)
     K, b = pin(proj.K, b, ops.groups)
-    exact = spla.spsolve(K.tocsc(), b)
+    exact = spla.spsolve(K.tocsr().tocsc(), b)
     res = solve(K, b, method=method, preconditioner=preconditioner, rtol=1e-10)
     assert res.converged
     assert np.linalg.norm(res.x - exact) <= 1e-7 * np.linalg.norm(exact)

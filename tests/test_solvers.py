@@ -22,6 +22,7 @@ from pyamg.gallery import poisson
 
 from isph.errors import InputError, UnknownNameError
 from isph.poisson import krylov
+from isph.poisson.operator import Operator
 from isph.poisson.preconditioners import PRECONDITIONERS
 from isph.poisson.solvers import (
     MAX_RESTARTS,
@@ -407,3 +408,85 @@ def test_is_sign_symmetric_matches_dense_check() -> None:
     assert is_sign_symmetric(B, s) == bool(np.allclose(dense, dense.T, rtol=0, atol=1e-12))
     C = sp.csr_array(A + sp.csr_array(([1e-3], ([0], [9])), shape=A.shape))  # pattern broken
     assert not is_sign_symmetric(C, s)
+
+
+# --- operators: the same methods without a matrix ---------------------------------
+
+
+class _Applied(Operator):
+    """A matrix seen only through products (scipy's), as a matrix-free operator is."""
+
+    def __init__(self, A, symmetric: bool) -> None:
+        self.A, self.shape, self.symmetric = A, A.shape, symmetric
+
+    def matvec_into(self, x, out):
+        out[:] = self.A @ x
+        return out
+
+    def diagonal(self):
+        return self.A.diagonal()
+
+    def tocsr(self):
+        return sp.csr_array(self.A)
+
+
+@pytest.mark.parametrize("pc", ["none", "jacobi", "amg"])
+@pytest.mark.parametrize("method", SOLVERS.names())
+@pytest.mark.parametrize("case", CASES[:5], ids=lambda c: c.name)
+def test_an_operator_is_solved_as_its_matrix(case: Case, method: str, pc: str) -> None:
+    """Every method on an Operator: the direct solution, and the matrix's own iterates
+    (the same products, named preconditioners built from its approximation)."""
+    op = _Applied(case.A, case.symmetric)
+    if method == "cg" and not case.symmetric:
+        with pytest.raises(InputError, match="method='cg'"):
+            solve(op, case.b, method=method, preconditioner=pc)
+        return
+    if _preconditioner(case, pc) is None:
+        return
+    res = solve(op, case.b, method=method, preconditioner=pc, rtol=RTOL)
+    ref = solve(case.A, case.b, method=method, preconditioner=pc, rtol=RTOL)
+    assert res.converged == ref.converged
+    if not ref.converged:
+        return
+    err = np.linalg.norm(res.x - case.exact) / np.linalg.norm(case.exact)
+    assert err <= 1.01 * case.cond * res.residual_norm + 1e3 * case.cond * np.finfo(float).eps
+    # QMR's one-product form: a matrix takes it when S A is symmetric (tested), an
+    # operator when it says it is symmetric with a positive diagonal.  Where both take
+    # the same form, the recurrences are the matrix's, product by product
+    M = _preconditioner(case, pc)
+    if (krylov.sign_symmetry(case.A, M) is None) == (krylov.sign_symmetry(op, M) is None):
+        assert res.iterations == ref.iterations
+        np.testing.assert_allclose(res.residuals, ref.residuals, rtol=1e-6, atol=1e-14)
+
+
+def test_a_symmetric_operator_takes_the_one_product_qmr() -> None:
+    """diag > 0 and `symmetric`: QMR's sign-symmetric form (one product an iteration),
+    with the history of the matrix's own fast path."""
+    A = sp.csr_array(poisson((24, 24), format="csr"))
+    b = np.random.default_rng(5).standard_normal(A.shape[0])
+    calls = []
+
+    class Counted(_Applied):
+        def matvec_into(self, x, out):
+            calls.append(1)
+            return super().matvec_into(x, out)
+
+    op = Counted(A, True)
+    M = PRECONDITIONERS.get("jacobi")(A)
+    assert krylov.sign_symmetry(op, M) is not None
+    assert krylov.sign_symmetry(Counted(A, False), M) is None  # said non-symmetric: not taken
+    res = solve(op, b, preconditioner=M, rtol=1e-10)
+    ref = solve(A, b, preconditioner=M, rtol=1e-10)
+    assert res.iterations == ref.iterations
+    np.testing.assert_allclose(res.x, ref.x, rtol=1e-9, atol=1e-12)
+    assert len(calls) <= res.iterations + 2 * (1 + MAX_RESTARTS)  # one product an iteration
+
+
+def test_an_operator_of_the_wrong_shape_is_refused() -> None:
+    A = sp.csr_array(poisson((4, 4), format="csr"))
+    op = _Applied(A, True)
+    op.shape = (16, 15)
+    with pytest.raises(InputError, match="square operator"):
+        solve(op, np.ones(16))
+    with pytest.raises(InputError, match="b must have shape"):
+        solve(_Applied(A, True), np.ones(3))

@@ -124,12 +124,17 @@ class ProjectionSettings:
     than 0.1, and 0.01 its pressure; see ``docs/projection.md``).  ``carry``: the
     velocity gradient that carries the fields along a shift, "least_squares",
     "pairs" or "auto" (the first without a free surface, the second with one).
+    ``operator``: how the step applies K
+    (:data:`isph.flow.projection.pressure_operator.PRESSURE_OPERATORS`):
+    "matrix_free" (from its factors, preconditioned by the AMG of the compact S) or
+    "assembled" (K formed and preconditioned by itself: the reference).
     """
 
     form: str = "auto"
     weights: str = "bonet0"
     stabilisation: float | str = "auto"
     carry: str = "auto"
+    operator: str = "matrix_free"
 
     CLOSED_THETA: ClassVar[float] = 0.4
     SURFACE_THETA: ClassVar[float] = 0.1
@@ -229,6 +234,7 @@ class Scene:
     def check(self) -> Scene:
         """Check every field; raise :class:`InputError` naming the first bad one."""
         from .physics import PHYSICS
+        from .projection.pressure_operator import PRESSURE_OPERATORS
         from .projection.weights import PAIR_WEIGHTS
 
         if self.dim not in (2, 3):
@@ -304,6 +310,7 @@ class Scene:
                 f"got {pr.form!r}"
             )
         PAIR_WEIGHTS.get(pr.weights)
+        PRESSURE_OPERATORS.get(pr.operator)
         if pr.carry not in pr.CARRY_GRADIENTS:
             raise InputError(
                 f"scene.projection.carry must be one of {', '.join(pr.CARRY_GRADIENTS)}; "

@@ -49,6 +49,9 @@ class Backend:
         objects (so callers may build and reuse them); otherwise only names.
     takes_options : bool
         It accepts an ``options`` mapping (PETSc's options database).
+    takes_operators : bool
+        It applies an :class:`~isph.poisson.operator.Operator` as it is; otherwise
+        :func:`~isph.poisson.solve` hands it the operator assembled (``tocsr()``).
     missing : callable
         ``missing() -> str``: what is not installed ("" when it can run here).
     """
@@ -60,6 +63,7 @@ class Backend:
     preconditioners: Registry
     prebuilt_preconditioners: bool = False
     takes_options: bool = False
+    takes_operators: bool = False
     missing: Callable[[], str] = lambda: ""
 
     def require(self) -> Backend:

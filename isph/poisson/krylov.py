@@ -19,6 +19,7 @@ from numba import njit
 from scipy.linalg.blas import dgemv
 
 from ..errors import InputError
+from .operator import CSROperator, Operator
 from .preconditioners import Preconditioner, as_square_csr
 from .symmetry import is_sign_symmetric
 
@@ -49,21 +50,6 @@ def default_maxiter(n: int) -> int:
 
 
 @njit(cache=True)
-def _csr_matvec(indptr, indices, data, x, out, beta):  # pragma: no cover - numba
-    """out = A x + beta * out (out is not read when beta == 0).
-
-    Indices are cast to unsigned so that numba drops its negative-index
-    wrap-around test: 1.5x faster, on par with scipy's C++ ``csr_matvec``.
-    """
-    for i in range(indptr.size - 1):
-        s = 0.0
-        for k in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
-            s += data[k] * x[np.uint64(indices[k])]
-        out[i] = s + beta * out[i] if beta != 0.0 else s
-    return out
-
-
-@njit(cache=True)
 def _axpby(a, x, b, y):  # pragma: no cover - numba
     """y = a x + b y; returns y . y (fuses the residual norm into the update)."""
     ss = 0.0
@@ -80,19 +66,6 @@ def _signed_dot(s, x, y):  # pragma: no cover - numba
     acc = 0.0
     for i in range(x.size):
         acc += s[i] * (x[i] * y[i])
-    return acc
-
-
-@njit(cache=True)
-def _csr_matvec_signed_dot(indptr, indices, data, x, out, s):  # pragma: no cover - numba
-    """out = A x; returns sum_i s_i x_i out_i (the dot fused into the product)."""
-    acc = 0.0
-    for i in range(indptr.size - 1):
-        t = 0.0
-        for k in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
-            t += data[k] * x[np.uint64(indices[k])]
-        out[i] = t
-        acc += s[i] * (x[i] * t)
     return acc
 
 
@@ -143,16 +116,6 @@ def _bad(v: float) -> bool:
     return v == 0.0 or not math.isfinite(v)
 
 
-class _Operator:
-    """A CSR matrix with ``matvec(x, out, beta)``: out = A x + beta out, in place."""
-
-    def __init__(self, A: sp.csr_array) -> None:
-        self.indptr, self.indices, self.data = A.indptr, A.indices, A.data
-
-    def __call__(self, x: np.ndarray, out: np.ndarray, beta: float = 0.0) -> np.ndarray:
-        return _csr_matvec(self.indptr, self.indices, self.data, x, out, beta)
-
-
 def _copy_into(r: np.ndarray, out: np.ndarray) -> np.ndarray:
     np.copyto(out, r)
     return out
@@ -176,13 +139,14 @@ def _preconditioner(M: object) -> tuple[Callable, Callable]:
     return apply, apply_t
 
 
-def sign_symmetry(A: sp.csr_array, M: object) -> np.ndarray | None:
+def sign_symmetry(A: sp.csr_array | Operator, M: object) -> np.ndarray | None:
     """s = sign(diag A) as int8 if S A is symmetric and M^{-T} = S M^{-1} S, else None.
 
     Every Poisson system of isph with a symmetric Laplacian qualifies: Dirichlet
     identity rows (+1) beside negative-definite Laplacian rows make A indefinite
     but S A symmetric, and jacobi, ic and (symmetric) amg satisfy the relation.
-    One pass over A (no transpose is formed).
+    One pass over A (no transpose is formed).  An :class:`Operator` is not tested:
+    it qualifies when it says it is symmetric and its diagonal is positive (S = I).
     """
     if M is not None and not isinstance(M, Preconditioner):
         return None  # an arbitrary operator: nothing known about its transpose
@@ -192,6 +156,8 @@ def sign_symmetry(A: sp.csr_array, M: object) -> np.ndarray | None:
     s = np.sign(d)
     if M is not None and not M.sign_symmetric(s):
         return None
+    if isinstance(A, Operator):
+        return s.astype(np.int8) if A.symmetric and np.all(s > 0) else None
     if not is_sign_symmetric(A, s):
         return None
     return s.astype(np.int8)
@@ -282,7 +248,8 @@ def run(
 
     `stagnation`: the window of the stagnation test (see :class:`_Monitor`), None: off.
     """
-    A = as_square_csr(A)
+    if not isinstance(A, Operator):
+        A = as_square_csr(A)
     n = A.shape[0]
     b = np.ascontiguousarray(b, dtype=np.float64).ravel()
     x = np.zeros(n) if x0 is None else np.array(x0, dtype=np.float64).ravel()
@@ -293,8 +260,8 @@ def run(
     signs = sign_symmetry(A, M) if fast is not None else None
     if signs is not None:  # S A symmetric and M^{-T} = S M^{-1} S: no A^T, no M^{-T}
         steps, transpose, options = fast, False, {**options, "signs": signs}
-    op = _Operator(A)
-    op_t = _Operator(A.T.tocsr()) if transpose else None  # fast CSR product with A^T
+    op = A if isinstance(A, Operator) else CSROperator(A)
+    op_t = op.transposed() if transpose else None  # fast CSR product with A^T
     apply, apply_t = _preconditioner(M)
     bnorm = norm(b)
     tol = max(rtol * bnorm, atol)
@@ -530,7 +497,6 @@ def qmr_sign_symmetric_steps(op, op_t, b, x, r, apply, apply_t, mon, signs):
     c = 1.0
     xi = norm(vt)  # ||w~|| = |c| ||v~||, S preserves norms
     eps, qm = math.inf, _QuasiMinimal(x)
-    indptr, indices, data = op.indptr, op.indices, op.data
     while True:
         if _bad(rho) or _bad(xi):
             return -1
@@ -539,7 +505,7 @@ def qmr_sign_symmetric_steps(op, op_t, b, x, r, apply, apply_t, mon, signs):
             return -1
         _axpby(1.0 / rho, y, -xi * delta / eps, p)  # p = y~ - (xi delta / eps) p
         c_next = c * rho / xi  # q = c_next S p
-        eps = c_next * _csr_matvec_signed_dot(indptr, indices, data, p, pt, signs)  # p~ = A p
+        eps = c_next * op.signed_dot(p, pt, signs)  # p~ = A p
         if _bad(eps):
             return -1
         beta = eps / delta

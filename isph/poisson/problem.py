@@ -639,6 +639,6 @@ BACKENDS.add(
     "scipy",
     Backend(
         "scipy", solve=solve_scipy, poisson=_solve_here, methods=SOLVERS,
-        preconditioners=PRECONDITIONERS, prebuilt_preconditioners=True,
+        preconditioners=PRECONDITIONERS, prebuilt_preconditioners=True, takes_operators=True,
     ),
 )  # fmt: skip

@@ -76,6 +76,7 @@ from .krylov import (
     qmr_steps,
     run,
 )
+from .operator import Operator
 from .preconditioners import PRECONDITIONERS, Preconditioner, as_square_csr
 from .symmetry import is_symmetric
 from .tolerance import resolve_rtol
@@ -152,7 +153,7 @@ def _method(name, steps, title, ref, transpose=False, options=(), symmetric_only
         unknown = set(kwargs) - set(options)
         if unknown:
             raise InputError(f"method={name!r} takes no option {sorted(unknown)[0]!r}")
-        if symmetric_only and not is_symmetric(A):
+        if symmetric_only and not (A.symmetric if isinstance(A, Operator) else is_symmetric(A)):
             raise InputError(
                 f"method={name!r} needs a symmetric matrix and A is not symmetric; "
                 "use method='qmr', 'gmres' or 'bicgstab'"
@@ -244,7 +245,12 @@ def _vector(v: object, n: int, name: str) -> np.ndarray:
     return a
 
 
-def _check_matrix(A: object) -> sp.csr_array:
+def _check_matrix(A: object) -> sp.csr_array | Operator:
+    if isinstance(A, Operator):
+        n, m = A.shape
+        if n != m or n == 0:
+            raise InputError(f"A must be a non-empty square operator; got shape {A.shape}")
+        return A
     A = as_square_csr(A)
     bad = ~np.isfinite(A.data)
     if bad.any():
@@ -308,7 +314,10 @@ def solve(
 
     Parameters
     ----------
-    A : sparse matrix (CSR or convertible) or dense array, shape (n, n)
+    A : sparse matrix (CSR or convertible), dense array or Operator, shape (n, n)
+        An :class:`~isph.poisson.operator.Operator` is applied without a matrix
+        (named preconditioners are built from its ``approximation()``; a backend
+        that cannot apply it gets it assembled).
     b : array_like, shape (n,)
     method : str
         A name in the backend's methods (``SOLVERS`` for scipy): qmr (default),
@@ -387,7 +396,9 @@ def solve(
             {"preconditioner": 0.0, "solve": 0.0},
             rtol=rtol,
         )
-    a = rhs_scale(A.data)  # A / a x = b / a: the same x
+    if isinstance(A, Operator) and not engine.takes_operators:
+        A = A.tocsr()  # assembled for a backend that needs the matrix
+    a = 1.0 if isinstance(A, Operator) else rhs_scale(A.data)  # A / a x = b / a: the same x
     if a != 1.0:
         A = sp.csr_array((A.data / a, A.indices, A.indptr), shape=A.shape)
         if prebuilt:  # a prebuilt M^{-1} approximates A^{-1}: (A / a)^{-1} = a A^{-1}
@@ -474,7 +485,8 @@ def solve_scipy(
     kwargs = {} if restart is None else {"restart": int(restart)}
     with one_blas_thread():
         t0 = time.perf_counter()
-        M = build(A) if build is not None else preconditioner
+        source = A.approximation() if isinstance(A, Operator) else A
+        M = build(source) if build is not None else preconditioner
         t1 = time.perf_counter()
         x, info, history = func(
             A, b, x0, rtol=rtol, atol=atol, maxiter=maxiter, M=M, callback=callback,

@@ -15,7 +15,9 @@ table (``docs/bench/step.txt``).
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import resource
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -24,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ...config import one_blas_thread
+from ...errors import InputError
 from ...flow.projection import STAGES
 from ...flow.run_output import load_simulation
 from ...flow.scene import Scene
@@ -44,6 +47,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", default=None, metavar="FILE",
                    help="time the steps of the run restored from this checkpoint (its "
                    "scene, flow and particle order) instead of the scenes at --sizes")  # fmt: skip
+    p.add_argument("--against", default=None, metavar="SECTION.FIELD=VALUE",
+                   help="also step the same scene with this setting changed (e.g. "
+                   "projection.operator=assembled), interleaved step by step: its row, then "
+                   "the scene's with the ratio of the medians")  # fmt: skip
     p.add_argument("--out", default=None, help="also write the table to this file")
 
 
@@ -72,28 +79,63 @@ def bench_scene(scene: Scene, steps: int, warmup: int) -> dict:
 
 def bench_simulation(sim: Simulation, steps: int, warmup: int) -> dict:
     """Median step time, split, iterations and dt of `steps` steps after `warmup` steps."""
+    return bench_simulations([sim], steps, warmup)[0]
+
+
+def bench_simulations(sims: list[Simulation], steps: int, warmup: int) -> list[dict]:
+    """:func:`bench_simulation` of several simulations stepped in turn (the order
+    reversed every step), so that a baseline and a candidate share the machine's
+    state: their ratio of medians is the comparison to quote."""
     for _ in range(warmup):
-        sim.step()
-    wall, parts = [], {k: [] for k in STAGES}
-    iterations, dts = [], []
-    for _ in range(steps):
-        t0 = time.perf_counter()
-        rec = sim.step()
-        wall.append(time.perf_counter() - t0)
-        iterations.append(rec.iterations)
-        dts.append(rec.dt)
-        for k in parts:
-            parts[k].append(rec.timings.get(k, 0.0))
-    n = int(sim.particles.fluid.sum())
-    ms = 1e3 * float(np.median(wall))
-    return {
-        "fluid_particles": n,
-        "ms_per_step": ms,
-        "us_per_particle_step": 1e3 * ms / n,
-        "split_ms": {k: 1e3 * float(np.median(v)) for k, v in parts.items()},
-        "iterations": float(np.median(iterations)),
-        "dt": float(np.median(dts)),
-    }
+        for sim in sims:
+            sim.step()
+    acc = [{"wall": [], "iterations": [], "dt": [], **{k: [] for k in STAGES}} for _ in sims]
+    for k in range(steps):
+        order = range(len(sims)) if k % 2 == 0 else reversed(range(len(sims)))
+        for i in order:
+            t0 = time.perf_counter()
+            rec = sims[i].step()
+            acc[i]["wall"].append(time.perf_counter() - t0)
+            acc[i]["iterations"].append(rec.iterations)
+            acc[i]["dt"].append(rec.dt)
+            for stage in STAGES:
+                acc[i][stage].append(rec.timings.get(stage, 0.0))
+    out = []
+    for sim, a in zip(sims, acc, strict=True):
+        n = int(sim.particles.fluid.sum())
+        ms = 1e3 * float(np.median(a["wall"]))
+        out.append({
+            "fluid_particles": n,
+            "ms_per_step": ms,
+            "us_per_particle_step": 1e3 * ms / n,
+            "split_ms": {k: 1e3 * float(np.median(a[k])) for k in STAGES},
+            "iterations": float(np.median(a["iterations"])),
+            "dt": float(np.median(a["dt"])),
+            "peak_mb": peak_memory_mb(),
+        })  # fmt: skip
+    return out
+
+
+def peak_memory_mb() -> float:
+    """The process's peak resident memory so far, in MB (``getrusage``)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def with_setting(scene: Scene, setting: str) -> Scene:
+    """`scene` with one setting changed, ``"section.field=value"`` (e.g.
+    ``projection.operator=assembled``; the value read as JSON, else as a string)."""
+    key, sep, text = setting.partition("=")
+    section, dot, name = key.partition(".")
+    if not (sep and dot) or not hasattr(scene, section):
+        raise InputError(f"--against must be SECTION.FIELD=VALUE of a scene; got {setting!r}")
+    part = getattr(scene, section)
+    if not hasattr(part, name):
+        raise InputError(f"--against: scene.{section} has no field {name!r}")
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError:
+        value = text
+    return replace(scene, **{section: replace(part, **{name: value})}).check()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -107,24 +149,37 @@ def run(args: argparse.Namespace) -> int:
     header = (
         f"{'scene':22s} {'nx':>4s} {'fluid':>7s} {'ms/step':>9s} {'us/p-step':>9s} "
         + " ".join(f"{k:>10s}" for k in STAGES)
-        + f" {'iters':>6s}"
+        + f" {'iters':>6s} {'peak MB':>8s}"
     )
     say(header)
     say("-" * len(header))
 
-    def row(name: str, nx: int | str, make: Callable[[], Simulation]) -> None:
-        try:  # the simulation is made here: a scene that fails to build is a row too
-            r = bench_simulation(make(), args.steps, args.warmup)
-        except Exception as exc:  # a blow-up is a result too
-            say(f"{name:22s} {nx:>4}  failed: {str(exc)[:60]}")
-            return
+    def line(name: str, nx: int | str, r: dict, extra: str = "") -> None:
         s = r["split_ms"]
         say(
             f"{name:22s} {nx:>4} {r['fluid_particles']:7d} {r['ms_per_step']:9.1f} "
             f"{r['us_per_particle_step']:9.2f} "
             + " ".join(f"{s[k]:10.1f}" for k in STAGES)
-            + f" {r['iterations']:6.0f}"
+            + f" {r['iterations']:6.0f} {r['peak_mb']:8.0f}{extra}"
         )
+
+    def row(name: str, nx: int | str, make: Callable[[], Simulation]) -> None:
+        try:  # the simulation is made here: a scene that fails to build is a row too
+            sims = [make()]
+            if args.against:
+                base = sims[0]
+                sims.insert(0, Simulation(with_setting(base.scene, args.against)))
+            results = bench_simulations(sims, args.steps, args.warmup)
+        except Exception as exc:  # a blow-up is a result too
+            say(f"{name:22s} {nx:>4}  failed: {str(exc)[:60]}")
+            return
+        if args.against:
+            base, new = results
+            line(name, nx, base, f"  ({args.against})")
+            ratio = base["ms_per_step"] / new["ms_per_step"]
+            line(name, nx, new, f"  x{ratio:.2f}")
+        else:
+            line(name, nx, results[0])
 
     with one_blas_thread():
         if args.checkpoint:
@@ -135,7 +190,10 @@ def run(args: argparse.Namespace) -> int:
             for nx in sizes:
                 for name, scene in _scenes(nx, nx <= args.max_3d).items():
                     row(name, nx, lambda scene=scene: Simulation(scene))
-    say(f"(times in ms per step, medians; split = {' / '.join(STAGES)})")
+    say(
+        f"(times in ms per step, medians; split = {' / '.join(STAGES)}; "
+        "peak MB: the process's peak resident memory so far)"
+    )
     if args.out:
         with open(args.out, "w") as fh:
             fh.write("\n".join(lines) + "\n")

@@ -46,8 +46,9 @@ from numba import njit
 
 from ...neighbours import NeighbourList
 from ...poisson.laplacian import ETA2
+from .pressure_operator import PRESSURE_OPERATORS, PressureOperator
 from .pressure_space import PressureSpace
-from .sparse import gram_product, transpose, weighted_product
+from .sparse import transpose, weighted_product
 from .weights import row_sums
 
 __all__ = [
@@ -72,8 +73,9 @@ class Projection:
         (V D)[:, F] over every row (fluid and boundary).
     C : csr_matrix (n_I, d n_F)
         R^T C0.
-    K : csr_matrix (n_I, n_I)
-        Q + eps S.
+    K : PressureOperator (n_I, n_I)
+        (1 - theta) Q + theta S, matrix-free or assembled
+        (:mod:`~isph.flow.projection.pressure_operator`).
     volume : ndarray (n_F,)
     c_b, g_r : boundary data, set by :meth:`set_boundary_data`
         c_B (n_I,) and the gradient of the affine pressure part r (n_F, d).
@@ -83,7 +85,7 @@ class Projection:
     space: PressureSpace
     C0: sp.csr_matrix
     C: sp.csr_matrix
-    K: sp.csr_matrix
+    K: PressureOperator
     volume: np.ndarray
     c_b: np.ndarray | None = None
     g_r: np.ndarray | None = None
@@ -146,8 +148,10 @@ def build_projection(
     volume: np.ndarray,
     stabilisation: float,
     S: sp.csr_matrix | None,
+    operator: str = "matrix_free",
 ) -> Projection:
-    """Assemble C0, C and K = (1 - theta) Q + theta S (S: :func:`compact_laplacian`)."""
+    """Assemble C0 and C; K = (1 - theta) Q + theta S as the `operator` of
+    :data:`PRESSURE_OPERATORS` names (S: :func:`compact_laplacian`)."""
     d = nl.dim
     f_idx = np.flatnonzero(fluid)
     f_col = np.full(nl.n, -1, dtype=np.int64)
@@ -156,10 +160,7 @@ def build_projection(
     C0 = sp.csr_matrix((data, indices, indptr), shape=(nl.n, d * f_idx.size))
     C = weighted_product(transpose(space.R), C0)
     inverse_volume = 1.0 / np.repeat(volume[f_idx], d)
-    if S is not None and stabilisation:
-        K = gram_product(C, inverse_volume, 1.0 - stabilisation, S, stabilisation)
-    else:
-        K = gram_product(C, inverse_volume)
+    K = PRESSURE_OPERATORS.get(operator)(C, inverse_volume, stabilisation, S)
     return Projection(f_idx, space, C0, C, K, volume[f_idx])
 
 

@@ -27,68 +27,56 @@ from numba import njit
 
 from ...neighbours import NeighbourList
 from .galerkin import Projection, symmetric_gradient
+from .pressure_operator import PressureOperator
+from .sparse import row_components
 
 __all__ = ["compatible_boundary_flux", "floating_groups", "pin"]
 
 
-def floating_groups(K: sp.csr_matrix, rtol: float = 1e-9) -> list[np.ndarray]:
+def floating_groups(K: sp.csr_matrix | PressureOperator, rtol: float = 1e-9) -> list[np.ndarray]:
     """Connected components c of K with K 1_c = 0 (to `rtol` of the diagonal), each
     as its unknowns in ascending order.
 
-    K's pattern is symmetric, so its rows are its graph's adjacency lists: one
-    breadth-first pass labels the components and checks the row sums (numba;
-    ``scipy.sparse.csgraph.connected_components`` and two reductions of K cost
-    three times as much in the step).
+    `K` is a matrix with a symmetric pattern or a :class:`PressureOperator` (whose
+    graph is read from its factor C, without forming K).  The components come from one
+    union-find pass (numba), the row sums from one product K 1.
     """
-    if K.shape[0] == 0:
+    n = K.shape[0]
+    if n == 0:
         return []
-    K = sp.csr_matrix(K)
-    labels, closed = _closed_components(K.indptr, K.indices, K.data, rtol)
+    if isinstance(K, PressureOperator):
+        labels = K.component_labels()
+    else:
+        K = sp.csr_matrix(K)
+        labels = row_components(K.indptr, K.indices, n, square=True)
+    closed = _closed(labels, K @ np.ones(n), K.diagonal(), rtol)
     order = np.argsort(labels, kind="stable")
     bounds = np.searchsorted(labels[order], np.arange(closed.size + 1))
     return [order[bounds[c] : bounds[c + 1]] for c in np.flatnonzero(closed)]
 
 
 @njit(cache=True)
-def _closed_components(indptr, indices, data, rtol):
-    """(component label of every row, closed flag of every component) of a CSR
-    matrix with a symmetric pattern; closed: every row sum within rtol |a_ii|."""
-    n = indptr.shape[0] - 1
-    labels = np.full(n, -1, dtype=np.int64)
-    closed = np.ones(n, dtype=np.bool_)
-    queue = np.empty(n, dtype=np.int64)
-    ncomp = 0
-    for start in range(n):
-        if labels[start] >= 0:
-            continue
-        labels[start] = ncomp
-        head, tail = 0, 1
-        queue[0] = start
-        while head < tail:
-            i = queue[head]
-            head += 1
-            total, diag = 0.0, 0.0
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                total += data[p]
-                if j == i:
-                    diag = data[p]
-                elif labels[j] < 0:
-                    labels[j] = ncomp
-                    queue[tail] = j
-                    tail += 1
-            if not abs(total) <= rtol * abs(diag):
-                closed[ncomp] = False
-        ncomp += 1
-    return labels, closed[:ncomp]
+def _closed(labels, rowsum, diag, rtol):
+    """Closed flag of every component: each of its row sums within rtol |a_ii|."""
+    closed = np.ones(labels.max() + 1, dtype=np.bool_)
+    for i in range(labels.size):
+        if not abs(rowsum[i]) <= rtol * abs(diag[i]):
+            closed[labels[i]] = False
+    return closed
 
 
-def pin(K: sp.csr_matrix, b: np.ndarray, groups: list[np.ndarray]):
-    """(K with the first unknown of every group pinned, b with each group's mean removed)."""
+def pin(K: sp.csr_matrix | PressureOperator, b: np.ndarray, groups: list[np.ndarray]):
+    """(K with the first unknown of every group pinned, b with each group's mean removed).
+
+    The pin adds mean(diag K) to the diagonal of each group's first unknown."""
     if not groups:
         return K, b
-    K = K.copy()
     b = b.copy()
+    for g in groups:
+        b[g] -= b[g].mean()
+    if isinstance(K, PressureOperator):
+        return K.pinned(groups), b
+    K = K.copy()
     penalty = np.mean(K.diagonal())
     for i in (g[0] for g in groups):
         row = slice(K.indptr[i], K.indptr[i + 1])
@@ -97,8 +85,6 @@ def pin(K: sp.csr_matrix, b: np.ndarray, groups: list[np.ndarray]):
             K.data[row][at[0]] += penalty
         else:  # no stored diagonal: insert one
             K = (K + sp.csr_matrix(([penalty], ([i], [i])), shape=K.shape)).tocsr()
-    for g in groups:
-        b[g] -= b[g].mean()
     return K, b
 
 

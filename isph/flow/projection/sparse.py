@@ -18,7 +18,7 @@ from numba import njit
 
 from ...neighbours import bin_offsets
 
-__all__ = ["gram_product", "transpose", "weighted_product"]
+__all__ = ["gram_product", "row_components", "transpose", "weighted_product"]
 
 
 def transpose(A: sp.csr_matrix) -> sp.csr_matrix:
@@ -180,3 +180,54 @@ def _product(a_ptr, a_idx, a_val, w, b_ptr, b_idx, b_val, ncols, scale,
         nz += c
         ptr[i + 1] = nz
     return ptr, out_idx[:nz].copy(), out_val[:nz].copy()
+
+
+def row_components(indptr, indices, ncols: int, *, square: bool = False) -> np.ndarray:
+    """Component labels (0, 1, ... in order of first row) of the rows of a CSR matrix A,
+    two rows joined when they share a column: the components of the graph of A A^T.
+
+    `square`: A is square with a symmetric pattern and row i is also joined to column
+    i (its diagonal, stored or not): then these are the components of A's own graph.
+    One union-find pass over A's entries (numba).
+    """
+    return _row_components(indptr, indices, ncols, square)
+
+
+@njit(cache=True)
+def _find(parent, i):
+    root = i
+    while parent[root] != root:
+        root = parent[root]
+    while parent[i] != root:  # path compression
+        parent[i], i = root, parent[i]
+    return root
+
+
+@njit(cache=True)
+def _union(parent, a, b):
+    ra, rb = _find(parent, a), _find(parent, b)
+    if ra < rb:
+        parent[rb] = ra
+    elif rb < ra:
+        parent[ra] = rb
+
+
+@njit(cache=True)
+def _row_components(indptr, indices, ncols, square):
+    n = indptr.size - 1
+    parent = np.arange(n + ncols)
+    for i in range(n):
+        if square:
+            _union(parent, i, n + i)
+        for k in range(indptr[i], indptr[i + 1]):
+            _union(parent, i, n + indices[k])
+    labels = np.empty(n, dtype=np.int64)
+    root_label = np.full(n + ncols, -1, dtype=np.int64)
+    count = 0
+    for i in range(n):
+        r = _find(parent, i)
+        if root_label[r] < 0:
+            root_label[r] = count
+            count += 1
+        labels[i] = root_label[r]
+    return labels

@@ -333,8 +333,11 @@ def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timin
                            mirror_offsets=mirror_offsets(ps, scene.walls, scene.dx))  # fmt: skip
     t1 = time.perf_counter()
     eps = scene.projection.theta(ctx.surface_mask is not None)
-    S = compact_laplacian(nl, kgf, V, unknown, fluid) if eps > 0 else None
-    proj = build_projection(nl, weights, space, fluid, V, eps, S)
+    operator = scene.projection.operator
+    # the matrix-free K is preconditioned from S, whatever its share of K
+    need_s = eps > 0 or operator == "matrix_free"
+    S = compact_laplacian(nl, kgf, V, unknown, fluid) if need_s else None
+    proj = build_projection(nl, weights, space, fluid, V, eps, S, operator)
     groups = floating_groups(proj.K)
     timings["operators"] = t1 - t0
     timings["assembly"] = time.perf_counter() - t1
@@ -380,7 +383,7 @@ def _solve(
     K, b = pin(proj.K, b, groups)
     reuse = state.preconditioner
     reuse.max_age = s.reuse_steps
-    M, _ = reuse.get(K, s.preconditioner, space.unknowns, backend=s.backend)
+    M, _ = reuse.get(K.approximation(), s.preconditioner, space.unknowns, backend=s.backend)
     t1 = time.perf_counter()
     chain = s.chain()
     with warnings.catch_warnings():
