@@ -7,6 +7,7 @@ for small scenes, lattice and jittered, and check M densely.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -163,7 +164,10 @@ def test_the_divergence_constraint_holds_after_a_step(theta):
     sim = shaken(Simulation(scene), 0.2)
     sim.step()  # a flow and a pressure to start from
     dt = sim.next_dt(1.0)
-    _, ops, _ = step_operators(sim.particles, scene, sim.physics, sim.t, dt, StepState())
+    # the step's own operators: built from a copy of the state it starts from (the
+    # zero-sum solve's start is the last step's)
+    state = copy.deepcopy(sim.step_state)
+    _, ops, _ = step_operators(sim.particles, scene, sim.physics, sim.t, dt, state)
     proj = ops.projection
     sim.step()
     u = sim.particles.v[proj.fluid]
@@ -218,7 +222,12 @@ def test_tank_at_rest_stays_at_rest():
     assert fastest < 1e-3 * math.sqrt(G * H)
 
 
-def test_zero_row_sums_iterative_matches_direct_and_pins_closed_groups():
+@pytest.mark.parametrize("make", [periodic_box, tank], ids=["closed", "open"])
+def test_zero_row_sums_iterative_matches_direct_and_pins_closed_groups(make):
+    """A periodic box (one closed group: L_g singular) and a tank (walls and a free
+    surface outside the rows): the iterative solve at the step's tolerance is the
+    direct one's correction, and any solve, however loose, leaves zero row sums to
+    round-off and F antisymmetric (what the solve leaves is settled exactly)."""
     from isph.flow.projection.weights import (
         ZeroSumSolver,
         bonet_lok_matrices,
@@ -227,27 +236,33 @@ def test_zero_row_sums_iterative_matches_direct_and_pins_closed_groups():
     )
     from isph.operators import kernel_gradient_factor
 
-    sim = shaken(Simulation(periodic_box(10)), 0.25)  # a closed group: L_g singular
+    sim = shaken(Simulation(make(10)), 0.25)
     ps = sim.particles
     _, ops, _ = operators(sim)
     nl = ops.nl
     kgf = kernel_gradient_factor(nl)
     fluid = ps.fluid
+    rows = np.zeros(nl.n, dtype=bool)
+    rows[ops.space.unknowns] = True
     B, _ = bonet_lok_matrices(nl, kgf, ps.volume, fluid)
     F0 = bonet_pair_weights(nl, kernel_pair_weights(nl, kgf, ps.volume, fluid), B, fluid)
-    before = np.abs(row_sums(nl, F0)).max()
-    F1, F2 = F0.copy(), F0.copy()
-    zero_row_sums(nl, F1, fluid)
-    zero_row_sums(nl, F2, fluid, ZeroSumSolver())
+    before = np.abs(row_sums(nl, F0)[rows]).max()
     assert before > 1e-3 * np.abs(F0).max()  # there was something to correct
-    assert np.abs(row_sums(nl, F1)).max() < 1e-13 * before
-    assert np.abs(row_sums(nl, F2)).max() < 1e-10 * before
-    np.testing.assert_allclose(F2, F1, atol=1e-9 * np.abs(F0).max())
-    # antisymmetric still: F_ij = -F_ji
-    rows = nl.rows()
-    order = np.lexsort((nl.indices, rows))
-    back = np.lexsort((rows, nl.indices))
-    np.testing.assert_allclose(F1[order], -F1[back], atol=1e-15)
+    F1 = F0.copy()
+    zero_row_sums(nl, F1, rows)
+    change = np.abs(F1 - F0).max()
+    iterative = ZeroSumSolver()
+    for rtol, close in [(iterative.rtol, 1e-3), (1e-2, 0.5)]:
+        F2 = F0.copy()
+        zero_row_sums(nl, F2, rows, ZeroSumSolver(rtol=rtol))
+        assert np.abs(row_sums(nl, F2)[rows]).max() < 1e-13 * before
+        assert 0 < np.abs(F2 - F1).max() < close * change  # near the smallest change
+        # antisymmetric still: F_ij = -F_ji
+        pairs = nl.rows()
+        order = np.lexsort((nl.indices, pairs))
+        back = np.lexsort((pairs, nl.indices))
+        np.testing.assert_allclose(F2[order], -F2[back], atol=1e-15 * np.abs(F0).max())
+    assert np.abs(row_sums(nl, F1)[rows]).max() < 1e-13 * before
 
 
 def test_wall_data_is_made_compatible_in_a_closed_cavity():

@@ -211,6 +211,11 @@ def zero_row_sums(
     antisymmetric), so one value of l per group is pinned to 0 and the solution
     is exact.  `solver` (kept between steps) solves iteratively with a reused
     preconditioner and the last l as the start; without it a sparse direct solve.
+
+    What the solve leaves (its residual, the row sums left) is then moved exactly
+    out of the rows by :func:`_settle_row_sums`, an antisymmetric change along a
+    spanning forest of the pairs: the row sums are zero to round-off whatever the
+    solve's tolerance, which only decides how close F is to the smallest change.
     Returns l (n, d).
     """
     rows = np.asarray(rows, dtype=np.bool_)
@@ -232,6 +237,7 @@ def zero_row_sums(
     else:
         lam[idx] = solver.solve(L, rhs, idx)
     _add_differences(nl.indptr, nl.indices, lam, F)
+    _settle_row_sums(nl.indptr, nl.indices, rows, F)
     return lam
 
 
@@ -241,11 +247,14 @@ class ZeroSumSolver:
 
     CG with an algebraic-multigrid preconditioner (reused while the rows stay
     the same, rebuilt every `max_age` steps) to a relative residual `rtol`,
-    started from the last step's l of the same particles.  The residual left is
-    the row sum left: `rtol` times the row sums before the correction.
+    started from the last step's l of the same particles.  The residual left (the
+    row sums left) is settled exactly afterwards (:func:`zero_row_sums`), so `rtol`
+    decides only how near the change is to the smallest one: at 1e-6 within 4e-5 of
+    it, relative, in a jittered cavity, box and tank (1e-10 took about twice the
+    iterations; ``docs/benchmarks.md``).
     """
 
-    rtol: float = 1e-10
+    rtol: float = 1e-6
     preconditioner: PreconditionerCache = field(
         default_factory=lambda: PreconditionerCache(max_age=20)
     )
@@ -309,6 +318,80 @@ def _row_sums(indptr, F):
             for a in range(F.shape[1]):
                 out[i, a] += F[p, a]
     return out
+
+
+@njit(cache=True)
+def _settle_row_sums(indptr, indices, rows, F):
+    """Move the row sums r_i = sum_j F_ij left on `rows` out of them (in place).
+
+    A breadth-first forest over the pairs between rows, rooted at every row with a
+    partner outside the rows (a wall or free-surface particle, whose row sum is
+    free) and, in a closed group, at its first row.  Leaves first, each row hands
+    its row sum to its parent p: F_ip -= r_i, F_pi += r_i (antisymmetric), so r_i
+    becomes 0 and r_p takes it on.  An open root hands it outside; a closed root
+    keeps the group's total, which is zero to round-off (F antisymmetric).  The
+    change on a pair is at most the sum of the row sums it carries: the residual of
+    the solve, not the correction.
+    """
+    n = indptr.size - 1
+    d = F.shape[1]
+    r = np.zeros((n, d))
+    for i in range(n):
+        if rows[i]:
+            for p in range(indptr[i], indptr[i + 1]):
+                for a in range(d):
+                    r[i, a] += F[p, a]
+    up = np.full(n, -1, dtype=np.int64)  # the pair entry (i, parent) of every row
+    order = np.empty(n, dtype=np.int64)
+    seen = np.zeros(n, dtype=np.bool_)
+    m = 0
+    for i in range(n):  # the open roots: a partner outside the rows
+        if rows[i]:
+            for p in range(indptr[i], indptr[i + 1]):
+                if not rows[indices[p]]:
+                    up[i] = p
+                    seen[i] = True
+                    order[m] = i
+                    m += 1
+                    break
+    head = 0
+    start = 0
+    while True:
+        while head < m:  # breadth first from the queued roots
+            i = order[head]
+            head += 1
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                if rows[j] and not seen[j]:
+                    seen[j] = True
+                    for q in range(indptr[j], indptr[j + 1]):
+                        if indices[q] == i:
+                            up[j] = q
+                            break
+                    order[m] = j
+                    m += 1
+        while start < n and (seen[start] or not rows[start]):
+            start += 1
+        if start == n:
+            break
+        seen[start] = True  # a closed group's root: no parent
+        order[m] = start
+        m += 1
+    for k in range(m - 1, -1, -1):
+        i = order[k]
+        p = up[i]
+        if p < 0:
+            continue
+        j = indices[p]
+        for q in range(indptr[j], indptr[j + 1]):
+            if indices[q] == i:
+                for a in range(d):
+                    F[p, a] -= r[i, a]
+                    F[q, a] += r[i, a]
+                break
+        if rows[j]:
+            for a in range(d):
+                r[j, a] += r[i, a]
 
 
 @njit(cache=True)
