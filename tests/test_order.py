@@ -11,6 +11,7 @@ from isph.apps.scenes import cavity as cav
 from isph.apps.scenes import dam_break
 from isph.flow import order
 from isph.flow.invariants import InvariantCheck, InvariantError
+from isph.flow.projection.weights import ZeroSumSolver
 from isph.flow.simulation import Simulation
 from isph.neighbours import find_neighbours
 
@@ -61,14 +62,16 @@ def test_a_resorted_run_is_the_same_run_particle_by_particle(monkeypatch) -> Non
 
 
 def test_a_resorted_free_surface_run_is_the_same_run(monkeypatch) -> None:
-    """The dam break (free surface, gravity, incremental pressure; nx 10, pressure rtol
-    1e-12) re-sorted every 7 steps against never, 40 steps (before the impact): the
-    surface flags and every other field the same by id."""
+    """The dam break (free surface, gravity, incremental pressure; nx 10, pressure and
+    zero-sum rtol 1e-12: a Krylov solution depends on the order to its tolerance)
+    re-sorted every 7 steps against never, 40 steps (before the impact): the surface
+    flags and every other field the same by id."""
     runs = []
     for every in (10**9, 7):
         monkeypatch.setattr(order, "REORDER_EVERY", every)
         scene = dam_break.make_scene(10, 10.0, dim=2)
         sim = Simulation(replace(scene, solver=replace(scene.solver, rtol=1e-12)))
+        sim.step_state.zero_sums = ZeroSumSolver(rtol=1e-12)
         for _ in range(40):
             sim.step()
         runs.append(sim)
