@@ -25,8 +25,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
+from numba import njit, prange
 
+from ...config import threads_for
 from ...poisson.operator import CSROperator, Operator
 from ...registry import Registry
 from .sparse import gram_product, row_components
@@ -65,7 +66,9 @@ class PressureOperator(Operator):
         self.shape = (n, n)
         self.pin = np.zeros(n)  # the gauge's penalty on the diagonal
         self._w = (1.0 - self.theta) * inverse_volume
-        self._y = np.empty(C.shape[1])  # C^T x
+        self._threads = threads_for(C.nnz)
+        self._y = np.empty((self._threads, C.shape[1]))  # C^T x, a share per thread
+        self._part = np.empty(self._threads)
         self._diag: np.ndarray | None = None
         self._s = _csr_arrays(S) if S is not None else _csr_arrays(sp.csr_matrix((n, n)))
 
@@ -76,8 +79,9 @@ class PressureOperator(Operator):
 
     def matvec_dot(self, x: np.ndarray, out: np.ndarray) -> float:
         C = self.C
+        threads_for(C.nnz)
         return _apply(C.indptr, C.indices, C.data, self._w, *self._s, self.theta, self.pin,
-                      x, self._y, out)  # fmt: skip
+                      x, self._y, self._part, out)  # fmt: skip
 
     def diagonal(self) -> np.ndarray:
         if self._diag is None:
@@ -127,6 +131,7 @@ class PressureOperator(Operator):
         out.__dict__.update(self.__dict__)
         out.pin = self.pin.copy()
         out._y = np.empty_like(self._y)
+        out._part = np.empty_like(self._part)
         return out
 
 
@@ -185,38 +190,56 @@ def _with_diagonal(A: sp.csr_matrix, d: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix(A + sp.diags_array(d, format="csr"))
 
 
-@njit(cache=True)
-def _apply(c_ptr, c_idx, c_val, w, s_ptr, s_idx, s_val, theta, pin, x, y, out):
-    """out = C (w * (C^T x)) + theta S x + pin * x; returns x . out (y: work, d n_F).
+@njit(cache=True, parallel=True)
+def _apply(c_ptr, c_idx, c_val, w, s_ptr, s_idx, s_val, theta, pin, x, ys, part, out):
+    """out = C (w * (C^T x)) + theta S x + pin * x; returns x . out.
 
-    The scatter y = C^T x walks C's rows (no transpose is stored); the second pass
-    gathers C y and S x row by row.  Indices are cast to unsigned: numba then drops
-    its negative-index test.
+    The rows are cut into ``ys.shape[0]`` blocks, one a thread: each block scatters
+    its rows' share of C^T x into its own row of `ys` (no transpose is stored), the
+    shares are summed, and each block gathers its rows of C y and S x and its part
+    of the dot product (`part`).  The blocks and the order of every sum are fixed,
+    so the result does not depend on the threads' timing.  Indices are cast to
+    unsigned: numba then drops its negative-index test.
     """
     n = c_ptr.size - 1
-    for j in range(y.size):
-        y[j] = 0.0
-    for i in range(n):
-        xi = x[i]
-        if xi != 0.0:
+    chunks, m = ys.shape
+    block = (n + chunks - 1) // chunks
+    for c in prange(chunks):
+        y = ys[c]
+        for j in range(m):
+            y[j] = 0.0
+        for i in range(c * block, min(n, (c + 1) * block)):
+            xi = x[i]
+            if xi != 0.0:
+                for k in range(np.uint64(c_ptr[i]), np.uint64(c_ptr[i + 1])):
+                    y[np.uint64(c_idx[k])] += c_val[k] * xi
+    y = ys[0]
+    cut = (m + chunks - 1) // chunks
+    for c in prange(chunks):
+        for j in range(c * cut, min(m, (c + 1) * cut)):
+            v = y[j]
+            for b in range(1, chunks):
+                v += ys[b, j]
+            y[j] = v * w[j]
+    for c in prange(chunks):
+        acc = 0.0
+        for i in range(c * block, min(n, (c + 1) * block)):
+            s = 0.0
             for k in range(np.uint64(c_ptr[i]), np.uint64(c_ptr[i + 1])):
-                y[np.uint64(c_idx[k])] += c_val[k] * xi
-    for j in range(y.size):
-        y[j] *= w[j]
-    acc = 0.0
-    for i in range(n):
-        s = 0.0
-        for k in range(np.uint64(c_ptr[i]), np.uint64(c_ptr[i + 1])):
-            s += c_val[k] * y[np.uint64(c_idx[k])]
-        if theta != 0.0:
-            t = 0.0
-            for k in range(np.uint64(s_ptr[i]), np.uint64(s_ptr[i + 1])):
-                t += s_val[k] * x[np.uint64(s_idx[k])]
-            s += theta * t
-        v = s + pin[i] * x[i]
-        out[i] = v
-        acc += x[i] * v
-    return acc
+                s += c_val[k] * y[np.uint64(c_idx[k])]
+            if theta != 0.0:
+                t = 0.0
+                for k in range(np.uint64(s_ptr[i]), np.uint64(s_ptr[i + 1])):
+                    t += s_val[k] * x[np.uint64(s_idx[k])]
+                s += theta * t
+            v = s + pin[i] * x[i]
+            out[i] = v
+            acc += x[i] * v
+        part[c] = acc
+    total = 0.0
+    for c in range(chunks):
+        total += part[c]
+    return total
 
 
 @njit(cache=True)

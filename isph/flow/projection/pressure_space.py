@@ -28,8 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
+from numba import njit, prange
 
+from ...config import threads_for
 from ...neighbours import NeighbourList
 
 __all__ = [
@@ -198,44 +199,74 @@ def _gather(i, indptr, indices, dx, fluid, radius, stamp, js, dxs):
     return m
 
 
-@njit(cache=True)
 def _gather_all(indptr, indices, dx, target, fluid, radius):
-    """The fluid within `radius` of every `target` row (:func:`_gather`) as CSR:
+    """:func:`_gather_rows` on all threads when the list is large."""
+    chunks = threads_for(int(indices.shape[0]))
+    return _gather_rows(indptr, indices, dx, _reaching(indptr, indices, target, fluid), fluid,
+                        radius, chunks)  # fmt: skip
+
+
+def _reaching(indptr, indices, target, fluid) -> np.ndarray:
+    """The `target` rows with a fluid neighbour (the others gather nothing)."""
+    has = np.add.reduceat(fluid[indices].astype(np.int64), indptr[:-1]) if indices.size else 0
+    has = np.where(np.diff(indptr) > 0, has, 0)
+    return np.flatnonzero(target & (has > 0))
+
+
+@njit(cache=True, parallel=True)
+def _gather_rows(indptr, indices, dx, rows, fluid, radius, chunks):
+    """The fluid within `radius` of every row in `rows` (:func:`_gather`) as CSR:
     (ptr (n + 1,), particle indices, x_b - x_j (m, d)).  A counting pass sizes the
-    arrays, a second one fills them (both fits of a row read the same gather)."""
+    arrays, a second one fills them (both fits of a row read the same gather); each
+    of `chunks` threads takes every chunks-th row of `rows` (the rows with work are
+    clustered) with its own marker array."""
     n = indptr.shape[0] - 1
     d = dx.shape[1]
     width = 0
     for i in range(n):
         width = max(width, indptr[i + 1] - indptr[i])
     cap = width * width + width
-    stamp = np.full(n, -1, dtype=np.int64)
-    js = np.empty(cap, dtype=np.int64)
-    dxs = np.empty((cap, d))
     ptr = np.zeros(n + 1, dtype=np.int64)
+    for c in prange(chunks):
+        stamp = np.full(n, -1, dtype=np.int64)
+        js = np.empty(cap, dtype=np.int64)
+        dxs = np.empty((cap, d))
+        for t in range(c, rows.size, chunks):
+            i = rows[t]
+            ptr[i + 1] = _gather(i, indptr, indices, dx, fluid, radius, stamp, js, dxs)
     for i in range(n):
-        c = _gather(i, indptr, indices, dx, fluid, radius, stamp, js, dxs) if target[i] else 0
-        ptr[i + 1] = ptr[i] + c
+        ptr[i + 1] += ptr[i]
     out_j = np.empty(ptr[n], dtype=np.int64)
     out_dx = np.empty((ptr[n], d))
-    stamp[:] = -1
-    for i in range(n):
-        if target[i]:
+    for c in prange(chunks):
+        stamp = np.full(n, -1, dtype=np.int64)
+        for t in range(c, rows.size, chunks):
+            i = rows[t]
             _gather(i, indptr, indices, dx, fluid, radius, stamp,
                     out_j[ptr[i] : ptr[i + 1]], out_dx[ptr[i] : ptr[i + 1]])  # fmt: skip
     return ptr, out_j, out_dx
 
 
-@njit(cache=True)
 def _fit(g_ptr, g_idx, g_dx, target, shift, order, scale, radius, nmin, maxcond):
+    """:func:`_fit_rows` on all threads when the gather is large (rows are independent)."""
+    chunks = threads_for(int(g_ptr[-1]))
+    rows = np.flatnonzero(target & (np.diff(g_ptr) > 0))
+    return _fit_rows(g_ptr, g_idx, g_dx, rows, chunks, shift, order, scale, radius, nmin,
+                     maxcond)  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _fit_rows(g_ptr, g_idx, g_dx, rows, chunks, shift, order, scale, radius, nmin, maxcond):
     """Weights (row, fluid column, weight) that evaluate the kernel-weighted
     least-squares polynomial fit (degree `order`, 1 or 2) of the fluid around every
-    `target` row b at x_b, falling back to a Shepard (constant) fit, and the offsets
+    row b of `rows` at x_b, falling back to a Shepard (constant) fit, and the offsets
     sum_j c_bj (x_b - x_j) (n, d).  The basis is in (x - x_b) / scale.
 
     Where shift_b != 0 the fit is constrained to pass through a wall value at
     x_b + shift_b / 2 (the face point between b and its mirror image); the weight of
-    that value is returned per row (n,), zero elsewhere."""
+    that value is returned per row (n,), zero elsewhere.  Row b's weights go to
+    positions g_ptr[b]: of its gather, so the `chunks` threads (each every
+    chunks-th row: the costly rows are clustered) fill them in the serial order."""
     n = g_ptr.shape[0] - 1
     d = g_dx.shape[1]
     m = 1 + d + (d * (d + 1) // 2 if order == 2 else 0)
@@ -245,23 +276,32 @@ def _fit(g_ptr, g_idx, g_dx, target, shift, order, scale, radius, nmin, maxcond)
     out_v = np.empty(count)
     off = np.zeros((n, d))
     wall_coef = np.zeros(n)
+    linear = np.zeros(chunks, dtype=np.int64)
+    for ch in prange(chunks):
+        linear[ch] = _fit_block(g_ptr, g_idx, g_dx, rows[ch::chunks], shift, order, scale,
+                                radius, nmin, maxcond, m, out_r, out_c, out_v, off,
+                                wall_coef)  # fmt: skip
+    return out_r, out_c, out_v, off, linear.sum(), wall_coef
+
+
+@njit(cache=True)
+def _fit_block(g_ptr, g_idx, g_dx, rows, shift, order, scale, radius, nmin, maxcond, m,
+               out_r, out_c, out_v, off, wall_coef):  # fmt: skip
+    """The fits of `rows` (:func:`_fit_rows`); returns how many were polynomial."""
+    d = g_dx.shape[1]
+    n_lin = 0
     M = np.empty((m, m))
     P = np.empty(m)
     at = np.zeros(m)
     at[0] = 1.0  # the basis at x_b itself
     pf = np.empty(m)
     xi = np.empty(d)
-    k = 0
-    n_lin = 0
-    for i in range(n):
-        if not target[i]:
-            continue
+    for i in rows:
         c = g_ptr[i + 1] - g_ptr[i]
-        if c == 0:
-            continue
+        M[:] = 0.0
+        k = g_ptr[i]
         js = g_idx[g_ptr[i] : g_ptr[i + 1]]
         dxs = g_dx[g_ptr[i] : g_ptr[i + 1]]
-        M[:] = 0.0
         wsum = 0.0
         for t in range(c):
             w = _taper(np.sqrt((dxs[t] ** 2).sum()) / radius)
@@ -269,9 +309,13 @@ def _fit(g_ptr, g_idx, g_dx, target, shift, order, scale, radius, nmin, maxcond)
             for a in range(d):
                 xi[a] = -dxs[t, a] / scale  # (x_j - x_b) / scale
             _basis(xi, order, P)
-            for a in range(m):
-                for b in range(m):
-                    M[a, b] += w * P[a] * P[b]
+            for a in range(m):  # the upper triangle: M is symmetric
+                wa = w * P[a]
+                for b in range(a, m):
+                    M[a, b] += wa * P[b]
+        for a in range(m):
+            for b in range(a):
+                M[a, b] = M[b, a]
         fitted = 0  # the basis size of the fit used (0: Shepard)
         # degree `order`, else linear (the leading block of M), else Shepard
         for mo in (m, 1 + d):
@@ -293,7 +337,7 @@ def _fit(g_ptr, g_idx, g_dx, target, shift, order, scale, radius, nmin, maxcond)
                 kappa = zf[0] / (pf[:mo] @ zf)
                 e = e - kappa * zf
                 wall_coef[i] = kappa
-        n_lin += fitted > 0
+        n_lin += 1 if fitted > 0 else 0
         for t in range(c):
             w = _taper(np.sqrt((dxs[t] ** 2).sum()) / radius)
             if fitted:
@@ -312,7 +356,7 @@ def _fit(g_ptr, g_idx, g_dx, target, shift, order, scale, radius, nmin, maxcond)
             out_c[k] = js[t]
             out_v[k] = cf
             k += 1
-    return out_r[:k], out_c[:k], out_v[:k], off, n_lin, wall_coef
+    return n_lin
 
 
 @njit(cache=True, inline="always")

@@ -1,0 +1,58 @@
+"""The step's parallel numba kernels give the one-thread results.
+
+Above :data:`isph.config.PARALLEL_THRESHOLD` items a kernel runs on every numba thread;
+the threshold is set to zero here so that small scenes take the parallel path.  The
+wall fits and their gathers are row by row (the same numbers whatever the threads);
+the matrix-free K sums per-thread shares, so it matches to round-off.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+from test_projection import cavity, operators, shaken
+
+from isph import config
+from isph.flow.simulation import Simulation
+
+pytestmark = pytest.mark.skipif(
+    numba.config.NUMBA_NUM_THREADS < 2, reason="one numba thread: no parallel path"
+)
+
+
+def _jittered_3d_cavity() -> Simulation:
+    return shaken(Simulation(cavity(5, dim=3)), 0.2)
+
+
+def _build(monkeypatch, parallel: bool):
+    monkeypatch.setattr(config, "PARALLEL_THRESHOLD", 0 if parallel else 10**12)
+    return operators(_jittered_3d_cavity())[1]
+
+
+def test_the_wall_fits_are_the_same_on_every_thread_count(monkeypatch):
+    one, many = (_build(monkeypatch, p).space for p in (False, True))
+    assert one.R.nnz > one.unknowns.size and one.ghost.nnz > 0  # walls were fitted
+    for a, b in ((one.R, many.R), (one.data, many.data), (one.ghost, many.ghost)):
+        np.testing.assert_array_equal(a.indptr, b.indptr)
+        np.testing.assert_array_equal(a.indices, b.indices)
+        np.testing.assert_array_equal(a.data, b.data)
+    np.testing.assert_array_equal(one.offset, many.offset)
+    np.testing.assert_array_equal(one.wall_weight, many.wall_weight)
+
+
+def test_the_matrix_free_product_is_the_same_on_every_thread_count(monkeypatch):
+    one, many = (_build(monkeypatch, p).projection.K for p in (False, True))
+    assert one._y.shape[0] == 1 and many._y.shape[0] == numba.config.NUMBA_NUM_THREADS
+    rng = np.random.default_rng(4)
+    x = rng.standard_normal(one.shape[0])
+    a, b = np.empty_like(x), np.empty_like(x)
+    dot_a, dot_b = one.matvec_dot(x, a), many.matvec_dot(x, b)
+    exact = one.tocsr() @ x
+    scale = np.abs(exact).max()
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose(b, exact, rtol=0, atol=1e-12 * scale)
+    assert dot_b == pytest.approx(dot_a, rel=1e-12)
+    again = np.empty_like(x)
+    assert many.matvec_dot(x, again) == dot_b  # fixed blocks: the same sums every time
+    np.testing.assert_array_equal(again, b)
