@@ -87,7 +87,7 @@ def test_the_preconditioner_source_is_s_with_the_pin():
     d = np.zeros(K.shape[0])
     d[ops.groups[0][0]] = np.mean(K.diagonal())
     np.testing.assert_allclose(Kp.approximation().toarray(), S + np.diag(d), rtol=0, atol=1e-15)
-    assembled = AssembledPressure(K.C, K.inverse_volume, K.theta, K.S).pinned(ops.groups)
+    assembled = AssembledPressure(K.C0, K.R, K.inverse_volume, K.theta, K.S).pinned(ops.groups)
     np.testing.assert_allclose(assembled.approximation().toarray(), Kp.toarray(), atol=1e-12)
 
 

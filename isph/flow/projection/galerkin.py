@@ -48,7 +48,6 @@ from ...neighbours import NeighbourList
 from ...poisson.laplacian import ETA2
 from .pressure_operator import PRESSURE_OPERATORS, PressureOperator
 from .pressure_space import PressureSpace
-from .sparse import transpose, weighted_product
 from .weights import row_sums
 
 __all__ = [
@@ -70,9 +69,8 @@ class Projection:
         Particle indices of the fluid (the velocity unknowns), n_F.
     space : PressureSpace
     C0 : csr_matrix (n, d n_F)
-        (V D)[:, F] over every row (fluid and boundary).
-    C : csr_matrix (n_I, d n_F)
-        R^T C0.
+        (V D)[:, F] over every row (fluid and boundary); C = R^T C0 is applied as
+        its two factors (:attr:`C` forms it).
     K : PressureOperator (n_I, n_I)
         (1 - theta) Q + theta S, matrix-free or assembled
         (:mod:`~isph.flow.projection.pressure_operator`).
@@ -84,7 +82,6 @@ class Projection:
     fluid: np.ndarray
     space: PressureSpace
     C0: sp.csr_matrix
-    C: sp.csr_matrix
     K: PressureOperator
     volume: np.ndarray
     c_b: np.ndarray | None = None
@@ -92,7 +89,13 @@ class Projection:
 
     @property
     def dim(self) -> int:
-        return self.C.shape[1] // self.fluid.size if self.fluid.size else 0
+        return self.C0.shape[1] // self.fluid.size if self.fluid.size else 0
+
+    @property
+    def C(self) -> sp.csr_matrix:
+        """C = R^T C0 (n_I, d n_F) assembled (formed on first use: the step applies
+        its factors)."""
+        return self.K.C
 
     def boundary_divergence(self, nl: NeighbourList, F: np.ndarray, ub: np.ndarray) -> np.ndarray:
         """R^T (V D)[:, B] u_B for boundary velocities u_B (rows of `ub` off the fluid)."""
@@ -128,11 +131,11 @@ class Projection:
 
     def divergence(self, u: np.ndarray) -> np.ndarray:
         """C u_F + c_B for fluid velocities u (n_F, d): the tested divergence (n_I,)."""
-        return self.C @ u.ravel() + self.c_b
+        return self.space.R.T @ (self.C0 @ u.ravel()) + self.c_b
 
     def gradient(self, p: np.ndarray, *, affine: bool = True) -> np.ndarray:
         """G p on the fluid (n_F, d) from the unknowns p_I (`affine`: with g_r)."""
-        g = -(self.C.T @ p).reshape(-1, self.dim) / self.volume[:, None]
+        g = -(self.C0.T @ (self.space.R @ p)).reshape(-1, self.dim) / self.volume[:, None]
         return g + self.g_r if affine else g
 
     def correct(self, u: np.ndarray, dp: np.ndarray, dt: float, rho: float) -> np.ndarray:
@@ -150,7 +153,7 @@ def build_projection(
     S: sp.csr_matrix | None,
     operator: str = "matrix_free",
 ) -> Projection:
-    """Assemble C0 and C; K = (1 - theta) Q + theta S as the `operator` of
+    """Assemble C0; K = (1 - theta) Q + theta S as the `operator` of
     :data:`PRESSURE_OPERATORS` names (S: :func:`compact_laplacian`)."""
     d = nl.dim
     f_idx = np.flatnonzero(fluid)
@@ -158,10 +161,9 @@ def build_projection(
     f_col[f_idx] = np.arange(f_idx.size)
     indptr, indices, data = _fluid_rows(nl.indptr, nl.indices, F, f_col)
     C0 = sp.csr_matrix((data, indices, indptr), shape=(nl.n, d * f_idx.size))
-    C = weighted_product(transpose(space.R), C0)
     inverse_volume = 1.0 / np.repeat(volume[f_idx], d)
-    K = PRESSURE_OPERATORS.get(operator)(C, inverse_volume, stabilisation, S)
-    return Projection(f_idx, space, C0, C, K, volume[f_idx])
+    K = PRESSURE_OPERATORS.get(operator)(C0, space.R, inverse_volume, stabilisation, S)
+    return Projection(f_idx, space, C0, K, volume[f_idx])
 
 
 @njit(cache=True)

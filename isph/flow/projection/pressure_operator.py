@@ -30,11 +30,17 @@ from numba import njit, prange
 from ...config import threads_for
 from ...poisson.operator import CSROperator, Operator
 from ...registry import Registry
-from .sparse import gram_product, row_components
+from .sparse import (
+    gram_product,
+    row_components,
+    transpose,
+    two_level_components,
+    weighted_product,
+)
 
 __all__ = ["PRESSURE_OPERATORS", "AssembledPressure", "PressureOperator"]
 
-#: how a step applies K: name -> builder(C, inverse_volume, theta, S) -> PressureOperator
+#: how a step applies K: name -> builder(C0, R, inverse_volume, theta, S) -> PressureOperator
 PRESSURE_OPERATORS: Registry[Callable[..., PressureOperator]] = Registry(
     "pressure operator", argument="projection.operator"
 )
@@ -43,10 +49,19 @@ PRESSURE_OPERATORS: Registry[Callable[..., PressureOperator]] = Registry(
 class PressureOperator(Operator):
     """K = (1 - theta) C diag(w) C^T + theta S + diag(pin), applied matrix-free.
 
+    C = R^T C0 is never formed: K x = R^T C0 (w * (C0^T (R x))) + theta S x, where
+    C0 is the tested divergence of every row and R the pressure space's map from the
+    unknowns to every particle (identity rows for the unknowns, the wall rows' fits).
+    In 3D C has about twice C0's entries (7,840 fitted wall rows of ~78 unknowns each
+    at the dam break's nx 100), so the factored product reads fewer numbers than C's,
+    and the product R^T C0 is not paid for each step.
+
     Parameters
     ----------
-    C : csr_matrix (n_I, d n_F)
-        The tested divergence on the unknowns.
+    C0 : csr_matrix (n, d n_F)
+        (V D)[:, F] over every row.
+    R : csr_matrix (n, n_I)
+        The pressure space's map p_all = R p_I + r.
     inverse_volume : ndarray (d n_F,)
         V_F^-1, repeated per velocity component.
     theta : float
@@ -58,19 +73,38 @@ class PressureOperator(Operator):
     symmetric = True
 
     def __init__(
-        self, C: sp.csr_matrix, inverse_volume: np.ndarray, theta: float, S: sp.csr_matrix | None
+        self,
+        C0: sp.csr_matrix,
+        R: sp.csr_matrix,
+        inverse_volume: np.ndarray,
+        theta: float,
+        S: sp.csr_matrix | None,
     ) -> None:
-        n = C.shape[0]
-        self.C, self.S, self.theta = C, S, float(theta) if S is not None else 0.0
+        n = R.shape[1]
+        self.C0, self.R, self.S = C0, R, S
+        self.theta = float(theta) if S is not None else 0.0
+        self.RT = transpose(R)
         self.inverse_volume = inverse_volume
         self.shape = (n, n)
         self.pin = np.zeros(n)  # the gauge's penalty on the diagonal
         self._w = (1.0 - self.theta) * inverse_volume
-        self._threads = threads_for(C.nnz)
-        self._y = np.empty((self._threads, C.shape[1]))  # C^T x, a share per thread
+        self._threads = threads_for(C0.nnz)
+        self._y = np.empty((self._threads, C0.shape[1]))  # C0^T z, a share per thread
+        self._z = np.empty((2, C0.shape[0]))  # R x and C0 y
         self._part = np.empty(self._threads)
         self._diag: np.ndarray | None = None
+        self._C: sp.csr_matrix | None = None
         self._s = _csr_arrays(S) if S is not None else _csr_arrays(sp.csr_matrix((n, n)))
+        # the blocks cut at equal work (rows of walls out of the fluid's reach have none)
+        self._cuts = (_balanced_cuts(C0.indptr + R.indptr, self._threads),
+                      _balanced_cuts(self.RT.indptr + self._s[0], self._threads))  # fmt: skip
+
+    @property
+    def C(self) -> sp.csr_matrix:
+        """C = R^T C0 (n_I, d n_F), formed on first use (the assembled forms, tests)."""
+        if self._C is None:
+            self._C = weighted_product(self.RT, self.C0)
+        return self._C
 
     # --- the products ----------------------------------------------------------------
     def matvec_into(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -78,15 +112,16 @@ class PressureOperator(Operator):
         return out
 
     def matvec_dot(self, x: np.ndarray, out: np.ndarray) -> float:
-        C = self.C
-        threads_for(C.nnz)
-        return _apply(C.indptr, C.indices, C.data, self._w, *self._s, self.theta, self.pin,
-                      x, self._y, self._part, out)  # fmt: skip
+        threads_for(self.C0.nnz)
+        return _apply(*_csr_arrays(self.C0), *_csr_arrays(self.R), *_csr_arrays(self.RT),
+                      self._w, *self._s, self.theta, self.pin, x, self._z, self._y,
+                      self._part, *self._cuts, out)  # fmt: skip
 
     def diagonal(self) -> np.ndarray:
         if self._diag is None:
-            C = self.C
-            self._diag = _diagonal(C.indptr, C.indices, C.data, self._w, *self._s, self.theta)
+            chunks = threads_for(self.R.nnz * max(1, self.C0.nnz // max(1, self.C0.shape[0])))
+            self._diag = _diagonal(*_csr_arrays(self.C0), *_csr_arrays(self.RT), self._w,
+                                   *self._s, self.theta, chunks)  # fmt: skip
         return self._diag + self.pin
 
     # --- assembled forms ------------------------------------------------------------
@@ -120,18 +155,18 @@ class PressureOperator(Operator):
     def component_labels(self) -> np.ndarray:
         """The connected component of every unknown in K's graph, (n,) labels 0, 1, ...
 
-        K couples i and k when rows i and k of C share a column: one union-find pass
-        over C's entries (no product is formed).
+        K couples i and k when rows i and k of C = R^T C0 share a column: unknown i
+        reaches every particle row that R maps it to, and that row every column of
+        its row of C0.  One union-find pass over R's and C0's entries (no product).
         """
-        C = self.C
-        return row_components(C.indptr, C.indices, C.shape[1])
+        return two_level_components(self.R, self.C0)
 
     def _copy(self) -> PressureOperator:
         out = object.__new__(type(self))
         out.__dict__.update(self.__dict__)
         out.pin = self.pin.copy()
-        out._y = np.empty_like(self._y)
-        out._part = np.empty_like(self._part)
+        for work in ("_y", "_z", "_part"):
+            setattr(out, work, np.empty_like(getattr(self, work)))
         return out
 
 
@@ -140,9 +175,14 @@ class AssembledPressure(PressureOperator):
     are built from K itself."""
 
     def __init__(
-        self, C: sp.csr_matrix, inverse_volume: np.ndarray, theta: float, S: sp.csr_matrix | None
+        self,
+        C0: sp.csr_matrix,
+        R: sp.csr_matrix,
+        inverse_volume: np.ndarray,
+        theta: float,
+        S: sp.csr_matrix | None,
     ) -> None:
-        super().__init__(C, inverse_volume, theta, S)
+        super().__init__(C0, R, inverse_volume, theta, S)
         self.K = super().tocsr()
         self._csr = CSROperator(self.K, symmetric=True)
 
@@ -191,28 +231,37 @@ def _with_diagonal(A: sp.csr_matrix, d: np.ndarray) -> sp.csr_matrix:
 
 
 @njit(cache=True, parallel=True)
-def _apply(c_ptr, c_idx, c_val, w, s_ptr, s_idx, s_val, theta, pin, x, ys, part, out):
-    """out = C (w * (C^T x)) + theta S x + pin * x; returns x . out.
+def _apply(c_ptr, c_idx, c_val, r_ptr, r_idx, r_val, q_ptr, q_idx, q_val, w,
+           s_ptr, s_idx, s_val, theta, pin, x, zt, ys, part, cut_all, cut_i, out):  # fmt: skip
+    """out = R^T C0 (w * (C0^T (R x))) + theta S x + pin * x; returns x . out.
 
-    The rows are cut into ``ys.shape[0]`` blocks, one a thread: each block scatters
-    its rows' share of C^T x into its own row of `ys` (no transpose is stored), the
-    shares are summed, and each block gathers its rows of C y and S x and its part
-    of the dot product (`part`).  The blocks and the order of every sum are fixed,
-    so the result does not depend on the threads' timing.  Indices are cast to
-    unsigned: numba then drops its negative-index test.
+    (q: R^T in CSR.)  The rows are cut into ``ys.shape[0]`` blocks of about equal
+    work, one a thread (`cut_all` over every particle, `cut_i` over the unknowns):
+    z = R x row by row; each block scatters its rows' share of C0^T z into its own
+    row of `ys` (no transpose of C0 is stored), the shares are summed; t = C0 y row
+    by row (where R maps to the row), and each block of unknowns gathers R^T t,
+    S x and its part of the dot product (`part`).  The blocks and the order of every
+    sum are fixed, so the result does not depend on the threads' timing.  Indices are
+    cast to unsigned: numba then drops its negative-index test.
     """
-    n = c_ptr.size - 1
     chunks, m = ys.shape
-    block = (n + chunks - 1) // chunks
+    z = zt[0]
+    t = zt[1]
+    for c in prange(chunks):
+        for k in range(cut_all[c], cut_all[c + 1]):
+            v = 0.0
+            for p in range(np.uint64(r_ptr[k]), np.uint64(r_ptr[k + 1])):
+                v += r_val[p] * x[np.uint64(r_idx[p])]
+            z[k] = v
     for c in prange(chunks):
         y = ys[c]
         for j in range(m):
             y[j] = 0.0
-        for i in range(c * block, min(n, (c + 1) * block)):
-            xi = x[i]
-            if xi != 0.0:
-                for k in range(np.uint64(c_ptr[i]), np.uint64(c_ptr[i + 1])):
-                    y[np.uint64(c_idx[k])] += c_val[k] * xi
+        for k in range(cut_all[c], cut_all[c + 1]):
+            zk = z[k]
+            if zk != 0.0:
+                for p in range(np.uint64(c_ptr[k]), np.uint64(c_ptr[k + 1])):
+                    y[np.uint64(c_idx[p])] += c_val[p] * zk
     y = ys[0]
     cut = (m + chunks - 1) // chunks
     for c in prange(chunks):
@@ -222,16 +271,23 @@ def _apply(c_ptr, c_idx, c_val, w, s_ptr, s_idx, s_val, theta, pin, x, ys, part,
                 v += ys[b, j]
             y[j] = v * w[j]
     for c in prange(chunks):
+        for k in range(cut_all[c], cut_all[c + 1]):
+            v = 0.0
+            if r_ptr[k + 1] > r_ptr[k]:
+                for p in range(np.uint64(c_ptr[k]), np.uint64(c_ptr[k + 1])):
+                    v += c_val[p] * y[np.uint64(c_idx[p])]
+            t[k] = v
+    for c in prange(chunks):
         acc = 0.0
-        for i in range(c * block, min(n, (c + 1) * block)):
+        for i in range(cut_i[c], cut_i[c + 1]):
             s = 0.0
-            for k in range(np.uint64(c_ptr[i]), np.uint64(c_ptr[i + 1])):
-                s += c_val[k] * y[np.uint64(c_idx[k])]
+            for p in range(np.uint64(q_ptr[i]), np.uint64(q_ptr[i + 1])):
+                s += q_val[p] * t[np.uint64(q_idx[p])]
             if theta != 0.0:
-                t = 0.0
-                for k in range(np.uint64(s_ptr[i]), np.uint64(s_ptr[i + 1])):
-                    t += s_val[k] * x[np.uint64(s_idx[k])]
-                s += theta * t
+                u = 0.0
+                for p in range(np.uint64(s_ptr[i]), np.uint64(s_ptr[i + 1])):
+                    u += s_val[p] * x[np.uint64(s_idx[p])]
+                s += theta * u
             v = s + pin[i] * x[i]
             out[i] = v
             acc += x[i] * v
@@ -242,18 +298,54 @@ def _apply(c_ptr, c_idx, c_val, w, s_ptr, s_idx, s_val, theta, pin, x, ys, part,
     return total
 
 
-@njit(cache=True)
-def _diagonal(c_ptr, c_idx, c_val, w, s_ptr, s_idx, s_val, theta):
-    """diag(C diag(w) C^T + theta S)."""
-    n = c_ptr.size - 1
+@njit(cache=True, parallel=True)
+def _diagonal(c_ptr, c_idx, c_val, q_ptr, q_idx, q_val, w, s_ptr, s_idx, s_val, theta, chunks):
+    """diag(C diag(w) C^T + theta S) with C = R^T C0 (q: R^T in CSR): row i of C
+    accumulated in a dense row (a marker per thread) and its weighted square summed;
+    a row of C that is one row of C0 is summed directly."""
+    n = q_ptr.size - 1
+    m = w.size
     d = np.zeros(n)
-    for i in range(n):
-        q = 0.0
-        for k in range(c_ptr[i], c_ptr[i + 1]):
-            q += c_val[k] * c_val[k] * w[c_idx[k]]
-        if theta != 0.0:
-            for k in range(s_ptr[i], s_ptr[i + 1]):
-                if s_idx[k] == i:
-                    q += theta * s_val[k]
-        d[i] = q
+    for ch in prange(chunks):
+        acc = np.zeros(m)
+        mark = np.full(m, -1, dtype=np.int64)
+        cols = np.empty(m, dtype=np.int64)
+        for i in range(ch, n, chunks):
+            q = 0.0
+            if q_ptr[i + 1] - q_ptr[i] == 1:
+                k = q_idx[q_ptr[i]]
+                a = q_val[q_ptr[i]]
+                for p in range(c_ptr[k], c_ptr[k + 1]):
+                    q += (a * c_val[p]) ** 2 * w[c_idx[p]]
+            else:
+                nc = 0
+                for e in range(q_ptr[i], q_ptr[i + 1]):
+                    k = q_idx[e]
+                    a = q_val[e]
+                    for p in range(c_ptr[k], c_ptr[k + 1]):
+                        j = c_idx[p]
+                        if mark[j] != i:
+                            mark[j] = i
+                            cols[nc] = j
+                            nc += 1
+                            acc[j] = a * c_val[p]
+                        else:
+                            acc[j] += a * c_val[p]
+                for t in range(nc):
+                    j = cols[t]
+                    q += acc[j] * acc[j] * w[j]
+            if theta != 0.0:
+                for p in range(s_ptr[i], s_ptr[i + 1]):
+                    if s_idx[p] == i:
+                        q += theta * s_val[p]
+            d[i] = q
     return d
+
+
+def _balanced_cuts(work_ptr: np.ndarray, chunks: int) -> np.ndarray:
+    """Row bounds (chunks + 1,) splitting the rows into `chunks` runs of about equal
+    work, `work_ptr` the cumulative work per row (a CSR indptr or a sum of them)."""
+    total = work_ptr[-1]
+    cuts = np.searchsorted(work_ptr, total * np.arange(chunks + 1) / chunks, side="left")
+    cuts[0], cuts[-1] = 0, work_ptr.size - 1
+    return np.maximum.accumulate(cuts).astype(np.int64)

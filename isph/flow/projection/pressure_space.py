@@ -32,6 +32,7 @@ from numba import njit, prange
 
 from ...config import threads_for
 from ...neighbours import NeighbourList
+from .dense import cholesky_solve, well_conditioned
 
 __all__ = [
     "FIT_RANGE",
@@ -296,60 +297,69 @@ def _fit_block(g_ptr, g_idx, g_dx, rows, shift, order, scale, radius, nmin, maxc
     at[0] = 1.0  # the basis at x_b itself
     pf = np.empty(m)
     xi = np.empty(d)
+    e = np.empty(m)  # the fit's coefficients of P(0) and of the wall value
+    zf = np.empty(m)
+    L = np.empty((m, m))
+    work = np.empty((m + 2, m))
+    cap = 0
+    for i in rows:
+        cap = max(cap, g_ptr[i + 1] - g_ptr[i])
+    B = np.empty((m, cap))  # the basis at every gathered particle, a row per function
+    wv = np.empty(cap)  # and its taper weight
     for i in rows:
         c = g_ptr[i + 1] - g_ptr[i]
-        M[:] = 0.0
         k = g_ptr[i]
         js = g_idx[g_ptr[i] : g_ptr[i + 1]]
         dxs = g_dx[g_ptr[i] : g_ptr[i + 1]]
         wsum = 0.0
         for t in range(c):
-            w = _taper(np.sqrt((dxs[t] ** 2).sum()) / radius)
+            w = _taper(_norm(dxs, t) / radius)
+            wv[t] = w
             wsum += w
             for a in range(d):
                 xi[a] = -dxs[t, a] / scale  # (x_j - x_b) / scale
             _basis(xi, order, P)
-            for a in range(m):  # the upper triangle: M is symmetric
-                wa = w * P[a]
-                for b in range(a, m):
-                    M[a, b] += wa * P[b]
-        for a in range(m):
-            for b in range(a):
-                M[a, b] = M[b, a]
+            for a in range(m):
+                B[a, t] = P[a]
+        for a in range(m):  # M = B diag(w) B^T, one triangle (symmetric)
+            for b in range(a, m):
+                q = 0.0
+                for t in range(c):
+                    q += wv[t] * B[a, t] * B[b, t]
+                M[a, b] = q
+                M[b, a] = q
         fitted = 0  # the basis size of the fit used (0: Shepard)
         # degree `order`, else linear (the leading block of M), else Shepard
         for mo in (m, 1 + d):
             if fitted or c < (nmin if mo == m else min(nmin, d + 2)):
                 continue
-            Mo = np.ascontiguousarray(M[:mo, :mo])
-            lam = np.linalg.eigvalsh(Mo)
-            if not (lam[0] > 0.0 and lam[-1] <= maxcond * lam[0]):
+            Mo = M[:mo, :mo]
+            if not well_conditioned(Mo, maxcond, work[: mo + 2, :mo]):
+                continue
+            # coef_j = w_j P_j . M^-1 P(0)
+            if not cholesky_solve(Mo, at[:mo], L[:mo, :mo], e[:mo]):
                 continue
             fitted = mo
-            e = np.linalg.solve(Mo, at[:mo])  # coef_j = w_j P_j . M^-1 P(0)
             constrained = False
             for a in range(d):
                 xi[a] = 0.5 * shift[i, a] / scale
                 constrained = constrained or shift[i, a] != 0.0
             if constrained:  # P(x_f) . fit = u_wall (Lagrange multiplier)
                 _basis(xi, order, pf)
-                zf = np.linalg.solve(Mo, pf[:mo])
-                kappa = zf[0] / (pf[:mo] @ zf)
-                e = e - kappa * zf
+                cholesky_solve(Mo, pf[:mo], L[:mo, :mo], zf[:mo])
+                kappa = zf[0] / (pf[:mo] @ zf[:mo])
+                for a in range(mo):
+                    e[a] -= kappa * zf[a]
                 wall_coef[i] = kappa
         n_lin += 1 if fitted > 0 else 0
         for t in range(c):
-            w = _taper(np.sqrt((dxs[t] ** 2).sum()) / radius)
             if fitted:
-                for a in range(d):
-                    xi[a] = -dxs[t, a] / scale
-                _basis(xi, order, P)
                 cf = 0.0
                 for a in range(fitted):
-                    cf += e[a] * P[a]
-                cf *= w
+                    cf += e[a] * B[a, t]
+                cf *= wv[t]
             else:
-                cf = w / wsum
+                cf = wv[t] / wsum
             for a in range(d):
                 off[i, a] += cf * dxs[t, a]  # c_bj (x_b - x_j)
             out_r[k] = i
@@ -372,6 +382,15 @@ def _basis(xi, order, out):
             for b in range(a, d):
                 out[k] = xi[a] * xi[b]
                 k += 1
+
+
+@njit(cache=True, inline="always")
+def _norm(dx, t):
+    """|dx[t]| without a temporary array (one would be allocated per pair)."""
+    s = 0.0
+    for a in range(dx.shape[1]):
+        s += dx[t, a] * dx[t, a]
+    return np.sqrt(s)
 
 
 @njit(cache=True, inline="always")

@@ -18,7 +18,13 @@ from numba import njit
 
 from ...neighbours import bin_offsets
 
-__all__ = ["gram_product", "row_components", "transpose", "weighted_product"]
+__all__ = [
+    "gram_product",
+    "row_components",
+    "transpose",
+    "two_level_components",
+    "weighted_product",
+]
 
 
 def transpose(A: sp.csr_matrix) -> sp.csr_matrix:
@@ -193,6 +199,29 @@ def row_components(indptr, indices, ncols: int, *, square: bool = False) -> np.n
     return _row_components(indptr, indices, ncols, square)
 
 
+def two_level_components(R: sp.csr_matrix, C0: sp.csr_matrix) -> np.ndarray:
+    """:func:`row_components` of C = R^T C0 (R: (m, n), C0: (m, ncols), both CSR)
+    without forming C: column i of R joins the rows k of C0 it touches, and each
+    such row its columns (a row of C0 that R does not reach is not in C).  Entries
+    are structural: a stored zero still joins."""
+    return _two_level_components(R.indptr, R.indices, C0.indptr, C0.indices, R.shape[1],
+                                 C0.shape[1])  # fmt: skip
+
+
+@njit(cache=True)
+def _two_level_components(r_ptr, r_idx, c_ptr, c_idx, n, ncols):
+    m = r_ptr.size - 1
+    parent = np.arange(n + m + ncols)
+    for k in range(m):
+        if r_ptr[k + 1] == r_ptr[k]:
+            continue
+        for p in range(r_ptr[k], r_ptr[k + 1]):
+            _union(parent, r_idx[p], n + k)
+        for p in range(c_ptr[k], c_ptr[k + 1]):
+            _union(parent, n + k, n + m + c_idx[p])
+    return _labels(parent, n)
+
+
 @njit(cache=True)
 def _find(parent, i):
     root = i
@@ -221,8 +250,14 @@ def _row_components(indptr, indices, ncols, square):
             _union(parent, i, n + i)
         for k in range(indptr[i], indptr[i + 1]):
             _union(parent, i, n + indices[k])
+    return _labels(parent, n)
+
+
+@njit(cache=True)
+def _labels(parent, n):
+    """Labels 0, 1, ... (in order of first node) of the roots of nodes 0 .. n - 1."""
     labels = np.empty(n, dtype=np.int64)
-    root_label = np.full(n + ncols, -1, dtype=np.int64)
+    root_label = np.full(parent.size, -1, dtype=np.int64)
     count = 0
     for i in range(n):
         r = _find(parent, i)
