@@ -66,7 +66,7 @@ def kernel_gradient_factor(nl: NeighbourList, kernel: str | Kernel = "quartic") 
 
     ``grad_i W_ij = F_ij * nl.dx[p]``.
     """
-    threads_for(nl.n)
+    threads_for(nl.nnz)
     bounds, _, dw = get_kernel(kernel).table(nl.dim)
     out = np.empty(nl.nnz)
     _gradient_factor(nl.indptr, nl.indices, nl.r, nl.h, nl.dim, bounds, dw, out)
@@ -105,7 +105,7 @@ def corrected_gradient_weights(
         If B_i is singular (too few or collinear neighbours); names the particle.
     """
     v = as_field(volume, nl.n, "volume", positive=True)
-    threads_for(nl.n)
+    threads_for(nl.nnz)
     F = kernel_gradient_factor(nl, kernel)
     out = np.empty((nl.nnz, nl.dim))
     status = np.zeros(nl.n, dtype=np.int8)
@@ -266,7 +266,7 @@ def neumann_laplacian_weights(
 def _fit(nl, volume, kernel, order, rows, normals, degenerate=None):
     """Run the fit; a degenerate row raises, or is flagged in `degenerate` if given."""
     v = as_field(volume, nl.n, "volume", positive=True)
-    threads_for(nl.n)
+    threads_for(nl.nnz)
     kappa = get_kernel(kernel).support
     out = np.empty((nl.nnz, nl.dim + 1))
     gcoef = np.zeros(nl.n)
@@ -492,7 +492,7 @@ def apply_weights(nl: NeighbourList, weights: np.ndarray, u: np.ndarray) -> np.n
 
     `weights` (nnz,) or (nnz, k); `u` (n,) or (n, k') -> (n,), (n, k) or (n, k, k').
     """
-    threads_for(nl.n)
+    threads_for(nl.nnz)
     w = np.ascontiguousarray(weights, dtype=np.float64).reshape(nl.nnz, -1)
     uu = np.ascontiguousarray(u, dtype=np.float64).reshape(nl.n, -1)
     out = np.zeros((nl.n, w.shape[1], uu.shape[1]))
@@ -554,7 +554,7 @@ def kernel_sums(
     div_r : ndarray (n,)
     """
     v = as_field(volume, nl.n, "volume", positive=True)
-    threads_for(nl.n)
+    threads_for(nl.nnz)
     F = kernel_gradient_factor(nl, kernel) if kgf is None else kgf
     use = (
         np.ones(nl.n, dtype=np.bool_) if contributes is None else np.asarray(contributes, np.bool_)
@@ -591,7 +591,7 @@ def shepard_sum(
     support is cut (a free surface).
     """
     v = as_field(volume, nl.n, "volume", positive=True)
-    threads_for(nl.n)
+    threads_for(nl.nnz)
     bounds, w, _ = get_kernel(kernel).table(nl.dim)
     out = np.zeros(nl.n)
     _shepard(nl.indptr, nl.indices, nl.r, nl.h, nl.dim, bounds, w, v, out)

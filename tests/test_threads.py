@@ -56,3 +56,18 @@ def test_the_matrix_free_product_is_the_same_on_every_thread_count(monkeypatch):
     again = np.empty_like(x)
     assert many.matvec_dot(x, again) == dot_b  # fixed blocks: the same sums every time
     np.testing.assert_array_equal(again, b)
+
+
+def test_the_divergence_and_its_boundary_data_are_the_same_on_every_thread_count(monkeypatch):
+    """The pair kernels (weights, their zero sums, C0, c_B, g_r, diag K) work row by
+    row: bitwise the one-thread numbers."""
+    one, many = (_build(monkeypatch, p).projection for p in (False, True))
+    for a, b in ((one.C0, many.C0),):
+        np.testing.assert_array_equal(a.indptr, b.indptr)
+        np.testing.assert_array_equal(a.indices, b.indices)
+        np.testing.assert_array_equal(a.data, b.data)
+    assert np.abs(one.c_b).max() > 0  # the lid moves: wall data were formed
+    np.testing.assert_array_equal(one.c_b, many.c_b)
+    np.testing.assert_array_equal(one.g_r, many.g_r)
+    np.testing.assert_array_equal(one.K.diagonal(), many.K.diagonal())
+    np.testing.assert_array_equal(one.K.component_labels(), many.K.component_labels())

@@ -42,8 +42,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
+from numba import njit, prange
 
+from ...config import threads_for
 from ...neighbours import NeighbourList
 from ...poisson.laplacian import ETA2
 from .pressure_operator import PRESSURE_OPERATORS, PressureOperator
@@ -101,6 +102,7 @@ class Projection:
         """R^T (V D)[:, B] u_B for boundary velocities u_B (rows of `ub` off the fluid)."""
         f_col = np.full(nl.n, -1, dtype=np.int64)
         f_col[self.fluid] = np.arange(self.fluid.size)
+        threads_for(nl.nnz)
         c0 = _boundary_rows(nl.indptr, nl.indices, F, f_col, np.ascontiguousarray(ub, float))
         return self.space.R.T @ c0
 
@@ -159,6 +161,7 @@ def build_projection(
     f_idx = np.flatnonzero(fluid)
     f_col = np.full(nl.n, -1, dtype=np.int64)
     f_col[f_idx] = np.arange(f_idx.size)
+    threads_for(nl.nnz)
     indptr, indices, data = _fluid_rows(nl.indptr, nl.indices, F, f_col)
     C0 = sp.csr_matrix((data, indices, indptr), shape=(nl.n, d * f_idx.size))
     inverse_volume = 1.0 / np.repeat(volume[f_idx], d)
@@ -166,17 +169,18 @@ def build_projection(
     return Projection(f_idx, space, C0, K, volume[f_idx])
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _fluid_rows(indptr, indices, F, f_col):
     """(V D) of every row on the fluid-velocity columns (CSR).
 
     (V D u)_i = sum_j F_ij . (u_j - u_i): columns d f_col[j] + a for fluid j and,
-    on a fluid row, the diagonal -sum_j F_ij.
+    on a fluid row, the diagonal -sum_j F_ij.  Rows are independent (both passes
+    run on all threads).
     """
     n = indptr.shape[0] - 1
     d = F.shape[1]
     count = np.zeros(n + 1, dtype=np.int64)
-    for i in range(n):
+    for i in prange(n):
         c = 0
         for p in range(indptr[i], indptr[i + 1]):
             if f_col[indices[p]] >= 0:
@@ -185,15 +189,11 @@ def _fluid_rows(indptr, indices, F, f_col):
     out_ptr = np.cumsum(count)
     out_idx = np.empty(out_ptr[-1], dtype=np.int32)
     out_val = np.zeros(out_ptr[-1])
-    s = np.zeros(d)
-    for i in range(n):
+    for i in prange(n):
         k = out_ptr[i]
         diag = -1
-        s[:] = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            for a in range(d):
-                s[a] += F[p, a]
             if f_col[j] >= 0:
                 if j == i:
                     diag = k
@@ -203,17 +203,20 @@ def _fluid_rows(indptr, indices, F, f_col):
                 k += d
         if diag >= 0:
             for a in range(d):
-                out_val[diag + a] = -s[a]
+                s = 0.0
+                for p in range(indptr[i], indptr[i + 1]):
+                    s += F[p, a]
+                out_val[diag + a] = -s
     return out_ptr, out_idx, out_val
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _boundary_rows(indptr, indices, F, f_col, ub):
     """The boundary-velocity part of (V D u)_i for every row i."""
     n = indptr.shape[0] - 1
     d = F.shape[1]
     c0 = np.zeros(n)
-    for i in range(n):
+    for i in prange(n):
         own = f_col[i] < 0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
@@ -288,13 +291,14 @@ def _compact_rows(indptr, indices, r, h, kgf, vol, fluid, col, eta2):
 def symmetric_gradient(nl: NeighbourList, F: np.ndarray, p: np.ndarray, volume: np.ndarray):
     """(G p)_i = (1/V_i) sum_j (p_i + p_j) F_ij of every particle, (n, d)."""
     out = np.zeros((nl.n, nl.dim))
+    threads_for(nl.nnz)
     _symmetric_gradient(nl.indptr, nl.indices, F, p, out)
     return out / volume[:, None]
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _symmetric_gradient(indptr, indices, F, p, out):
-    for i in range(indptr.shape[0] - 1):
+    for i in prange(indptr.shape[0] - 1):
         for q in range(indptr[i], indptr[i + 1]):
             s = p[i] + p[indices[q]]
             for a in range(F.shape[1]):
@@ -306,14 +310,15 @@ def difference_gradient(nl: NeighbourList, F: np.ndarray, u: np.ndarray, volume:
     for a field with k components (entry [i, a, b] = d u_b / d x_a)."""
     uu = np.ascontiguousarray(u, dtype=np.float64).reshape(nl.n, -1)
     out = np.zeros((nl.n, nl.dim, uu.shape[1]))
+    threads_for(nl.nnz)
     _difference_gradient(nl.indptr, nl.indices, F, uu, out)
     out /= volume[:, None, None]
     return out.reshape((nl.n, nl.dim, *np.shape(u)[1:]))
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _difference_gradient(indptr, indices, F, u, out):
-    for i in range(indptr.shape[0] - 1):
+    for i in prange(indptr.shape[0] - 1):
         for q in range(indptr[i], indptr[i + 1]):
             j = indices[q]
             for b in range(u.shape[1]):

@@ -40,8 +40,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from numba import njit
+from numba import njit, prange
 
+from ...config import threads_for
 from ...neighbours import NeighbourList
 from ...operators import small_adjugate
 from ...poisson import solve
@@ -79,14 +80,15 @@ def kernel_pair_weights(
     Returns (nnz, d).
     """
     F = np.empty((nl.nnz, nl.dim))
+    threads_for(nl.nnz)
     _kernel_pairs(nl.indptr, nl.indices, nl.dx, kgf, volume, active, F)
     return F
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _kernel_pairs(indptr, indices, dx, kgf, vol, active, F):
     d = dx.shape[1]
-    for i in range(indptr.shape[0] - 1):
+    for i in prange(indptr.shape[0] - 1):
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             w = vol[i] * vol[j] * kgf[p] if (active[i] or active[j]) and j != i else 0.0
@@ -180,16 +182,18 @@ def bonet_pair_weights(
 ) -> np.ndarray:
     """F_ij = (B_i + B_j)/2 F0_ij, the fluid end's B on a fluid-boundary pair."""
     F = np.empty_like(F0)
+    threads_for(nl.nnz)
     _bonet_pairs(nl.indptr, nl.indices, F0, B, fluid, F)
     return F
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _bonet_pairs(indptr, indices, F0, B, fluid, F):
     d = F0.shape[1]
-    for i in range(indptr.shape[0] - 1):
+    for row in prange(indptr.shape[0] - 1):
+        i = np.int64(row)  # prange's index is unsigned: one integer type for bi, bj
         for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
+            j = np.int64(indices[p])
             bi = i if fluid[i] else j
             bj = j if fluid[j] else i
             for a in range(d):
@@ -228,7 +232,7 @@ def zero_row_sums(
     data = -np.ones(sub.nnz)
     data[sub.indices == sub.rows()] = degree
     L = sp.csr_matrix((data, sub.indices, sub.indptr), shape=(sub.n, sub.n))
-    rhs = -_row_sums(nl.indptr, F)[idx]
+    rhs = -row_sums(nl, F)[idx]
     inner = sub.counts() == degree  # no partner outside the rows
     if inner.any():
         _pin_closed_groups(L, inner, rhs)
@@ -236,6 +240,7 @@ def zero_row_sums(
         lam[idx] = spla.splu(L.tocsc()).solve(np.ascontiguousarray(rhs))
     else:
         lam[idx] = solver.solve(L, rhs, idx)
+    threads_for(nl.nnz)
     _add_differences(nl.indptr, nl.indices, lam, F)
     _settle_row_sums(nl.indptr, nl.indices, rows, F)
     return lam
@@ -310,10 +315,10 @@ def _pin_closed_groups(L: sp.csr_matrix, inner: np.ndarray, rhs: np.ndarray) -> 
     rhs[pins] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _row_sums(indptr, F):
     out = np.zeros((indptr.shape[0] - 1, F.shape[1]))
-    for i in range(indptr.shape[0] - 1):
+    for i in prange(indptr.shape[0] - 1):
         for p in range(indptr[i], indptr[i + 1]):
             for a in range(F.shape[1]):
                 out[i, a] += F[p, a]
@@ -394,9 +399,9 @@ def _settle_row_sums(indptr, indices, rows, F):
                 r[j, a] += r[i, a]
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _add_differences(indptr, indices, lam, F):
-    for i in range(indptr.shape[0] - 1):
+    for i in prange(indptr.shape[0] - 1):
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             if j == i:
@@ -407,6 +412,7 @@ def _add_differences(indptr, indices, lam, F):
 
 def row_sums(nl: NeighbourList, F: np.ndarray) -> np.ndarray:
     """sum_j F_ij of every row, (n, d)."""
+    threads_for(nl.nnz)
     return _row_sums(nl.indptr, F)
 
 
@@ -416,14 +422,15 @@ def first_moments(nl: NeighbourList, F: np.ndarray, volume: np.ndarray) -> np.nd
     The identity wherever the pair weights reproduce the gradient of a linear field.
     """
     out = np.zeros((nl.n, nl.dim, nl.dim))
+    threads_for(nl.nnz)
     _first_moments(nl.indptr, nl.dx, F, out)
     return out / volume[:, None, None]
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _first_moments(indptr, dx, F, out):
     d = F.shape[1]
-    for i in range(indptr.shape[0] - 1):
+    for i in prange(indptr.shape[0] - 1):
         for p in range(indptr[i], indptr[i + 1]):
             for a in range(d):
                 for b in range(d):
