@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -13,6 +15,7 @@ from isph.apps.scenes import taylor_green as tg
 from isph.errors import InputError
 from isph.flow.physics import PHYSICS, Physics
 from isph.flow.physics.base import HOOKS
+from isph.flow.projection.step import projection_form
 from isph.flow.simulation import Simulation
 
 
@@ -342,3 +345,24 @@ def test_the_surface_level_is_tangent_to_every_wall_beside_it(dim: int) -> None:
     assert np.abs(surface.normals[on] - up).max() > 0.1
     np.testing.assert_allclose(surface.level_normals[on], np.tile(up, (on.sum(), 1)),
                                atol=1e-12)  # fmt: skip
+
+
+def test_a_scene_naming_body_force_runs_as_one_naming_gravity() -> None:
+    """`body_force` is the gravity term under its other name: the step's questions go
+    to what the terms provide, so the alias changes nothing (the projection form, a
+    resting tank's steps bitwise)."""
+    scene = hy.make_scene(8)
+    assert "gravity" in scene.effects
+    alias = dataclasses.replace(
+        scene,
+        effects={("body_force" if k == "gravity" else k): v for k, v in scene.effects.items()},
+    )
+    a, b = Simulation(scene), Simulation(alias)
+    assert "body_force" in b.physics and "gravity" not in b.physics
+    assert projection_form(scene, a.physics) == "incremental"
+    assert projection_form(alias, b.physics) == "incremental"
+    for _ in range(5):
+        a.step()
+        b.step()
+    np.testing.assert_array_equal(a.particles.x, b.particles.x)
+    np.testing.assert_array_equal(a.particles.v, b.particles.v)

@@ -251,8 +251,9 @@ def _advance(
 
 def projection_form(scene: Scene, physics: Physics) -> str:
     """The scene's projection form, "incremental" or "standard" (its "auto" resolved
-    from whether the scene names gravity and has walls)."""
-    return scene.projection.projection_form("gravity" in physics, bool(scene.walls))
+    from whether some term provides a body force and the scene has walls: asked of
+    the terms, not of the scene's names, which have aliases)."""
+    return scene.projection.projection_form(physics.provides("body_force"), bool(scene.walls))
 
 
 def step_operators(
