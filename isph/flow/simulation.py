@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import SolverBreakdownError
 from ..particles import ParticleSet
 from .build import build_particles, check_particles
+from .energy import balance
 from .order import reorder_if_due
 from .physics import Physics
 from .projection import STAGES, StepRecord, StepState, advance, projection_form, time_step
@@ -115,7 +116,8 @@ class Simulation:
         return self.physics.active()
 
     def summary(self) -> dict:
-        """Totals of the run: particles, steps, wall time, time split, solver statistics."""
+        """Totals of the run: particles, steps, wall time, time split, solver statistics,
+        the energy books' balance."""
         ps = self.particles
         split = dict.fromkeys(STAGES, 0.0)
         for r in self.records:
@@ -148,8 +150,16 @@ class Simulation:
                 "fallbacks": dict(Counter(f for r in self.records for f in r.fallbacks)),
             },
             "max_div_u": max((r.max_div for r in self.records), default=0.0),
+            "energy": self.energy_balance(),
             "active_effects": self.active_effects(),
         }
+
+    def energy_balance(self) -> dict | None:
+        """The run's energy books summed (:func:`isph.flow.energy.balance`), JSON-able;
+        None before the first step (or for records without books)."""
+        books = [r.energy for r in self.records if r.energy]
+        total = balance(books, self.physics.names_providing("body_force"))
+        return None if total is None else total.as_dict()
 
     def history(self) -> dict[str, np.ndarray]:
         """Per-step records as columns."""

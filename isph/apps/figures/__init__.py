@@ -12,12 +12,13 @@ of :mod:`isph.apps.studies.plots` included.  Only 3D particle renders use pyvist
 * :func:`plot_strip`, :func:`animate`, :func:`run_figures`: snapshots side by
   side and a GIF of a run's frames (``isph figures RUN_DIR``);
 * :func:`plot_comparison`, :func:`plot_panels`, :func:`plot_profile`,
-  :func:`plot_history`: lines against reference data.
+  :func:`plot_history`: lines against reference data; :func:`plot_energy`: a run's
+  energy books.
 """
 
 from .canvas import figure_image, new_figure, save_image, save_png, subplots
 from .flow import GridVelocity, plot_streamlines, velocity_on_grid
-from .lines import Curve, plot_comparison, plot_history, plot_panels, plot_profile
+from .lines import Curve, plot_comparison, plot_energy, plot_history, plot_panels, plot_profile
 from .particles import (
     WALL_COLOUR,
     ParticleFrame,
@@ -49,6 +50,7 @@ __all__ = [
     "particle_fields",
     "particle_figure",
     "plot_comparison",
+    "plot_energy",
     "plot_history",
     "plot_panels",
     "plot_profile",

@@ -8,9 +8,17 @@ from typing import Any
 
 import numpy as np
 
+from ...flow.energy import cumulative
 from .canvas import new_figure, save_png
 
-__all__ = ["Curve", "plot_comparison", "plot_history", "plot_panels", "plot_profile"]
+__all__ = [
+    "Curve",
+    "plot_comparison",
+    "plot_energy",
+    "plot_history",
+    "plot_panels",
+    "plot_profile",
+]
 
 #: a curve: (x, y)
 Curve = tuple[Sequence[float], Sequence[float]]
@@ -145,3 +153,15 @@ def plot_history(
     ref = {labels[1]: reference} if reference is not None else None
     options.setdefault("reference_lines", True)
     return plot_comparison(path, {labels[0]: (t, value)}, ref, xlabel="t", ylabel=ylabel, **options)
+
+
+def plot_energy(path: str | os.PathLike[str], sim: Any, *, scale: float = 1.0, **panel: Any) -> Any:
+    """The run's energy books (:func:`isph.flow.energy.cumulative`): each entry's
+    running sum and the energy's change E - E0 against t, divided by `scale` (e.g.
+    E0 for relative values); other keywords go to :func:`plot_comparison`."""
+    recs = [r for r in sim.records if r.energy]
+    t0 = recs[0].t - recs[0].dt if recs else 0.0
+    t, sums = cumulative(t0, [r.t for r in recs], [r.energy for r in recs])
+    curves = {k: (t, v / scale) for k, v in sums.items() if np.any(v)}
+    panel.setdefault("ylabel", "cumulative energy" + (" / E0" if scale != 1.0 else ""))
+    return plot_comparison(path, curves, xlabel="t", **panel)

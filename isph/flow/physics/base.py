@@ -166,9 +166,20 @@ class Physics:
     def acceleration(self, ctx: Any) -> np.ndarray:
         """The sum of the named non-pressure accelerations of every particle."""
         out = np.zeros_like(ctx.particles.v)
-        for term in self._hooks["acceleration"]:
-            out += term.acceleration(ctx)
+        for a in self.accelerations(ctx).values():
+            out += a
         return out
+
+    def accelerations(self, ctx: Any) -> dict[str, np.ndarray]:
+        """Each named term's non-pressure acceleration of every particle, by name
+        (the energy books take each one's work)."""
+        return {name: self.terms[name].acceleration(ctx)
+                for name in self.names_providing("acceleration")}  # fmt: skip
+
+    def names_providing(self, hook: str) -> list[str]:
+        """The names of the terms that implement `hook`."""
+        having = {id(t) for t in self._hooks[hook]}
+        return [name for name, term in self.terms.items() if id(term) in having]
 
     def divergence_source(self, ctx: Any, on: str) -> np.ndarray | None:
         """The sum of the named divergence sources of every particle that act `on`

@@ -47,6 +47,7 @@ from ...operators import apply_weights, neighbour_range
 from ...particles import FLUID, WALL, ParticleSet
 from ...poisson import ConvergenceWarning, SolveResult, solve
 from ...poisson.tolerance import AUTO, step_rtol
+from .. import energy
 from ..physics import Physics
 from ..scene import Scene
 from ..walls import ghost_velocities, keep_inside, mirror_offsets
@@ -89,7 +90,9 @@ class StepRecord:
     also holds the density relaxation's solve, when a scene names it); ``fallbacks`` names
     the links of the fallback chain it needed, in order (empty when the
     requested method and preconditioner converged); ``rtol`` is the tolerance it
-    was solved to (the scene's, its "auto" resolved).
+    was solved to (the scene's, its "auto" resolved); ``energy`` holds the fluid's
+    energy books of the step (:mod:`isph.flow.energy`: "start", "end", the entries
+    and the "residual" they leave).
     """
 
     t: float
@@ -102,6 +105,7 @@ class StepRecord:
     timings: dict[str, float] = field(default_factory=dict)
     fallbacks: list[str] = field(default_factory=list)
     rtol: float = math.nan
+    energy: dict[str, float] = field(default_factory=dict)
 
 
 def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
@@ -185,7 +189,11 @@ def _advance(
 
     # --- predictor -----------------------------------------------------------------------
     f_idx = proj.fluid
-    accel = physics.acceleration(ctx)
+    m, g = ps.m[f_idx], physics.body_force(ps.dim)
+    x_old = ps.x[f_idx].copy()
+    books = {"start": energy.kinetic(m, u_old[f_idx]) + energy.potential(m, x_old, g)}
+    accels = physics.accelerations(ctx)
+    accel = sum(accels.values(), np.zeros_like(ps.v))
     if scene.time.scheme == "ab2":
         accel = _adams_bashforth(accel, fluid, dt, state)
     u_star = u_old[f_idx] + dt * accel[f_idx]
@@ -214,6 +222,7 @@ def _advance(
     ps.extra["divergence"][space.unknowns] = div_after
     ps.p[:] = p_all
     ps.v[f_idx] = u_new
+    _book_works(books, m, u_old[f_idx], u_new, u_star, accels, accel[f_idx], f_idx, dt)
 
     # --- shifting, advection -------------------------------------------------------------
     shift = physics.shift(ctx)
@@ -227,13 +236,18 @@ def _advance(
         shift = np.zeros_like(ps.x)
     else:
         _carry_fields(ps, scene, ctx, shift, np.where(fluid[:, None], ps.v, ub), p_all)
+    k_carried = energy.kinetic(m, ps.v[f_idx])
+    books["carry"] = k_carried - energy.kinetic(m, u_new)
     moves = dt * ps.v[f_idx] + shift[f_idx]
     if lagrangian:
         ps.x[f_idx] += moves
+        books["potential.moves"] = energy.potential(m, dt * ps.v[f_idx], g)
+        books["potential.shift"] = energy.potential(m, shift[f_idx], g)
     ps.x += ctx.wall_displacement
     keep_inside(ps, scene.walls, scene.dx, MIN_WALL_GAP * scene.dx)
     if periodic is not None:
         wrap(ps.x, scene, periodic)
+    _close_books(books, m, ps.v[f_idx], ps.x[f_idx], x_old, g, k_carried)
     _check_step(ps, scene, t, moves if lagrangian else np.zeros((0, ps.dim)))
     return StepRecord(
         t=t + dt,
@@ -246,7 +260,31 @@ def _advance(
         timings=timings,
         fallbacks=list(res.fallbacks),
         rtol=rtol,
+        energy=books,
     )
+
+
+def _book_works(books, m, u_old, u_new, u_star, accels, accel, f_idx, dt) -> None:
+    """The terms', the scheme's and the pressure's works with the step's mean velocity
+    (u^n + u^{n+1}) / 2: exactly K(u^{n+1}) - K(u^n) together, and a fluid at rest
+    books none (the predictor's g dt that the projection removes is no work)."""
+    u_mid = 0.5 * (u_old + u_new)
+    for name, a in accels.items():
+        books[f"work.{name}"] = dt * energy.power(m, u_mid, a[f_idx])
+    terms = sum(books[f"work.{name}"] for name in accels)
+    books["work.scheme"] = dt * energy.power(m, u_mid, accel) - terms
+    books["pressure"] = energy.power(m, u_mid, u_new - u_star)
+
+
+def _close_books(books: dict[str, float], m, v, x, x_old, g, k_carried: float) -> None:
+    """What the wall clamp and the periodic wrap changed (K and P), E at the end and
+    the residual of the books."""
+    moved = books.get("potential.moves", 0.0) + books.get("potential.shift", 0.0)
+    books["constraints"] = (energy.kinetic(m, v) - k_carried
+                            + energy.potential(m, x - x_old, g) - moved)  # fmt: skip
+    books["end"] = energy.kinetic(m, v) + energy.potential(m, x, g)
+    entries = sum(val for key, val in books.items() if key not in ("start", "end"))
+    books["residual"] = books["end"] - books["start"] - entries
 
 
 def projection_form(scene: Scene, physics: Physics) -> str:
