@@ -33,6 +33,7 @@ from ...registry import Registry
 from .sparse import (
     gram_product,
     row_components,
+    scatter_row,
     transpose,
     two_level_components,
     weighted_product,
@@ -98,6 +99,10 @@ class PressureOperator(Operator):
         # the blocks cut at equal work (rows of walls out of the fluid's reach have none)
         self._cuts = (_balanced_cuts(C0.indptr + R.indptr, self._threads),
                       _balanced_cuts(self.RT.indptr + self._s[0], self._threads))  # fmt: skip
+        self._assemble()
+
+    def _assemble(self) -> None:
+        """What a subclass forms once its factors are set (nothing: matrix-free)."""
 
     @property
     def C(self) -> sp.csr_matrix:
@@ -174,15 +179,7 @@ class AssembledPressure(PressureOperator):
     """K formed once (:func:`gram_product`) and applied as a CSR matrix; preconditioners
     are built from K itself."""
 
-    def __init__(
-        self,
-        C0: sp.csr_matrix,
-        R: sp.csr_matrix,
-        inverse_volume: np.ndarray,
-        theta: float,
-        S: sp.csr_matrix | None,
-    ) -> None:
-        super().__init__(C0, R, inverse_volume, theta, S)
+    def _assemble(self) -> None:
         self.K = super().tocsr()
         self._csr = CSROperator(self.K, symmetric=True)
 
@@ -320,17 +317,8 @@ def _diagonal(c_ptr, c_idx, c_val, q_ptr, q_idx, q_val, w, s_ptr, s_idx, s_val, 
             else:
                 nc = 0
                 for e in range(q_ptr[i], q_ptr[i + 1]):
-                    k = q_idx[e]
-                    a = q_val[e]
-                    for p in range(c_ptr[k], c_ptr[k + 1]):
-                        j = c_idx[p]
-                        if mark[j] != i:
-                            mark[j] = i
-                            cols[nc] = j
-                            nc += 1
-                            acc[j] = a * c_val[p]
-                        else:
-                            acc[j] += a * c_val[p]
+                    nc = scatter_row(i, q_idx[e], q_val[e], c_ptr, c_idx, c_val, c_ptr, False,
+                                     mark, cols, acc, nc)  # fmt: skip
                 for t in range(nc):
                     j = cols[t]
                     q += acc[j] * acc[j] * w[j]

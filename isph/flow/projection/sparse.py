@@ -21,6 +21,7 @@ from ...neighbours import bin_offsets
 __all__ = [
     "gram_product",
     "row_components",
+    "scatter_row",
     "transpose",
     "two_level_components",
     "weighted_product",
@@ -119,7 +120,7 @@ def _symmetric_rows(u_ptr, u_idx, u_val, l_ptr, l_idx, l_val):
 
 
 @njit(cache=True, inline="always")
-def _scatter_row(i, k, v, ptr, idx, val, first, upper, mark, cols, acc, c):
+def scatter_row(i, k, v, ptr, idx, val, first, upper, mark, cols, acc, c):
     """acc += v * (row k of a CSR matrix) for output row i, recording new columns in
     `cols` (c of them so far; returns the new count).  With `upper` the columns < i
     are skipped, `first[k]` remembering where row k's columns >= i begin."""
@@ -165,10 +166,10 @@ def _product(a_ptr, a_idx, a_val, w, b_ptr, b_idx, b_val, ncols, scale,
         c = 0
         for ka in range(a_ptr[i], a_ptr[i + 1]):
             k = a_idx[ka]
-            c = _scatter_row(i, k, scale * a_val[ka] * w[k], b_ptr, b_idx, b_val, b_first,
+            c = scatter_row(i, k, scale * a_val[ka] * w[k], b_ptr, b_idx, b_val, b_first,
                              upper, mark, cols, acc, c)  # fmt: skip
         if s_scale != 0.0:
-            c = _scatter_row(i, i, s_scale, s_ptr, s_idx, s_val, s_first, upper, mark, cols,
+            c = scatter_row(i, i, s_scale, s_ptr, s_idx, s_val, s_first, upper, mark, cols,
                              acc, c)  # fmt: skip
         if nz + c > size:
             size = max(2 * size, nz + c)
