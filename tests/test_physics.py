@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -15,7 +16,8 @@ from isph.apps.scenes import taylor_green as tg
 from isph.errors import InputError
 from isph.flow.physics import PHYSICS, Physics
 from isph.flow.physics.base import HOOKS
-from isph.flow.projection.step import projection_form
+from isph.flow.projection.state import StepState
+from isph.flow.projection.step import projection_form, step_operators
 from isph.flow.simulation import Simulation
 
 
@@ -366,3 +368,27 @@ def test_a_scene_naming_body_force_runs_as_one_naming_gravity() -> None:
         b.step()
     np.testing.assert_array_equal(a.particles.x, b.particles.x)
     np.testing.assert_array_equal(a.particles.v, b.particles.v)
+
+
+def test_xu_shifting_is_still_on_a_lattice_and_pushes_a_displaced_particle_back() -> None:
+    """Xu et al.'s shift sum_j r_ij / r^3 vanishes by symmetry on a periodic lattice
+    (the self pair contributes nothing, without a division by zero) and, for a
+    particle moved towards a neighbour, points back."""
+    scene = tg.make_scene(10, 100.0, 1e9)
+    scene = dataclasses.replace(
+        scene, effects={**scene.effects, "shifting": {"kind": "xu", "max_shift": 0.25}}
+    )
+    sim = Simulation(scene)
+    ps, dx = sim.particles, scene.dx
+    ps.x[:] = (np.floor(ps.x / dx) + 0.5) * dx  # the lattice under the +-dx/20 perturbation
+
+    def shift() -> np.ndarray:
+        ctx = step_operators(ps, scene, sim.physics, 0.0, 1e-3, StepState())[0]
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            return sim.physics.get("shifting").shift(ctx)
+
+    assert np.abs(shift()).max() <= 1e-12 * dx
+    ps.x[0, 0] += 0.2 * dx
+    dr = shift()
+    assert dr[0, 0] < -1e-6 * dx and abs(dr[0, 1]) <= 1e-9 * dx

@@ -141,7 +141,7 @@ class Shifting(Term):
     def _xu(self, ctx) -> np.ndarray:
         nl = ctx.nl
         r = nl.r
-        inv3 = np.where(r > 0, 1.0 / np.maximum(r, 1e-300) ** 3, 0.0)
+        inv3 = np.divide(1.0, r**3, out=np.zeros_like(r), where=r > 0)  # the self pair: 0
         push = apply_weights(nl, nl.dx * inv3[:, None], np.ones(nl.n))  # sum_j r_ij / r^3
         counts = np.maximum(nl.counts(), 1)
         mean_r = apply_weights(nl, r, np.ones(nl.n)) / counts
