@@ -6,7 +6,8 @@ in one, and each change is booked by name (J, per step):
 
 * ``work.<term>``: the work of a named non-pressure term, dt sum_f m_f u_mid . a_term
   with the step's mean velocity u_mid = (u^n + u^{n+1}) / 2; the body force's is K
-  gained from P, a viscosity's its dissipation (<= 0 when it dissipates);
+  gained from P, a viscosity's its dissipation (<= 0 when it dissipates) plus,
+  beside a moving wall, the wall's shear work (a driven cavity books it > 0);
 * ``work.scheme``: what the time scheme adds to the terms' works (Adams-Bashforth's
   history; round-off for forward Euler);
 * ``pressure``: sum_f m_f u_mid . (u^{n+1} - u*), the projection's work (its carried
