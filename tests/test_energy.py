@@ -11,10 +11,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from isph.apps.figures import plot_energy
+from isph.apps.figures import plot_energy, run_figures
 from isph.apps.scenes import dam_break, hydrostatic, taylor_green
 from isph.flow.energy import balance, kinetic, potential
 from isph.flow.records import record_columns, records_from_columns
+from isph.flow.run_output import RunOutput
 from isph.flow.simulation import Simulation
 
 ENTRIES = ("start", "end", "residual")
@@ -98,7 +99,7 @@ def test_balance_of_no_steps_is_none():
 
 def test_the_energy_figure_draws_the_running_books(dam, tmp_path):
     e0 = abs(dam.records[0].energy["start"])
-    fig = plot_energy(tmp_path / "energy.png", dam, scale=e0)
+    fig = plot_energy(tmp_path / "energy.png", dam.records, scale=e0)
     assert (tmp_path / "energy.png").stat().st_size > 0
     lines = {ln.get_label(): ln for ln in fig.axes[0].lines}
     assert {"E - E0", "work.gravity", "potential.moves", "pressure"} <= set(lines)
@@ -109,3 +110,17 @@ def test_the_energy_figure_draws_the_running_books(dam, tmp_path):
     assert gravity == pytest.approx(total["entries"]["work.gravity"] / e0, rel=1e-12)
     t = lines["E - E0"].get_xdata()
     assert t[0] == pytest.approx(dam.records[0].t - dam.records[0].dt) and t[-1] == dam.t
+
+
+def test_isph_figures_draws_the_books_of_a_runs_checkpoint(tmp_path):
+    """A run folder's frames and checkpoint: ``run_figures`` writes energy.png from
+    the checkpoint's records (the same books the run kept)."""
+    scene = dam_break.make_scene(8, 1e9)
+    sim = Simulation(scene)
+    out = RunOutput(tmp_path, every=1.0, checkpoint_every=1.0).attach(sim)
+    for _ in range(4):
+        sim.step()
+    out.write_frame(sim)
+    out.write_checkpoint(sim)
+    paths = run_figures(tmp_path, strip=0)
+    assert tmp_path / "energy.png" in paths and (tmp_path / "energy.png").stat().st_size > 0

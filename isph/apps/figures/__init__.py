@@ -32,7 +32,7 @@ from .particles import (
     render_field,
     value_range,
 )
-from .series import animate, plot_strip, run_figures, run_frames
+from .series import animate, energy_figure, plot_strip, run_figures, run_frames
 
 __all__ = [
     "WALL_COLOUR",
@@ -42,6 +42,7 @@ __all__ = [
     "add_discs",
     "animate",
     "draw_particles",
+    "energy_figure",
     "field_label",
     "figure_image",
     "load_frame",

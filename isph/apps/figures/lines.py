@@ -155,11 +155,14 @@ def plot_history(
     return plot_comparison(path, {labels[0]: (t, value)}, ref, xlabel="t", ylabel=ylabel, **options)
 
 
-def plot_energy(path: str | os.PathLike[str], sim: Any, *, scale: float = 1.0, **panel: Any) -> Any:
-    """The run's energy books (:func:`isph.flow.energy.cumulative`): each entry's
-    running sum and the energy's change E - E0 against t, divided by `scale` (e.g.
-    E0 for relative values); other keywords go to :func:`plot_comparison`."""
-    recs = [r for r in sim.records if r.energy]
+def plot_energy(
+    path: str | os.PathLike[str], records: Sequence[Any], *, scale: float = 1.0, **panel: Any
+) -> Any:
+    """A run's energy books (its step records' ``energy``; running sums by
+    :func:`isph.flow.energy.cumulative`): each entry and the energy's change E - E0
+    against t, divided by `scale` (e.g. E0 for relative values); other keywords go
+    to :func:`plot_comparison`."""
+    recs = [r for r in records if r.energy]
     t0 = recs[0].t - recs[0].dt if recs else 0.0
     t, sums = cumulative(t0, [r.t for r in recs], [r.energy for r in recs])
     curves = {k: (t, v / scale) for k, v in sums.items() if np.any(v)}

@@ -22,7 +22,12 @@ from typing import Any
 import numpy as np
 
 from ...errors import InputError
+from ...flow.projection import StepRecord
+from ...flow.records import records_from_columns
+from ...flow.run_output import CHECKPOINTS
+from ...io.checkpoint import latest_checkpoint, load_checkpoint
 from .canvas import save_png, subplots
+from .lines import plot_energy
 from .particles import ParticleFrame, load_frame, particle_figure, render_field, value_range
 
 __all__ = ["animate", "plot_strip", "run_figures", "run_frames"]
@@ -213,9 +218,12 @@ def run_figures(
     time_label: TimeLabel = _time_label,
     animation: str = "gif",
     fps: float = 4.0,
+    records: list[StepRecord] | None = None,
 ) -> list[Path]:
-    """The figures of a run's frames: ``animation_<field>.<animation>`` and, with
-    `strip` > 0, ``strip_<field>.png`` (`strip` snapshots); the paths written.
+    """The figures of a run's frames: ``animation_<field>.<animation>``, with
+    `strip` > 0 ``strip_<field>.png`` (`strip` snapshots), and ``energy.png``, the
+    energy books of `records` (default: the steps in the run's latest checkpoint);
+    the paths written.
 
     What the case scripts and ``isph figures RUN_DIR`` call.  A run without
     frames (``--output-every 0``) gets none, with a warning.
@@ -231,4 +239,20 @@ def run_figures(
     if strip > 0:
         paths.append(run_dir / f"strip_{field}.png")
         plot_strip(run_dir, paths[-1], field=field, count=strip, time_label=time_label)
+    if records is None:
+        latest = latest_checkpoint(run_dir / CHECKPOINTS)
+        records = [] if latest is None else records_from_columns(load_checkpoint(latest)[0])
+    if energy_figure(run_dir / "energy.png", records) is not None:
+        paths.append(run_dir / "energy.png")
     return paths
+
+
+def energy_figure(path: str | os.PathLike[str], records: list[StepRecord]) -> Any:
+    """The energy books of `records` relative to the start's |E| (absolute when E0 is
+    0: a cavity at rest) at `path`; None (nothing written) without books."""
+    books = [r for r in records if r.energy]
+    if not books:
+        return None
+    e0 = abs(books[0].energy["start"])
+    title = "energy books" + (" (relative to the start)" if e0 else "")
+    return plot_energy(path, books, scale=e0 or 1.0, title=title)

@@ -272,7 +272,7 @@ def figures(sim: Simulation, out: Path, re: float, window: CenterlineWindow) -> 
     into `out`."""
     render_field(sim, "speed", out / "field_speed.png")
     plot_streamlines(sim, out / "streamlines.png", title=f"Re = {re:g}, t = {sim.t:.3g}")
-    run_figures(out)
+    run_figures(out, records=sim.records)
     cu, cv = window.mean_profiles(sim)
     write_csv(out / "centerline_u.csv", {"y": cu[:, 0], "u": cu[:, 1]})
     write_csv(out / "centerline_v.csv", {"x": cv[:, 0], "v": cv[:, 1]})

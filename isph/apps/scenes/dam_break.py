@@ -23,7 +23,7 @@ import numpy as np
 from ...flow.scene import FluidBlock, OutputSettings, Scene, TimeSettings
 from ...io import write_csv
 from ...neighbours import find_neighbours
-from ..figures import plot_comparison, plot_energy, render_field, run_figures
+from ..figures import plot_comparison, render_field, run_figures
 from .tables import read_table
 
 if TYPE_CHECKING:
@@ -167,13 +167,10 @@ def validate(sim: Simulation, log: FrontLog) -> dict[str, Any]:
 
 def figures(sim: Simulation, out: Path, log: FrontLog) -> None:
     """Write front.csv, its plot against the experiment, the speed field, a strip of
-    five snapshots, an animation of the frames and the energy books (energy.png,
-    relative to the start) into `out`."""
+    five snapshots, an animation of the frames and the energy books (energy.png)
+    into `out`."""
     render_field(sim, "speed", out / "field_speed.png")
-    run_figures(out, strip=5, time_label=lambda t: f"T = {t / T_SCALE:.2f}")
-    if sim.records and sim.records[0].energy:
-        plot_energy(out / "energy.png", sim, scale=abs(sim.records[0].energy["start"]),
-                    title="energy books (mechanical energy, relative to the start)")  # fmt: skip
+    run_figures(out, strip=5, time_label=lambda t: f"T = {t / T_SCALE:.2f}", records=sim.records)
     rows = np.array(log.rows) if log.rows else np.zeros((0, 2))
     write_csv(out / "front.csv", {"T": rows[:, 0], "Z": rows[:, 1]})
     ref = reference()

@@ -120,7 +120,7 @@ def figures(sim: Simulation, out: Path) -> None:
     """Write pressure.csv, its plot against rho g (H - y), the pressure field and an
     animation of the frames into `out`."""
     render_field(sim, "pressure", out / "field_pressure.png")
-    run_figures(out, "pressure")
+    run_figures(out, "pressure", records=sim.records)
     ps = sim.particles
     f = ps.fluid
     y, p = ps.x[f, -1], ps.p[f]

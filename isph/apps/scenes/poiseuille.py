@@ -136,7 +136,7 @@ def figures(sim: Simulation, out: Path, prof: Profiles) -> None:
     """Write profiles.csv, their plot against the series, the speed field and an
     animation of the frames into `out`."""
     render_field(sim, "speed", out / "field_speed.png")
-    run_figures(out)
+    run_figures(out, records=sim.records)
     cols: dict[str, np.ndarray] = {}
     computed, series_lines = {}, {}
     yy = np.linspace(0, L, 200)

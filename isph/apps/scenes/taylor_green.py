@@ -158,7 +158,7 @@ def figures(sim: Simulation, out: Path, log: EnergyLog) -> None:
     """Write energy.csv, its plot against the exact decay, the speed field and an
     animation of the frames into `out`."""
     render_field(sim, "speed", out / "field_speed.png")
-    run_figures(out)
+    run_figures(out, records=sim.records)
     rows = np.array(log.rows)
     write_csv(out / "energy.csv", {"t": rows[:, 0], "ke": rows[:, 1], "ke_exact": rows[:, 2],
                                    "l1_velocity": rows[:, 3]})  # fmt: skip
