@@ -13,12 +13,10 @@ import pytest
 
 from isph.apps.figures import plot_energy, run_figures
 from isph.apps.scenes import dam_break, hydrostatic, taylor_green
-from isph.flow.energy import balance, kinetic, potential
+from isph.flow.energy import balance, entries, kinetic, potential
 from isph.flow.records import record_columns, records_from_columns
 from isph.flow.run_output import RunOutput
 from isph.flow.simulation import Simulation
-
-ENTRIES = ("start", "end", "residual")
 
 
 def _run(scene, steps: int) -> Simulation:
@@ -39,8 +37,8 @@ def test_every_steps_entries_add_up_to_its_change_of_energy(dam):
     for rec in dam.records:
         e = rec.energy
         assert {"work.gravity", "pressure", "carry", "potential.moves"} <= set(e)
-        entries = sum(v for k, v in e.items() if k not in ENTRIES)
-        assert e["end"] - e["start"] == pytest.approx(entries, abs=1e-11 * abs(e["start"]))
+        booked = sum(entries(e).values())
+        assert e["end"] - e["start"] == pytest.approx(booked, abs=1e-11 * abs(e["start"]))
         assert abs(e["residual"]) <= 1e-11 * abs(e["start"])
     clamps = [r.energy["constraints"] for r in dam.records]
     assert min(clamps) < -1e-6 * abs(dam.records[0].energy["start"])  # booked, not lost
@@ -73,9 +71,8 @@ def test_a_fluid_at_rest_books_no_work():
     sim = _run(hydrostatic.make_scene(10), 10)
     for rec in sim.records:
         scale = abs(rec.energy["start"])
-        for k, v in rec.energy.items():
-            if k not in ENTRIES:
-                assert abs(v) <= 1e-12 * scale, k
+        for k, v in entries(rec.energy).items():
+            assert abs(v) <= 1e-12 * scale, k
 
 
 def test_the_viscous_work_of_a_taylor_green_vortex_is_its_analytic_dissipation():

@@ -35,7 +35,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["EnergyBalance", "balance", "cumulative", "kinetic", "potential", "power"]
+__all__ = [
+    "STATE",
+    "EnergyBalance",
+    "balance",
+    "cumulative",
+    "entries",
+    "kinetic",
+    "potential",
+    "power",
+]
+
+#: the keys of a step's books that are not entries: E at its start and end, and what
+#: the entries leave of the change
+STATE = ("start", "end", "residual")
+
+
+def entries(book: Mapping[str, float]) -> dict[str, float]:
+    """The entries of one step's books (all but :data:`STATE`)."""
+    return {k: v for k, v in book.items() if k not in STATE}
 
 
 def kinetic(m: np.ndarray, v: np.ndarray) -> float:
@@ -94,15 +112,14 @@ def balance(
     books = list(books)
     if not books:
         return None
-    entries: dict[str, float] = {}
+    total: dict[str, float] = {}
     for b in books:
-        for k, v in b.items():
-            if k not in ("start", "end", "residual"):
-                entries[k] = entries.get(k, 0.0) + v
+        for k, v in entries(b).items():
+            total[k] = total.get(k, 0.0) + v
     start, end = books[0]["start"], books[-1]["end"]
-    grav = sum(entries.get(f"work.{t}", 0.0) for t in body_force_terms)
-    grav += entries.get("potential.moves", 0.0) if grav else 0.0
-    return EnergyBalance(start, end, entries, grav, end - start - sum(entries.values()))
+    grav = sum(total.get(f"work.{t}", 0.0) for t in body_force_terms)
+    grav += total.get("potential.moves", 0.0) if grav else 0.0
+    return EnergyBalance(start, end, total, grav, end - start - sum(total.values()))
 
 
 def cumulative(
@@ -113,7 +130,7 @@ def cumulative(
     change, which the entries add up to (less the residual)."""
     books = list(books)
     t = np.concatenate([[t0], np.asarray(list(times), dtype=float)])
-    names = sorted({k for b in books for k in b} - {"start", "end", "residual"})
+    names = sorted({k for b in books for k in entries(b)})
     sums = {k: np.concatenate([[0.0], np.cumsum([b.get(k, 0.0) for b in books])]) for k in names}
     if books:
         sums["E - E0"] = np.array([0.0] + [b["end"] - books[0]["start"] for b in books])

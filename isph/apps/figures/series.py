@@ -250,9 +250,9 @@ def run_figures(
 def energy_figure(path: str | os.PathLike[str], records: list[StepRecord]) -> Any:
     """The energy books of `records` relative to the start's |E| (absolute when E0 is
     0: a cavity at rest) at `path`; None (nothing written) without books."""
-    books = [r for r in records if r.energy]
-    if not books:
+    first = next((r for r in records if r.energy), None)
+    if first is None:
         return None
-    e0 = abs(books[0].energy["start"])
+    e0 = abs(first.energy["start"])
     title = "energy books" + (" (relative to the start)" if e0 else "")
-    return plot_energy(path, books, scale=e0 or 1.0, title=title)
+    return plot_energy(path, records, scale=e0 or 1.0, title=title)

@@ -163,13 +163,6 @@ class Physics:
             out = out + term.body_force()
         return out
 
-    def acceleration(self, ctx: Any) -> np.ndarray:
-        """The sum of the named non-pressure accelerations of every particle."""
-        out = np.zeros_like(ctx.particles.v)
-        for a in self.accelerations(ctx).values():
-            out += a
-        return out
-
     def accelerations(self, ctx: Any) -> dict[str, np.ndarray]:
         """Each named term's non-pressure acceleration of every particle, by name
         (the energy books take each one's work)."""

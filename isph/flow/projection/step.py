@@ -280,11 +280,10 @@ def _close_books(books: dict[str, float], m, v, x, x_old, g, k_carried: float) -
     """What the wall clamp and the periodic wrap changed (K and P), E at the end and
     the residual of the books."""
     moved = books.get("potential.moves", 0.0) + books.get("potential.shift", 0.0)
-    books["constraints"] = (energy.kinetic(m, v) - k_carried
-                            + energy.potential(m, x - x_old, g) - moved)  # fmt: skip
-    books["end"] = energy.kinetic(m, v) + energy.potential(m, x, g)
-    entries = sum(val for key, val in books.items() if key not in ("start", "end"))
-    books["residual"] = books["end"] - books["start"] - entries
+    k_end = energy.kinetic(m, v)
+    books["constraints"] = k_end - k_carried + energy.potential(m, x - x_old, g) - moved
+    books["end"] = k_end + energy.potential(m, x, g)
+    books["residual"] = books["end"] - books["start"] - sum(energy.entries(books).values())
 
 
 def projection_form(scene: Scene, physics: Physics) -> str:
