@@ -194,3 +194,85 @@ def test_preconditioners_work_with_scipy_solvers() -> None:
     M = PRECONDITIONERS.get("ilu")(A)
     x, info = spla.qmr(A, b, M1=M, M2=spla.aslinearoperator(sp.eye_array(A.shape[0])), rtol=1e-10)
     assert info == 0 and np.linalg.norm(b - A @ x) <= 1e-10 * np.linalg.norm(b)
+
+
+# --- a preconditioner reused on a changed set of unknowns ---------------------
+
+
+def _grid_system(k: int, keep: np.ndarray) -> sp.csr_array:
+    """The 5-point Laplacian of a k x k grid on the unknowns `keep` (the others held at 0)."""
+    A = poisson((k, k), format="csr")
+    return sp.csr_array(A[keep][:, keep])
+
+
+def _changed_sets(k: int, share: float, seed: int = 3):
+    """(old ids, new ids): the unknowns of a k x k grid below a free surface (a row
+    per column), then a `share` of the columns one row higher or lower, as a moving
+    free surface changes the set of pressure unknowns."""
+    rng = np.random.default_rng(seed)
+    top = k // 2 + np.round(3 * np.sin(np.linspace(0, 3, k))).astype(int)
+    moved = top.copy()
+    cols = rng.choice(k, size=max(1, round(share * k)), replace=False)
+    moved[cols] += rng.choice([-1, 1], size=cols.size)
+    row, col = np.divmod(np.arange(k * k), k)
+    return np.flatnonzero(row < top[col]), np.flatnonzero(row < moved[col])
+
+
+def test_embedded_is_the_old_preconditioner_on_the_kept_unknowns_and_jacobi_elsewhere() -> None:
+    from isph.poisson.preconditioners import Embedded
+
+    old, new = _changed_sets(20, 0.3)
+    A_old, A_new = _grid_system(20, old), _grid_system(20, new)
+    M0 = PRECONDITIONERS.get("amg")(A_old)
+    M = Embedded(M0, new, old, A_new.diagonal())
+    # the dense reference: E^T M0 E + J, E the 0/1 map of the kept ids to their old rows
+    dense0 = np.column_stack([M0.matvec(e) for e in np.eye(old.size)])
+    E = (old[:, None] == new[None, :]).astype(float)
+    fresh = ~E.any(axis=0)
+    ref = E.T @ dense0 @ E + np.diag(np.where(fresh, 1.0 / A_new.diagonal(), 0.0))
+    r = np.random.default_rng(1).standard_normal(new.size)
+    np.testing.assert_allclose(M.matvec(r), ref @ r, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(M.rmatvec(r), ref.T @ r, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(M.matvec(r), M.matvec(r), rtol=0, atol=0)  # no state left
+    assert M.changed == int(fresh.sum()) + np.setdiff1d(old, new).size > 0
+    s = np.random.default_rng(2).standard_normal(new.size)
+    assert np.isclose(s @ M.matvec(r), r @ M.matvec(s), rtol=1e-12)  # symmetric for CG
+
+
+def test_embedded_amg_preconditions_cg_as_well_as_a_fresh_one() -> None:
+    from isph.poisson.preconditioners import Embedded
+
+    k = 60
+    old, new = _changed_sets(k, 0.03)
+    A = _grid_system(k, new)
+    b = np.random.default_rng(0).standard_normal(new.size)
+    fresh = solve(A, b, method="cg", preconditioner=PRECONDITIONERS.get("amg")(A), rtol=1e-8)
+    M = Embedded(PRECONDITIONERS.get("amg")(_grid_system(k, old)), new, old, A.diagonal())
+    kept = solve(A, b, method="cg", preconditioner=M, rtol=1e-8)
+    plain = solve(A, b, method="cg", preconditioner="jacobi", rtol=1e-8)
+    assert fresh.converged and kept.converged
+    assert kept.iterations <= 1.5 * fresh.iterations < plain.iterations
+    np.testing.assert_allclose(A @ kept.x, b, atol=1e-6 * np.linalg.norm(b))
+
+
+def test_preconditioner_cache_embeds_small_changes_and_rebuilds_large_ones() -> None:
+    from isph.flow.projection import PreconditionerCache
+    from isph.poisson.preconditioners import Embedded
+
+    k = 30
+    old, small = _changed_sets(k, 0.02)
+    large = old[old < (k // 4) * k]  # the surface fallen to a quarter of the height
+    cache = PreconditionerCache(max_age=10, max_change=0.1)
+    M, built = cache.get(_grid_system(k, old), "amg", old)
+    assert built and not isinstance(M, Embedded)
+    M1, built = cache.get(_grid_system(k, small), "amg", small)
+    assert not built and isinstance(M1, Embedded) and M1.inner is M
+    assert np.array_equal(cache.key, old)  # still the set it was built on
+    # a checkpoint restores the same preconditioner on the changed set
+    twin = PreconditionerCache(max_age=10, max_change=0.1)
+    twin.load_state_dict(*cache.state_dict())
+    r = np.random.default_rng(4).standard_normal(small.size)
+    M2, _ = twin.get(_grid_system(k, small), "amg", small)
+    np.testing.assert_array_equal(M2.matvec(r), M1.matvec(r))
+    M3, built = cache.get(_grid_system(k, large), "amg", large)  # half changed > 10 %
+    assert built and not isinstance(M3, Embedded) and np.array_equal(cache.key, large)

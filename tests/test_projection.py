@@ -410,3 +410,24 @@ def test_floating_groups_are_the_closed_connected_components():
     got = floating_groups(K)
     assert sorted(tuple(g) for g in got) == expected
     assert len(got) == 3 and sum(len(g) for g in got) == 5 + 4 + 7
+
+
+def test_reused_preconditioners_label_their_unknowns_by_the_runs_particle_ids():
+    """A step on the active part of a tank (the walls above the water left out) keys
+    its kept preconditioners by the run's particle index, not the part's: the keys
+    are the fluid particles off the surface, whatever wall particles sit before
+    them in the part."""
+    from isph.flow.projection import active_particles
+
+    sim = Simulation(tank(16))
+    ps = sim.particles
+    order = np.argsort(ps.fluid, kind="stable")  # the walls first: part and run differ
+    ps.permute(order)
+    sim.step()
+    sim.step()
+    assert not active_particles(ps, sim.scene, sim.physics).all()
+    key = sim.step_state.preconditioner.key
+    assert key is not None and ps.fluid[key].all()
+    assert ps.fluid.sum() - 3 * 16 <= key.size < ps.fluid.sum()  # less the surface
+    zero_sum_key = sim.step_state.zero_sums.preconditioner.key
+    assert zero_sum_key is not None and np.isin(zero_sum_key, np.flatnonzero(ps.fluid)).all()

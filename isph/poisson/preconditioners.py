@@ -109,6 +109,63 @@ class _Diagonal(Preconditioner):
         return True  # diagonal matrices commute with S
 
 
+class Embedded(Preconditioner):
+    """A preconditioner built on one set of unknowns applied to another that shares
+    most of them: :math:`M^{-1} = E^T M_0^{-1} E + J`.
+
+    :math:`E` takes the unknowns kept from the old set to their old positions (zero
+    on the old unknowns that left), :math:`M_0^{-1}` is the old preconditioner and
+    :math:`J` Jacobi, :math:`1 / a_{ii}`, on the unknowns that are new.  A principal
+    part of a symmetric positive :math:`M_0^{-1}` is symmetric positive, so CG can
+    use it; the transpose is :math:`E^T M_0^{-T} E + J`.
+
+    Parameters
+    ----------
+    inner : Preconditioner
+        :math:`M_0^{-1}`, built on the unknowns `old`.
+    new, old : ndarray of int
+        The unknowns' labels (particle ids) now and when `inner` was built.
+    diagonal : ndarray
+        diag A of the current matrix (its entries on the new unknowns are used).
+    """
+
+    def __init__(
+        self, inner: Preconditioner, new: np.ndarray, old: np.ndarray, diagonal: np.ndarray
+    ) -> None:
+        super().__init__(inner.name, new.size, inner.symmetric)
+        self.inner = inner
+        order = np.argsort(old, kind="stable")
+        at = np.searchsorted(old[order], new)
+        at = np.minimum(at, old.size - 1)
+        kept = old[order][at] == new
+        self.kept, self.where = np.flatnonzero(kept), order[at[kept]]
+        self.fresh = np.flatnonzero(~kept)
+        d = diagonal[self.fresh]
+        if np.any(d == 0):
+            raise InputError("Embedded: a new unknown has a zero diagonal entry")
+        self.dinv = 1.0 / d
+        self._r, self._y = np.zeros(old.size), np.empty(old.size)
+
+    @property
+    def changed(self) -> int:
+        """Unknowns new or gone against the old set."""
+        return int(self.fresh.size + self._r.size - self.kept.size)
+
+    def _apply(self, r: np.ndarray, out: np.ndarray, transpose: bool) -> np.ndarray:
+        self._r[self.where] = r[self.kept]
+        (self.inner.rmatvec_into if transpose else self.inner.matvec_into)(self._r, self._y)
+        self._r[self.where] = 0.0  # the old unknowns that left stay zero
+        out[self.kept] = self._y[self.where]
+        out[self.fresh] = r[self.fresh] * self.dinv
+        return out
+
+    def matvec_into(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
+        return self._apply(r, out, False)
+
+    def rmatvec_into(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
+        return self._apply(r, out, True)
+
+
 def as_square_csr(A: object, name: str = "A") -> sp.csr_array:
     """`A` as a float64 CSR array in canonical form (sorted, no duplicates); copies if needed."""
     try:

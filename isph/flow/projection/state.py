@@ -17,18 +17,26 @@ import scipy.sparse as sp
 
 from ...poisson import BACKENDS, PRECONDITIONERS
 from ...poisson.backends import DEFAULT_BACKEND
+from ...poisson.preconditioners import Embedded
 
 __all__ = ["PreconditionerCache", "StepState", "ToleranceCache"]
 
 
 @dataclass
 class PreconditionerCache:
-    """A preconditioner kept over steps: rebuilt after `max_age` uses, when the
-    unknowns change, or for another preconditioner name.
+    """A preconditioner kept over steps: rebuilt after `max_age` uses, for another
+    preconditioner name, or when more than `max_change` of its unknowns changed.
 
-    The factorisation is not saved; its source matrix is, and a restored cache
-    rebuilds the same preconditioner from it, so a resumed run preconditions
-    exactly as the uninterrupted one.
+    The unknowns are labelled by particle id (`key`).  When the set changes by
+    less than that (a free surface moving: 0.1-3 % of the unknowns between
+    rebuilds in the 3D dam break), the hierarchy built on the old set is applied
+    to the new one (:class:`isph.poisson.preconditioners.Embedded`: the kept
+    unknowns through it, the new ones by Jacobi) instead of being built again;
+    the CG iterations it needs are those of a fresh one (``docs/bench/step.md``).
+
+    The factorisation is not saved; its source matrix is, with the unknowns it
+    was built on, and a restored cache rebuilds the same preconditioner from it,
+    so a resumed run preconditions exactly as the uninterrupted one.
 
     A backend that builds its own preconditioner from a name (petsc: PETSc's
     PC, set up inside each solve) gets the name back: the cache builds and
@@ -36,36 +44,40 @@ class PreconditionerCache:
     """
 
     max_age: int = 10
+    max_change: float = 0.1
     name: str | None = None
     age: int = 0
-    key: np.ndarray | None = None  # the unknowns' particle indices
+    key: np.ndarray | None = None  # the particle ids of the unknowns it was built on
     matrix: sp.csr_matrix | None = None
     preconditioner: Any = None
 
     def get(
         self, A: sp.csr_matrix, name: str, key: np.ndarray, backend: str = DEFAULT_BACKEND
     ) -> tuple[Any, bool]:
-        """(preconditioner for A, whether it was built now); for a backend without
-        prebuilt preconditioners, (`name`, False) and the cache is left as it is."""
+        """(preconditioner for A on the unknowns with particle ids `key`, whether it
+        was built now); for a backend without prebuilt preconditioners, (`name`,
+        False) and the cache is left as it is."""
         if not BACKENDS.get(backend).prebuilt_preconditioners:
             return name, False
-        fresh = (
-            self.matrix is None
-            or self.name != name
-            or self.age >= self.max_age
-            or self.key is None
-            or self.key.shape != key.shape
-            or not np.array_equal(self.key, key)
-        )
-        if fresh:
-            self.name, self.age, self.key, self.matrix = name, 0, key.copy(), A.copy()
-            self.preconditioner = PRECONDITIONERS.get(name)(A)
-            return self.preconditioner, True
-        self.age += 1
-        if self.preconditioner is None:  # restored: rebuild the same one
+        if self.matrix is None or self.name != name or self.age >= self.max_age:
+            return self._build(A, name, key), True
+        same = self.key.shape == key.shape and np.array_equal(self.key, key)
+        built = self.preconditioner is None  # restored: rebuild the same one
+        if built:
             self.preconditioner = PRECONDITIONERS.get(name)(self.matrix)
-            return self.preconditioner, True
-        return self.preconditioner, False
+        if same:
+            self.age += 1
+            return self.preconditioner, built
+        embedded = Embedded(self.preconditioner, key, self.key, A.diagonal())
+        if embedded.changed > self.max_change * self.key.size:
+            return self._build(A, name, key), True
+        self.age += 1
+        return embedded, built
+
+    def _build(self, A: sp.csr_matrix, name: str, key: np.ndarray) -> Any:
+        self.name, self.age, self.key, self.matrix = name, 0, key.copy(), A.copy()
+        self.preconditioner = PRECONDITIONERS.get(name)(A)
+        return self.preconditioner
 
     def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         if self.matrix is None:
@@ -135,6 +147,10 @@ class StepState:
     geometry : object
         Transient: a fixed frame's neighbours and operators (never saved; rebuilt
         identically from the positions).
+    ids : ndarray of int or None
+        Transient: the run's particle index of each particle of a restricted state
+        (:meth:`restricted`; None: the run's own), the reused preconditioners'
+        labels of their unknowns.
     """
 
     increment: np.ndarray | None = None
@@ -145,13 +161,19 @@ class StepState:
     tolerance: ToleranceCache = field(default_factory=ToleranceCache)
     zero_sums: Any = None  # weights.ZeroSumSolver, made by the step (imports run one way)
     geometry: Any = None
+    ids: np.ndarray | None = None
+
+    def particle_ids(self, local: np.ndarray) -> np.ndarray:
+        """The run's particle indices of this state's particles `local`."""
+        return local if self.ids is None else self.ids[local]
 
     def restricted(self, idx: np.ndarray) -> StepState:
         """The state of the particles `idx` (the active part of a step): per-particle
         arrays sliced, the reused solver objects and the geometry shared."""
+        ids = self.particle_ids(idx)
         zs = self.zero_sums
         if zs is not None:
-            zs = dataclasses.replace(zs, last=None if zs.last is None else zs.last[idx])
+            zs = dataclasses.replace(zs, last=None if zs.last is None else zs.last[idx], ids=ids)
         return StepState(
             **{
                 k: None if getattr(self, k) is None else getattr(self, k)[idx] for k in PER_PARTICLE
@@ -161,15 +183,20 @@ class StepState:
             tolerance=self.tolerance,
             zero_sums=zs,
             geometry=self.geometry,
+            ids=ids,
         )
 
     def permuted(self, order: np.ndarray) -> StepState:
         """The state of the particles put in `order` (:meth:`ParticleSet.permute`): the
-        per-particle arrays permuted, the preconditioner rebuilt on its next use (it
-        was factorised in the old order); a fixed frame's kept geometry is dropped."""
+        per-particle arrays permuted, the preconditioners rebuilt on their next use
+        (their unknowns are labelled by the old order); a fixed frame's kept
+        geometry is dropped."""
         out = self.restricted(order)
         out.preconditioner = PreconditionerCache(max_age=self.preconditioner.max_age)
-        out.geometry = None
+        out.geometry, out.ids = None, self.ids
+        if out.zero_sums is not None:
+            fresh = PreconditionerCache(max_age=out.zero_sums.preconditioner.max_age)
+            out.zero_sums = dataclasses.replace(out.zero_sums, preconditioner=fresh, ids=self.ids)
         return out
 
     def absorb(self, part: StepState, idx: np.ndarray, n: int) -> None:
@@ -187,8 +214,9 @@ class StepState:
         self.acceleration_dt, self.preconditioner = part.acceleration_dt, part.preconditioner
         self.tolerance = part.tolerance
         self.zero_sums, self.geometry = part.zero_sums, part.geometry
-        if self.zero_sums is not None and self.zero_sums.last is not None:
-            self.zero_sums.last = full(self.zero_sums.last)
+        if self.zero_sums is not None:
+            last = self.zero_sums.last
+            self.zero_sums = dataclasses.replace(self.zero_sums, last=full(last), ids=self.ids)
 
     def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """(arrays, JSON-able meta) of everything but the transient geometry."""

@@ -421,7 +421,8 @@ def _solve(
     K, b = pin(proj.K, b, groups)
     reuse = state.preconditioner
     reuse.max_age = s.reuse_steps
-    M, _ = reuse.get(K.approximation(), s.preconditioner, space.unknowns, backend=s.backend)
+    M, _ = reuse.get(K.approximation(), s.preconditioner, state.particle_ids(space.unknowns),
+                     backend=s.backend)  # fmt: skip
     t1 = time.perf_counter()
     chain = s.chain()
     with warnings.catch_warnings():

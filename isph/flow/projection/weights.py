@@ -264,9 +264,10 @@ class ZeroSumSolver:
         default_factory=lambda: PreconditionerCache(max_age=20)
     )
     last: np.ndarray | None = None  # (n, d): l of every particle
+    ids: np.ndarray | None = None  # the run's particle index of each particle (None: own)
 
     def solve(self, L: sp.csr_matrix, rhs: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        M, _ = self.preconditioner.get(L, "amg", idx)
+        M, _ = self.preconditioner.get(L, "amg", idx if self.ids is None else self.ids[idx])
         out = np.empty_like(rhs)
         n_all = int(idx.max()) + 1
         start = self.last if self.last is not None and self.last.shape[0] >= n_all else None
