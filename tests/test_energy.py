@@ -121,3 +121,17 @@ def test_isph_figures_draws_the_books_of_a_runs_checkpoint(tmp_path):
     out.write_checkpoint(sim)
     paths = run_figures(tmp_path, strip=0)
     assert tmp_path / "energy.png" in paths and (tmp_path / "energy.png").stat().st_size > 0
+
+
+def test_the_dam_breaks_collapse_creates_no_energy():
+    """The collapse to T = 2.3 (the surge short of the far wall: nothing but the
+    nu = 1e-6 viscosity takes energy out, nothing puts it in) at nx 12: E never rises
+    above E0 by more than 0.1 % (with the band beneath the surface shifted outwards
+    it rose 6.6 %), and what it loses stays a loss of the scheme, not of the flow
+    (under 5 %: -2.1 % measured)."""
+    sim = Simulation(dam_break.make_scene(12, 2.3))
+    sim.run()
+    e0 = sim.records[0].energy["start"]
+    change = np.array([r.energy["end"] for r in sim.records]) - e0
+    assert change.max() <= 1e-3 * abs(e0)
+    assert change[-1] > -0.05 * abs(e0)

@@ -392,3 +392,40 @@ def test_xu_shifting_is_still_on_a_lattice_and_pushes_a_displaced_particle_back(
     ps.x[0, 0] += 0.2 * dx
     dr = shift()
     assert dr[0, 0] < -1e-6 * dx and abs(dr[0, 1]) <= 1e-9 * dx
+
+
+def _shifted_tank(shifts: int) -> tuple[float, float]:
+    """A jittered tank's fluid shifted `shifts` times in place (no flow, the cap's D):
+    (rise of its mean height in dx, rms |grad C| over the fluid after / before)."""
+    from isph.flow.projection import step_operators
+
+    scene = hy.make_scene(16, 1.0)
+    scene.effects["shifting"] = {"A": 10.0, "max_shift": 0.25}
+    sim = Simulation(scene)
+    ps, f = sim.particles, sim.particles.fluid
+    ps.x[f] += np.random.default_rng(0).uniform(-0.2, 0.2, ps.x[f].shape) * scene.dx
+    ps.x[f, 0] = np.clip(ps.x[f, 0], 0.3 * scene.dx, hy.WIDTH - 0.3 * scene.dx)
+    ps.x[f, 1] = np.maximum(ps.x[f, 1], 0.3 * scene.dx)
+    ps.v[f] = (1.0, 0.0)  # sets D (the shift only reads the speed)
+    y0 = ps.x[f, 1].mean()
+    rms = []
+    for _ in range(shifts + 1):
+        ctx, _, _ = step_operators(ps, scene, sim.physics, 0.0, 0.2 * scene.h, sim.step_state)
+        surface = sim.physics.surface(ctx)
+        ctx.surface_mask, ctx.surface_normals = surface.mask, surface.normals
+        inner = f & ~ctx.near_surface()
+        rms.append(float(np.sqrt(np.mean(np.sum(ctx.kernel_sums()[0][inner] ** 2, axis=1)))))
+        ps.x += sim.physics.get("shifting").shift(ctx)
+    return (ps.x[f, 1].mean() - y0) / scene.dx, rms[-2] / rms[0]
+
+
+def test_shifting_does_not_swell_the_fluid_beneath_a_free_surface() -> None:
+    """Forty shifts of a jittered tank: the band beneath the surface (particles with a
+    surface particle in their support, their supports cut) is kept tangential to the
+    surface around it, so the fluid's mean height stays (+0.0012 dx; kept tangential
+    on the surface particles alone it rose 0.057 dx, the dam break's fluid thinning
+    to C = 0.971 C_0 and gaining 3.3 % of its energy by T = 2.3), while the interior
+    is still evened out."""
+    rise, evened = _shifted_tank(40)
+    assert abs(rise) < 0.005
+    assert evened < 0.5

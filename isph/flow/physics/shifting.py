@@ -11,12 +11,16 @@ from ...kernels import get_kernel, lattice_offsets
 from ...operators import apply_weights
 from .base import Param, Term, register
 
-__all__ = ["LIMITS", "Shifting", "monotone_limit"]
+__all__ = ["AMBIGUOUS", "LIMITS", "Shifting", "band_normals", "monotone_limit"]
 
 #: the cap of D in units of :func:`monotone_limit` (0: none): "stable" is where the
 #: particle-scale modes start to grow; "dt" caps there too and limits the step so
 #: that A h U dt stays below the cap (the shifting per unit time stays A h U)
 LIMITS = {"monotone": 1.0, "stable": 2.0, "dt": 2.0, "none": 0.0}
+
+#: below this length the mean of a particle's surface neighbours' normals has no
+#: direction (opposite surfaces in one support)
+AMBIGUOUS = 0.5
 
 
 @functools.lru_cache(maxsize=32)
@@ -78,6 +82,13 @@ class Shifting(Term):
     tangential part (I - n n) dr is kept (Lind et al. 2012).  Each shift is
     capped at ``max_shift`` dx, and the fields are carried with it to first
     order: phi(x + dr) = phi + dr . grad phi.
+
+    Near a free surface means every particle with a surface particle in its
+    support, each kept tangential to the surface around it (:func:`band_normals`):
+    their supports are cut too, and grad C pushes them outwards.  With only the
+    surface particles kept tangential the band beneath them swelled out: the 2D dam
+    break's fluid thinned to C = 0.971 C_0 by T = 2.3 and gained 3.3 % of its
+    mechanical energy (``docs/simulator.md``).
     """
 
     NAME = "shifting"
@@ -130,8 +141,9 @@ class Shifting(Term):
         dr[~ps.fluid] = 0.0
         if ctx.surface_mask is not None:
             near = ctx.near_surface()
-            n = ctx.surface_normals[near]
-            dr[near] -= np.einsum("ia,ia->i", dr[near], n)[:, None] * n
+            n = band_normals(ctx, near)
+            tangent = dr[near] - np.einsum("ia,ia->i", dr[near], n)[:, None] * n
+            dr[near] = np.where(n.any(axis=1)[:, None], tangent, 0.0)  # no tangent: stay
         cap = float(self.params["max_shift"]) * self.scene.dx
         size = np.linalg.norm(dr, axis=1)
         big = size > cap
@@ -147,6 +159,23 @@ class Shifting(Term):
         mean_r = apply_weights(nl, r, np.ones(nl.n)) / counts
         alpha = float(np.linalg.norm(ctx.particles.v, axis=1).max()) * ctx.dt
         return float(self.params["C"]) * alpha * mean_r[:, None] ** 2 * push
+
+
+def band_normals(ctx, near: np.ndarray) -> np.ndarray:
+    """Unit normals (m, d) of the particles `near` the free surface: a surface
+    particle's own, any other's the mean of its surface neighbours' normals; zero
+    where that mean is shorter than ``AMBIGUOUS`` (a thin sheet or jet, surfaces on
+    several sides: no tangent, so no shift)."""
+    surface, normals = ctx.surface_mask, ctx.surface_normals
+    nl = ctx.nl
+    total = apply_weights(nl, np.ones(nl.nnz), normals * surface[:, None])[near]
+    count = apply_weights(nl, np.ones(nl.nnz), surface.astype(float))[near]
+    mean = total / np.maximum(count, 1.0)[:, None]
+    length = np.linalg.norm(mean, axis=1)
+    out = np.where((length >= AMBIGUOUS)[:, None], mean / np.maximum(length, 1e-300)[:, None], 0.0)
+    own = surface[near]
+    out[own] = normals[near][own]
+    return out
 
 
 register(Shifting)
