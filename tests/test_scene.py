@@ -119,3 +119,17 @@ def test_python_scene_validates() -> None:
     s.check()  # an unbounded end time is allowed (a run is then stopped by its caller)
     with pytest.raises(InputError, match="jitter"):
         Scene("s", 2, 0.1, ((0, 0), (1, 1)), [FluidBlock((0, 0), (1, 1))], jitter=0.9).check()
+
+
+def test_an_initial_position_of_the_wrong_shape_is_refused_by_name():
+    import dataclasses
+
+    from isph.apps.scenes import standing_wave as sw
+    from isph.errors import InputError
+    from isph.flow.simulation import Simulation
+
+    scene = dataclasses.replace(sw.make_scene(6, 0.1), initial_position=lambda x: x[:, :1])
+    with pytest.raises(InputError, match="initial_position"):
+        Simulation(scene)
+    moved = Simulation(sw.make_scene(6, 0.1)).particles
+    assert moved.x[moved.fluid, 1].max() > sw.H - sw.H / 12  # the crest at the wall: raised

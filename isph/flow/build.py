@@ -25,6 +25,12 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
     """
     dx, d = scene.dx, scene.dim
     fluid = np.concatenate([lattice(b.lo, b.hi, dx) for b in scene.fluid])
+    if scene.initial_position is not None:
+        fluid = np.asarray(scene.initial_position(fluid), dtype=float)
+        if fluid.ndim != 2 or fluid.shape[1] != d:
+            raise InputError(
+                f"scene.initial_position must return an (n, {d}) array; got {fluid.shape}"
+            )
     blocks = [(fluid, FLUID, None, -1)]
     owner = np.zeros(0, dtype=int)
     if scene.walls:

@@ -43,6 +43,9 @@ class FluidBlock:
     hi: tuple[float, ...]
 
 
+#: the scene's callables: named in its plain data, not stored
+CALLABLES = ("initial_velocity", "initial_pressure", "initial_position")
+
 #: the largest cfl a scene accepts: a step moves a particle by up to cfl h plus the
 #: largest shift (0.25 dx), and a move of more than h is taken for a blow-up (at
 #: cfl 1 a vortex broke down that way in its first steps)
@@ -193,8 +196,11 @@ class Scene:
         Effect name -> parameters, e.g. ``{"viscosity": {"nu": 0.01}}``.
     kernel, h_factor : smoothing kernel and h / dx
     rho0 : reference density
+    initial_position : callable, optional
+        ``f(x) -> x'``: the fluid lattice moved to where the fluid starts (a smooth,
+        volume-keeping map, e.g. a wave's surface; before the jitter).
     initial_velocity, initial_pressure : callable, optional
-        ``f(x) -> v`` and ``f(x) -> p`` for the fluid particles.
+        ``f(x) -> v`` and ``f(x) -> p`` for the fluid particles (at their start).
     jitter : float
         Random displacement of the initial fluid lattice, up to +-jitter/2 dx
         on each axis (seeded, reproducible).
@@ -216,6 +222,7 @@ class Scene:
     output: OutputSettings = field(default_factory=OutputSettings)
     initial_velocity: Callable[[np.ndarray], np.ndarray] | None = None
     initial_pressure: Callable[[np.ndarray], np.ndarray] | None = None
+    initial_position: Callable[[np.ndarray], np.ndarray] | None = None
     jitter: float = 0.0
     wall_layers: int = 3
 
@@ -332,16 +339,16 @@ class Scene:
     def to_dict(self) -> dict[str, Any]:
         """JSON-able description (the initial-velocity callable is named, not stored)."""
         d = dataclasses.asdict(self)
-        d["initial_velocity"] = getattr(self.initial_velocity, "__name__", None)
-        d["initial_pressure"] = getattr(self.initial_pressure, "__name__", None)
+        for name in CALLABLES:
+            d[name] = getattr(getattr(self, name), "__name__", None)
         return _jsonable(d)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Scene:
         """Build and check a scene from a mapping; unknown keys are errors."""
         d = dict(_strict(_inf(data), cls, "scene"))
-        d.pop("initial_velocity", None)
-        d.pop("initial_pressure", None)
+        for name in CALLABLES:
+            d.pop(name, None)
         for key, sub in (
             ("time", TimeSettings),
             ("solver", SolverSettings),

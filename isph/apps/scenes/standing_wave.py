@@ -1,0 +1,263 @@
+"""Standing wave: one wavelength of a small cosine wave sloshing in a tank 2H wide.
+
+A tank of depth H and width 2H; the surface starts at rest as
+eta = a cos(k x), k = pi / H (one wavelength 2H), a = 0.01 H; walls on the sides and
+the floor, gravity, a free surface.  Linear theory (Lamb 1932, Hydrodynamics, §227):
+
+    eta(x, t) = a cos(k x) cos(omega t),    omega^2 = g k tanh(k H),
+
+and the wave's energy (per unit width, over the wavelength) E_w = rho g a^2 (2H) / 4.
+A viscous wave decays as a e^{-gamma t}; :func:`viscous_decay` gives gamma
+(2 nu k^2 from the interior, Lamb §348, plus the Stokes layers on the floor and on
+the side walls, which are no-slip: isph's walls have no free-slip form yet).
+
+The fluid starts displaced by the linear wave's own displacement field (divergence
+free, so the particles keep their volume), xi = (a / sinh kH) (-sin kx cosh ky,
+cos kx sinh ky), with the pressure of that instant, p = rho g (H - y + a cos kx
+cosh ky / cosh kH).  :class:`WaveLog` records the amplitude, the first cosine mode of
+the columns' top particles, and the change of the fluid's mechanical energy since
+the start, which :func:`validate` gives in units of the wave's energy E_w (a
+fraction of the whole, a^2 / (2 H^2) = 5e-5: E - E0 is what the books measure to
+round-off, while the wave's own potential, second order in a, is not separable
+from the lattice's); it fits the period and the decay and compares them with
+theory.  The runnable script is ``cases/standing_wave.py``.
+"""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ...flow.scene import FluidBlock, OutputSettings, Scene, TimeSettings
+from ...io import write_csv
+from ..figures import plot_comparison, run_figures
+
+if TYPE_CHECKING:
+    from ...flow.projection import StepRecord
+    from ...flow.simulation import Simulation
+
+__all__ = [
+    "AMPLITUDE",
+    "OMEGA",
+    "PERIOD",
+    "RHO",
+    "G",
+    "H",
+    "K",
+    "WaveLog",
+    "figures",
+    "make_scene",
+    "validate",
+    "viscous_decay",
+    "wave_energy",
+]
+
+H, G, RHO = 1.0, 9.81, 1000.0
+K = np.pi / H  # one wavelength across the tank's 2H
+AMPLITUDE = 0.01 * H
+OMEGA = float(np.sqrt(G * K * np.tanh(K * H)))
+PERIOD = 2 * np.pi / OMEGA
+
+
+def viscous_decay(nu: float) -> float:
+    """The linear decay rate gamma of the standing wave's amplitude (1/s), no-slip walls.
+
+    gamma = D / (2 E_w), the mean dissipation D over the wave's energy
+    E_w = rho g a^2 L / 4 (L = 2H).  With the potential phi = A cos kx cosh ky,
+    A = a omega / (k sinh kH):
+
+    * the interior, D = 2 mu int e_ij e_ij: gamma = 2 nu k^2 at any depth (Lamb 1932,
+      §348);
+    * the Stokes layers, each dissipating rho U^2 sqrt(nu omega / 2) / 2 per unit area
+      under a tangential velocity U cos(omega t) (Lamb §347): on the floor
+      (U = A k sin kx) gamma = s k / sinh 2kH, on the two side walls
+      (U = A k sinh ky) gamma = (s / L) (1 - 2kH / sinh 2kH), s = sqrt(nu omega / 2)
+      (the bottom's share as Lamb §349 gives it for a progressive wave).
+
+    At kH = pi and sqrt(g H) H / nu = 1000: 0.0618 (interior) + 0.0011 (floor) +
+    0.0455 (walls) = 0.108 / s.  The free surface's own layer and the contact lines
+    are left out (a clean surface: higher order in nu).
+    """
+    kh = K * H
+    s = np.sqrt(nu * OMEGA / 2.0)
+    interior = 2.0 * nu * K**2
+    floor = K * s / np.sinh(2 * kh)
+    walls = s / (2.0 * H) * (1.0 - 2 * kh / np.sinh(2 * kh))
+    return float(interior + floor + walls)
+
+
+def _displacement(x: np.ndarray) -> np.ndarray:
+    """The linear wave's displacement at maximum elevation (zero at the walls' normal
+    directions and the floor)."""
+    kx, ky = K * x[:, 0], K * x[:, 1]
+    scale = AMPLITUDE / np.sinh(K * H)
+    return scale * np.column_stack([-np.sin(kx) * np.cosh(ky), np.cos(kx) * np.sinh(ky)])
+
+
+def displaced(x: np.ndarray) -> np.ndarray:
+    """The flat lattice moved to the wave's start."""
+    return x + _displacement(x)
+
+
+def wave_pressure(x: np.ndarray) -> np.ndarray:
+    """The linear pressure at maximum elevation (the fluid at rest, accelerating)."""
+    dynamic = AMPLITUDE * np.cos(K * x[:, 0]) * np.cosh(K * x[:, 1]) / np.cosh(K * H)
+    return RHO * G * (H - x[:, 1] + dynamic)
+
+
+def make_scene(nx: int = 40, periods: float = 10.0, nu: float = 0.0) -> Scene:
+    """The standing-wave scene (2D).
+
+    Parameters
+    ----------
+    nx : int
+        Particles over the depth H (2 nx across the tank).
+    periods : float
+        End time in linear periods.
+    nu : float
+        Kinematic viscosity (0: inviscid, no viscosity term; the Reynolds number
+        sqrt(g H) H / nu = 1000 at nu = 3.13e-3).
+
+    Returns
+    -------
+    Scene
+        Named ``standing_wave``.
+    """
+    effects: dict[str, dict[str, Any]] = {
+        "gravity": {"g": (0.0, -G)},
+        "free_surface": {},
+        "shifting": {},
+    }
+    if nu > 0:
+        effects["viscosity"] = {"nu": nu}
+    return Scene(
+        name="standing_wave",
+        dim=2,
+        dx=H / nx,
+        rho0=RHO,
+        domain=((0.0, 0.0), (2 * H, 1.5 * H)),
+        fluid=[FluidBlock((0.0, 0.0), (2 * H, H))],
+        walls=("x-", "x+", "y-"),
+        effects=effects,
+        time=TimeSettings(t_end=periods * PERIOD),
+        output=OutputSettings(every=0.25 * PERIOD),
+        initial_position=displaced,
+        initial_pressure=wave_pressure,
+    )
+
+
+class WaveLog:
+    """Observer: the wave's amplitude and energy after every step.
+
+    The amplitude is the cos(k x) mode of the column tops (the highest fluid
+    particle in each dx-wide column, fitted by c + A cos kx in least squares); the
+    energy is E - E0, E = K + P of the fluid from the step's books.
+    """
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.amplitude: list[float] = []
+        self.energy: list[float] = []
+        self.start: float | None = None
+
+    def __call__(self, sim: Simulation, record: StepRecord) -> None:
+        ps = sim.particles
+        if self.start is None:
+            self.start = record.energy["start"]
+            self.t.append(record.t - record.dt)
+            self.amplitude.append(AMPLITUDE)
+            self.energy.append(0.0)
+        self.t.append(sim.t)
+        self.amplitude.append(surface_mode(ps.x[ps.fluid], sim.scene.dx))
+        self.energy.append(record.energy["end"] - self.start)
+
+
+def wave_energy() -> float:
+    """E_w = rho g a^2 L / 4 (per unit width, L = 2H): the linear wave's energy."""
+    return RHO * G * AMPLITUDE**2 * (2 * H) / 4
+
+
+def surface_mode(x: np.ndarray, dx: float) -> float:
+    """A of c + A cos(k x) fitted to the highest particle of each dx-wide column."""
+    col = np.clip((x[:, 0] / dx).astype(int), 0, round(2 * H / dx) - 1)
+    top = np.full(col.max() + 1, -np.inf)
+    np.maximum.at(top, col, x[:, 1])
+    where = np.flatnonzero(np.isfinite(top))
+    centres = (where + 0.5) * dx
+    basis = np.column_stack([np.ones(where.size), np.cos(K * centres)])
+    coef, *_ = np.linalg.lstsq(basis, top[where], rcond=None)
+    return float(coef[1])
+
+
+def fit_wave(t: np.ndarray, a: np.ndarray) -> tuple[float, float]:
+    """(period, decay rate gamma) of a(t) ~ A e^{-gamma t} cos(omega t + phi): the
+    period from the mean spacing of the zero crossings (interpolated), gamma from a
+    line through log |a| at the extrema of each half period."""
+    s = np.sign(a)
+    k = np.flatnonzero(s[:-1] * s[1:] < 0)
+    if k.size < 3:
+        return float("nan"), float("nan")
+    zeros = t[k] - a[k] * (t[k + 1] - t[k]) / (a[k + 1] - a[k])
+    period = 2.0 * float(np.mean(np.diff(zeros)))
+    peaks_t, peaks_a = [], []
+    for lo, hi in itertools.pairwise(zeros):
+        inside = (t > lo) & (t < hi)
+        if inside.any():
+            j = np.flatnonzero(inside)[np.argmax(np.abs(a[inside]))]
+            peaks_t.append(t[j])
+            peaks_a.append(abs(a[j]))
+    if len(peaks_t) < 2:
+        return period, float("nan")
+    slope = np.polyfit(peaks_t, np.log(peaks_a), 1)[0]
+    return period, float(-slope)
+
+
+def validate(sim: Simulation, log: WaveLog) -> dict[str, Any]:
+    """The period, the decay and the energy against linear theory.
+
+    Returns
+    -------
+    dict
+        ``period``, ``period_theory``, ``period_error`` (relative); ``decay_rate``
+        (1/s, fitted), ``decay_theory`` (:func:`viscous_decay`, 0 inviscid);
+        ``amplitude_end`` (the last half period's extremum over the start's);
+        ``energy_change`` and ``energy_max_rise``: E - E0 at the end and at its
+        highest, over the wave's energy :func:`wave_energy`.
+    """
+    t, a = np.asarray(log.t), np.asarray(log.amplitude)
+    if t.size < 3:
+        return {}
+    period, gamma = fit_wave(t, a)
+    last = t >= t[-1] - 0.5 * PERIOD
+    nu = float(sim.scene.effects.get("viscosity", {}).get("nu", 0.0))
+    e = np.asarray(log.energy)
+    return {
+        "period": period,
+        "period_theory": PERIOD,
+        "period_error": period / PERIOD - 1.0,
+        "decay_rate": gamma,
+        "decay_theory": viscous_decay(nu) if nu > 0 else 0.0,
+        "amplitude_end": float(np.abs(a[last]).max() / AMPLITUDE),
+        "energy_change": float(e[-1] / wave_energy()),
+        "energy_max_rise": float(e.max() / wave_energy()),
+    }
+
+
+def figures(sim: Simulation, out: Path, log: WaveLog) -> None:
+    """wave.csv (t, amplitude, E - E0), its plot against linear theory, the
+    frames and the energy books."""
+    run_figures(out, strip=4, time_label=lambda t: f"t / T = {t / PERIOD:.2f}",
+                records=sim.records)  # fmt: skip
+    t, a = np.asarray(log.t), np.asarray(log.amplitude)
+    write_csv(out / "wave.csv", {"t": t, "amplitude": a, "energy_change": np.asarray(log.energy)})
+    nu = float(sim.scene.effects.get("viscosity", {}).get("nu", 0.0))
+    gamma = viscous_decay(nu) if nu > 0 else 0.0
+    fine = np.linspace(0.0, t[-1] if t.size else PERIOD, 400)
+    plot_comparison(
+        out / "wave.png", {"isph": (t / PERIOD, a / AMPLITUDE)},
+        {"linear theory": (fine / PERIOD, np.exp(-gamma * fine) * np.cos(OMEGA * fine))},
+        xlabel="t / T", ylabel="a / a0", title="standing wave: amplitude", dpi=120,
+    )  # fmt: skip

@@ -1,0 +1,90 @@
+"""The standing wave's theory and measurements against independent computations.
+
+The viscous decay rate's closed form against quadrature of the dissipation
+integrals; the start's displacement divergence-free and fitting the walls; the
+wave fit on a synthetic damped cosine; the amplitude read from a displaced
+lattice; and a short run of the wave against linear theory.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from isph.apps.scenes import standing_wave as sw
+from isph.flow.simulation import Simulation
+from isph.geometry import lattice
+
+
+def test_the_viscous_decay_rate_is_the_dissipation_integrals_over_twice_the_energy():
+    """gamma = D / (2 E_w), D by quadrature: the interior 2 mu int e_ij e_ij of the
+    potential flow and rho U^2 sqrt(nu omega / 2) / 2 per unit area of every no-slip
+    wall (U the wall-tangential velocity's amplitude), each averaged over a period."""
+    nu = 3.13e-3
+    L, H, k, w = 2 * sw.H, sw.H, sw.K, sw.OMEGA
+    A = sw.AMPLITUDE * w / (k * np.sinh(k * H))  # phi = A cos kx cosh ky sin wt
+    x = (np.arange(800) + 0.5) * L / 800
+    y = (np.arange(400) + 0.5) * H / 400
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    pxx = -A * k**2 * np.cos(k * X) * np.cosh(k * Y)
+    pxy = -A * k**2 * np.sin(k * X) * np.sinh(k * Y)
+    strain2 = 2 * pxx**2 + 2 * pxy**2  # e_xx^2 + e_yy^2 + 2 e_xy^2, e_yy = -e_xx
+    mu, s = sw.RHO * nu, np.sqrt(nu * w / 2)
+    interior = 2 * mu * strain2.sum() * (L / 800) * (H / 400) / 2  # / 2: the mean of sin^2
+    # a Stokes layer's rho U^2 sqrt(nu omega / 2) / 2 is already its mean over a period
+    floor = 0.5 * sw.RHO * s * np.sum((A * k * np.sin(k * x)) ** 2) * (L / 800)
+    walls = 2 * 0.5 * sw.RHO * s * np.sum((A * k * np.sinh(k * y)) ** 2) * (H / 400)
+    gamma = (interior + floor + walls) / (2 * sw.wave_energy())
+    assert sw.viscous_decay(nu) == pytest.approx(gamma, rel=1e-4)
+    assert interior / (2 * sw.wave_energy()) == pytest.approx(2 * nu * k**2, rel=1e-4)
+
+
+def test_the_start_is_the_linear_waves_volume_keeping_displacement():
+    x = lattice((0.0, 0.0), (2 * sw.H, sw.H), sw.H / 40)
+    xi = sw.displaced(x) - x
+    e = 1e-6
+    div = sum(
+        (sw.displaced(x + e * np.eye(2)[a]) - sw.displaced(x - e * np.eye(2)[a]))[:, a] / (2 * e)
+        for a in range(2)
+    ) - 2.0
+    assert np.abs(div).max() < 1e-8  # divergence-free: the particles keep their volume
+    edge = np.array([[0.0, 0.5], [2 * sw.H, 0.3], [0.7, 0.0]])
+    moved = sw.displaced(edge) - edge
+    assert np.abs(moved[:2, 0]).max() < 1e-15 and abs(moved[2, 1]) < 1e-15  # walls, floor
+    top = np.column_stack([x[:80, 0] * 0 + np.linspace(0, 2, 80), np.full(80, sw.H)])
+    np.testing.assert_allclose((sw.displaced(top) - top)[:, 1],
+                               sw.AMPLITUDE * np.cos(sw.K * top[:, 0]), atol=1e-15)  # fmt: skip
+    assert np.abs(xi).max() <= sw.AMPLITUDE * np.cosh(sw.K * sw.H) / np.sinh(sw.K * sw.H)
+
+
+def test_the_wave_fit_reads_period_and_decay_of_a_damped_cosine():
+    t = np.linspace(0.0, 10.0, 4001)
+    a = 0.3 * np.exp(-0.07 * t) * np.cos(2 * np.pi * t / 1.3 + 0.2)
+    period, gamma = sw.fit_wave(t, a)
+    assert period == pytest.approx(1.3, rel=1e-4)
+    assert gamma == pytest.approx(0.07, rel=2e-2)
+
+
+def test_the_amplitude_is_read_from_the_column_tops():
+    dx = sw.H / 40
+    x = sw.displaced(lattice((0.0, 0.0), (2 * sw.H, sw.H), dx))
+    # the top particle sits dx/2 below the surface, where the displacement is
+    # sinh(k (H - dx/2)) / sinh(kH) of a
+    expect = sw.AMPLITUDE * np.sinh(sw.K * (sw.H - dx / 2)) / np.sinh(sw.K * sw.H)
+    assert sw.surface_mode(x, dx) == pytest.approx(expect, rel=1e-3)
+
+
+def test_a_short_standing_wave_oscillates_at_the_linear_period():
+    """nx 20 for 1.5 periods (84 steps): the period 6.0 % longer than linear theory's
+    (nx 10: 11.5 %; nx 40 over 3 periods: 4.5 %; the issue's 1 % is not reached:
+    ``docs/simulator.md``), the amplitude kept within 6 %, and the fluid's energy
+    never above its start by more than 1e-3 of it (the wave holds 5e-5 of it)."""
+    sim = Simulation(sw.make_scene(20, 1.5))
+    log = sw.WaveLog()
+    sim.observers.append(log)
+    sim.run()
+    v = sw.validate(sim, log)
+    assert 0.0 < v["period_error"] < 0.07
+    assert abs(v["amplitude_end"] - 1.0) < 0.06
+    e0 = sim.records[0].energy["start"]
+    assert max(log.energy) < 1e-3 * e0
