@@ -431,3 +431,47 @@ def test_reused_preconditioners_label_their_unknowns_by_the_runs_particle_ids():
     assert ps.fluid.sum() - 3 * 16 <= key.size < ps.fluid.sum()  # less the surface
     zero_sum_key = sim.step_state.zero_sums.preconditioner.key
     assert zero_sum_key is not None and np.isin(zero_sum_key, np.flatnonzero(ps.fluid)).all()
+
+
+def test_a_droplet_with_too_few_partners_flies_ballistically_and_keeps_its_energy():
+    """Two fluid particles dx apart, far above a pool: each has one partner (fewer than
+    MIN_NEIGHBOURS), so both are spray: u^{n+1} = u^n + dt g and x^{n+1} = x^n + dt
+    u^{n+1} exactly (no pressure, viscosity or shift reaches them), each step counts
+    them, their energy |v|^2 / 2 + g y never rises (symplectic Euler loses
+    g^2 dt^2 / 2 a step) and they rejoin nothing before they land."""
+    from isph.geometry import lattice
+    from isph.particles import FLUID, WALL, ParticleSet
+
+    scene = Scene(
+        name="droplet", dim=2, dx=0.05, domain=((0.0, 0.0), (1.0, 1.0)),
+        fluid=[FluidBlock((0.0, 0.0), (1.0, 0.2))], walls=("x-", "x+", "y-"),
+        effects={"gravity": {"g": (0.0, -G)}, "free_surface": {}, "viscosity": {"nu": 1e-3},
+                 "shifting": {}},
+        time=TimeSettings(t_end=1.0),
+    )  # fmt: skip
+    pool = Simulation(scene).particles
+    drop = np.array([[0.40, 0.8], [0.45, 0.8]])
+    pool_x = lattice((0.0, 0.0), (1.0, 0.2), scene.dx)
+    walls = pool.x[~pool.fluid]
+    ps = ParticleSet.assemble(
+        2, [(np.vstack([pool_x, drop]), FLUID, None, -1),
+            (walls, WALL, pool.normal[~pool.fluid], -1)], scene.rho0, scene.dx**2,
+    )  # fmt: skip
+    ps.wall[pool_x.shape[0] + 2 :] = pool.wall[~pool.fluid]
+    ps.v[pool_x.shape[0] : pool_x.shape[0] + 2] = [(1.5, 2.0), (0.5, 2.5)]  # viscosity would act
+    ps.extra["id"] = np.arange(ps.n, dtype=float)
+    sim = Simulation(scene, particles=ps)
+    x, v = drop.copy(), np.array([[1.5, 2.0], [0.5, 2.5]])
+    e0 = 0.5 * (v**2).sum(1) + G * x[:, 1]
+    for _ in range(20):
+        rec = sim.step()
+        v = v + rec.dt * np.array([0.0, -G])
+        x = x + rec.dt * v
+        at = np.flatnonzero(sim.particles.extra["id"] >= pool_x.shape[0])[:2]
+        order = np.argsort(sim.particles.extra["id"][at])
+        at = at[order]
+        assert rec.spray >= 2
+        np.testing.assert_allclose(sim.particles.x[at], x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sim.particles.v[at], v, rtol=0, atol=1e-12)
+    e = 0.5 * (v**2).sum(1) + G * x[:, 1]
+    assert np.all(e < e0)

@@ -72,6 +72,7 @@ FRAME_FIELDS = {
     "divergence": ("div u after the projection of the last step (0 off the fluid)", "1/s"),
     "id": ("the particle's index at the start (moving particles are re-sorted)", "-"),
     "free_surface": ("1 on the last step's surface particles (int8, free-surface scenes)", "-"),
+    "spray": ("1 on the last step's spray, moved ballistically (int8, free-surface scenes)", "-"),
     "<extra>": ("every per-particle array of particles.extra, under its own name", "-"),
 }
 

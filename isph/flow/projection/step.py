@@ -57,7 +57,7 @@ from .galerkin import Projection, build_projection, compact_laplacian, differenc
 from .gauge import compatible_boundary_flux, floating_groups, pin
 from .pressure_space import PressureSpace, pressure_space, surface_pressure
 from .state import StepState
-from .weights import ZeroSumSolver, pair_weights
+from .weights import MIN_NEIGHBOURS, ZeroSumSolver, pair_weights
 
 __all__ = [
     "MIN_WALL_GAP",
@@ -68,6 +68,7 @@ __all__ = [
     "advance",
     "ghost_field",
     "projection_form",
+    "spray_particles",
     "step_operators",
     "time_step",
     "wrap",
@@ -92,7 +93,8 @@ class StepRecord:
     requested method and preconditioner converged); ``rtol`` is the tolerance it
     was solved to (the scene's, its "auto" resolved); ``energy`` holds the fluid's
     energy books of the step (:mod:`isph.flow.energy`: "start", "end", the entries
-    and the "residual" they leave).
+    and the "residual" they leave); ``spray`` counts the fluid particles that moved
+    ballistically (:func:`spray_particles`).
     """
 
     t: float
@@ -106,6 +108,7 @@ class StepRecord:
     fallbacks: list[str] = field(default_factory=list)
     rtol: float = math.nan
     energy: dict[str, float] = field(default_factory=dict)
+    spray: int = 0
 
 
 def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
@@ -192,10 +195,12 @@ def _advance(
     m, g = ps.m[f_idx], physics.body_force(ps.dim)
     x_old = ps.x[f_idx].copy()
     books = {"start": energy.kinetic(m, u_old[f_idx]) + energy.potential(m, x_old, g)}
-    accels = physics.accelerations(ctx)
+    spray = spray_particles(ctx)
+    accels = _ballistic(physics.accelerations(ctx), spray, physics.names_providing("body_force"), g)
     accel = sum(accels.values(), np.zeros_like(ps.v))
     if scene.time.scheme == "ab2":
         accel = _adams_bashforth(accel, fluid, dt, state)
+        accel[spray] = g  # no history
     u_star = u_old[f_idx] + dt * accel[f_idx]
 
     # --- projection ---------------------------------------------------------------------------
@@ -211,6 +216,7 @@ def _advance(
                  _on_unknowns(state.increment, space))  # fmt: skip
     dp = res.x
     u_new = proj.correct(u_hat, dp, dt, rho)
+    u_new[spray[f_idx]] = u_star[spray[f_idx]]  # the pressure does not reach a droplet
     p_unknown = p_old + dp
     for group in geo.groups:  # a closed domain's pressure has zero mean
         v = space.volume_of(group, ps.volume)
@@ -220,6 +226,8 @@ def _advance(
     p_all = space.extend(p_unknown, r)
     ps.extra["divergence"] = np.zeros(ps.n)
     ps.extra["divergence"][space.unknowns] = div_after
+    if ctx.surface_mask is not None:
+        ps.extra["spray"] = spray.astype(np.int8)
     ps.p[:] = p_all
     ps.v[f_idx] = u_new
     _book_works(books, m, u_old[f_idx], u_new, u_star, accels, accel[f_idx], f_idx, dt)
@@ -235,6 +243,7 @@ def _advance(
     if shift is None:
         shift = np.zeros_like(ps.x)
     else:
+        shift[spray] = 0.0
         _carry_fields(ps, scene, ctx, shift, np.where(fluid[:, None], ps.v, ub), p_all)
     k_carried = energy.kinetic(m, ps.v[f_idx])
     books["carry"] = k_carried - energy.kinetic(m, u_new)
@@ -261,6 +270,7 @@ def _advance(
         fallbacks=list(res.fallbacks),
         rtol=rtol,
         energy=books,
+        spray=int(spray.sum()),
     )
 
 
@@ -527,6 +537,39 @@ def _check_step(ps: ParticleSet, scene: Scene, t: float, moves: np.ndarray) -> N
             f"a fluid particle moved {jump / scene.dx:.3g} dx in the step at t = {t:.6g} "
             "(more than h): the run has blown up"
         )
+
+
+def spray_particles(ctx: StepContext) -> np.ndarray:
+    """(n,) bool: the spray, free-surface fluid particles with fewer than
+    ``MIN_NEIGHBOURS`` partners (fluid or wall) in their support.
+
+    Too few partners carry no pressure gradient worth the name (their moments are
+    the identity), and the few pairs they have kicked droplets off the dam break's
+    jet at up to 11.8 m/s, 3 L above the height their energy allowed.  A spray
+    particle moves ballistically: u^{n+1} = u^n + dt g (the body force alone, no
+    other term, no pressure, no shift), x^{n+1} = x^n + dt u^{n+1}, so it keeps its
+    energy at detachment (symplectic Euler loses g^2 dt^2 / 2 a step) and can rise
+    no higher than it allows; it rejoins the pressure space once it has the
+    partners again (landing).  None without a free surface.
+    """
+    if ctx.surface_mask is None:
+        return np.zeros(ctx.particles.n, dtype=bool)
+    partners = ctx.nl.counts() - 1
+    return ctx.surface_mask & ctx.fluid & (partners < MIN_NEIGHBOURS[ctx.dim])
+
+
+def _ballistic(
+    accels: dict[str, np.ndarray], spray: np.ndarray, body_forces: list[str], g: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The terms' accelerations with the spray's zero, but g for the (first) body force
+    (the well-balanced M1 g of a truncated support is not what a droplet feels)."""
+    if not spray.any():
+        return accels
+    on = spray[:, None]
+    out = {k: np.where(on, 0.0, a) for k, a in accels.items()}
+    if body_forces:
+        out[body_forces[0]] = np.where(on, g, accels[body_forces[0]])
+    return out
 
 
 def _adams_bashforth(accel, fluid, dt, state: StepState) -> np.ndarray:
