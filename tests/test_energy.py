@@ -135,3 +135,20 @@ def test_the_dam_breaks_collapse_creates_no_energy():
     change = np.array([r.energy["end"] for r in sim.records]) - e0
     assert change.max() <= 1e-3 * abs(e0)
     assert change[-1] > -0.05 * abs(e0)
+
+
+def test_a_residual_above_the_scenes_bound_is_reported_and_warned(dam):
+    """The books of the collapse leave round-off (under the default 1e-9 of max |E|);
+    a scene that asks for less than round-off gets the excess in the summary and a
+    warning, never silence."""
+    summary = dam.summary()["energy"]
+    assert summary["residual_exceeded"] is False
+    assert 0.0 <= summary["residual_relative"] < 1e-12
+    bound = dam.scene.output.energy_residual
+    try:
+        dam.scene.output.energy_residual = 1e-300
+        with pytest.warns(RuntimeWarning, match="energy_residual"):
+            tight = dam.energy_balance()
+    finally:
+        dam.scene.output.energy_residual = bound
+    assert tight["residual_exceeded"] is True and tight["residual_bound"] == 1e-300

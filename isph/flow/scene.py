@@ -168,11 +168,19 @@ PROJECTION_FORMS = ("auto", "incremental", "standard")
 
 @dataclass
 class OutputSettings:
-    """Where and how often a run writes (frames every `every` simulated seconds; 0: none)."""
+    """Where and how often a run writes (frames every `every` simulated seconds; 0: none).
+
+    ``energy_residual``: the largest residual of the run's energy books (what their
+    entries leave of the change of E, :mod:`isph.flow.energy`) relative to the scale
+    of E (max |E| over the run) that the summary accepts; above it the summary says
+    so (``energy["residual_exceeded"]``) and warns.  Complete books leave round-off
+    (1e-15 relative: the dam break's 256 steps 5e-11 J of 2e4 J).
+    """
 
     directory: str = "output"
     every: float = 0.0
     checkpoint_every: float = 0.0
+    energy_residual: float = 1e-9
 
 
 @dataclass
@@ -332,6 +340,10 @@ class Scene:
             )
         if self.output.every < 0 or self.output.checkpoint_every < 0:
             raise InputError("scene.output.every and checkpoint_every must be >= 0")
+        if not self.output.energy_residual > 0:
+            raise InputError(
+                f"scene.output.energy_residual must be > 0; got {self.output.energy_residual!r}"
+            )
         return self
 
     # --- plain-data round trip ----------------------------------------------------

@@ -7,6 +7,7 @@ form of checkpoints from :mod:`isph.flow.records`.
 from __future__ import annotations
 
 import time
+import warnings
 from collections import Counter
 from collections.abc import Callable, Iterable
 
@@ -155,11 +156,29 @@ class Simulation:
         }
 
     def energy_balance(self) -> dict | None:
-        """The run's energy books summed (:func:`isph.flow.energy.balance`), JSON-able;
-        None before the first step (or for records without books)."""
+        """The run's energy books summed (:func:`isph.flow.energy.balance`), JSON-able,
+        with the residual relative to max |E| over the run and whether it exceeds
+        ``scene.output.energy_residual`` (a warning when it does); None before the
+        first step (or for records without books)."""
         books = [r.energy for r in self.records if r.energy]
         total = balance(books, self.physics.names_providing("body_force"))
-        return None if total is None else total.as_dict()
+        if total is None:
+            return None
+        out = total.as_dict()
+        scale = max([abs(books[0]["start"])] + [abs(b["end"]) for b in books])
+        bound = self.scene.output.energy_residual
+        out["residual_relative"] = abs(total.residual) / scale if scale > 0 else 0.0
+        out["residual_bound"] = bound
+        out["residual_exceeded"] = bool(out["residual_relative"] > bound)
+        if out["residual_exceeded"]:
+            warnings.warn(
+                f"{self.scene.name}: the energy books leave a residual of "
+                f"{out['residual_relative']:.3g} of max |E|, above "
+                f"scene.output.energy_residual = {bound:.3g}: an entry is missing or wrong",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        return out
 
     def history(self) -> dict[str, np.ndarray]:
         """Per-step records as columns."""
