@@ -43,10 +43,14 @@ def test_the_start_is_the_linear_waves_volume_keeping_displacement():
     x = lattice((0.0, 0.0), (2 * sw.H, sw.H), sw.H / 40)
     xi = sw.displaced(x) - x
     e = 1e-6
-    div = sum(
-        (sw.displaced(x + e * np.eye(2)[a]) - sw.displaced(x - e * np.eye(2)[a]))[:, a] / (2 * e)
-        for a in range(2)
-    ) - 2.0
+    div = (
+        sum(
+            (sw.displaced(x + e * np.eye(2)[a]) - sw.displaced(x - e * np.eye(2)[a]))[:, a]
+            / (2 * e)
+            for a in range(2)
+        )
+        - 2.0
+    )
     assert np.abs(div).max() < 1e-8  # divergence-free: the particles keep their volume
     edge = np.array([[0.0, 0.5], [2 * sw.H, 0.3], [0.7, 0.0]])
     moved = sw.displaced(edge) - edge
