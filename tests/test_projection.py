@@ -475,3 +475,4 @@ def test_a_droplet_with_too_few_partners_flies_ballistically_and_keeps_its_energ
         np.testing.assert_allclose(sim.particles.v[at], v, rtol=0, atol=1e-12)
     e = 0.5 * (v**2).sum(1) + G * x[:, 1]
     assert np.all(e < e0)
+    assert sim.summary()["spray_max"] == max(r.spray for r in sim.records) >= 2

@@ -118,7 +118,7 @@ class Simulation:
 
     def summary(self) -> dict:
         """Totals of the run: particles, steps, wall time, time split, solver statistics,
-        the energy books' balance."""
+        the most spray particles in a step, the energy books' balance."""
         ps = self.particles
         split = dict.fromkeys(STAGES, 0.0)
         for r in self.records:
@@ -151,6 +151,7 @@ class Simulation:
                 "fallbacks": dict(Counter(f for r in self.records for f in r.fallbacks)),
             },
             "max_div_u": max((r.max_div for r in self.records), default=0.0),
+            "spray_max": max((r.spray for r in self.records), default=0),
             "energy": self.energy_balance(),
             "active_effects": self.active_effects(),
         }
