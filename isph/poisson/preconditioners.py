@@ -154,7 +154,7 @@ class Embedded(Preconditioner):
     def _apply(self, r: np.ndarray, out: np.ndarray, transpose: bool) -> np.ndarray:
         self._r[self.where] = r[self.kept]
         (self.inner.rmatvec_into if transpose else self.inner.matvec_into)(self._r, self._y)
-        self._r[self.where] = 0.0  # the old unknowns that left stay zero
+        self._r[self.where] = 0.0  # zero again for the next call (the gone stay zero)
         out[self.kept] = self._y[self.where]
         out[self.fresh] = r[self.fresh] * self.dinv
         return out

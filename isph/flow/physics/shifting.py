@@ -169,8 +169,7 @@ def band_normals(ctx, near: np.ndarray) -> np.ndarray:
     surface, normals = ctx.surface_mask, ctx.surface_normals
     nl = ctx.nl
     total = apply_weights(nl, np.ones(nl.nnz), normals * surface[:, None])[near]
-    count = apply_weights(nl, np.ones(nl.nnz), surface.astype(float))[near]
-    mean = total / np.maximum(count, 1.0)[:, None]
+    mean = total / np.maximum(ctx.surface_neighbours()[near], 1.0)[:, None]
     length = np.linalg.norm(mean, axis=1)
     out = np.where((length >= AMBIGUOUS)[:, None], mean / np.maximum(length, 1e-300)[:, None], 0.0)
     own = surface[near]

@@ -43,6 +43,7 @@ class StepContext:
     _grad_u: np.ndarray | None = None
     _moments: np.ndarray | None = None
     _ls: tuple[np.ndarray, np.ndarray] | None = None
+    _surface_count: np.ndarray | None = None
 
     @property
     def dim(self) -> int:
@@ -102,6 +103,14 @@ class StepContext:
             self._moments = m
         return self._moments
 
+    def surface_neighbours(self) -> np.ndarray:
+        """(n,) the free-surface particles inside each support (cached; ask once
+        ``surface_mask`` is set)."""
+        if self._surface_count is None:
+            ones = np.ones(self.nl.nnz)
+            self._surface_count = apply_weights(self.nl, ones, self.surface_mask.astype(float))
+        return self._surface_count
+
     def near_surface(self) -> np.ndarray:
         """Particles with a free-surface particle inside their support."""
-        return apply_weights(self.nl, np.ones(self.nl.nnz), self.surface_mask.astype(float)) > 0
+        return self.surface_neighbours() > 0
