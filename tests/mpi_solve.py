@@ -9,7 +9,8 @@ OUT.npz, and whether the other ranks got the same solution.  The last case
 has a particle with no neighbour that rank 1 owns: the error must be raised on
 every rank (rank 0 records its message and the particles it names), not leave
 rank 0 waiting.  A matrix-level ``solve(A, b, backend="petsc")`` of a mixed
-system is recorded too, and a solve through the fallback chain (``FALLBACK``:
+system is recorded too, a matrix-free one (an operator that refuses assembly,
+``Unassembled``), and a solve through the fallback chain (``FALLBACK``:
 the requested solve capped at 2 iterations, so GMRES + ILU takes over).
 :mod:`tests.test_petsc` compares the results with the scipy backend.
 """
@@ -20,11 +21,13 @@ import sys
 import warnings
 
 import numpy as np
+import scipy.sparse as sp
 
 from isph.errors import NeighbourError
 from isph.poisson import solve, solve_poisson
 from isph.poisson.fallback import DEFAULT_CHAIN
 from isph.poisson.gallery import annulus_problem, box_problem, periodic_problem
+from isph.poisson.operator import CSROperator
 
 RTOL = 1e-10
 
@@ -59,6 +62,33 @@ FALLBACK = (
     lambda: box_problem(2, 16, disorder="jittered", boundary="neumann"),
     dict(laplacian="consistent", method="qmr", preconditioner="jacobi", maxiter=2),
 )
+
+
+class Unassembled(CSROperator):
+    """A symmetric matrix as an operator that refuses to be assembled: a backend must
+    apply it matrix-free and build its preconditioner from `approximation` (a
+    different matrix: A with its off-diagonal entries halved)."""
+
+    def __init__(self, A: sp.csr_array) -> None:
+        super().__init__(A, symmetric=True)
+        off = sp.csr_array(A - sp.diags_array(A.diagonal()))
+        self.approx = sp.csr_array(sp.diags_array(A.diagonal()) + 0.5 * off)
+
+    def tocsr(self):
+        raise AssertionError("the operator was assembled")
+
+    def approximation(self) -> sp.csr_array:
+        return self.approx
+
+
+def operator_case():
+    """(A, b) of a symmetric SPH system (Brookshaw, Dirichlet, jittered) for the
+    operator solve."""
+    p = box_problem(2, 16, disorder="jittered")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        system = solve_poisson(**p.arguments(), maxiter=1)
+    return sp.csr_array(system.matrix), system.rhs
 
 
 def lonely_case():
@@ -97,6 +127,11 @@ def main(out: str) -> None:
                 backend="petsc")  # fmt: skip
     results.update({"matrix/x": res.x, "matrix/converged": res.converged,
                     "matrix/residual": res.residual_norm})  # fmt: skip
+    A, b = operator_case()
+    res = solve(Unassembled(A), b, method="cg", preconditioner="amg", rtol=RTOL,
+                backend="petsc")  # fmt: skip
+    results.update({"operator/x": res.x, "operator/converged": res.converged,
+                    "operator/residual": res.residual_norm})  # fmt: skip
     make, settings = FALLBACK
     res = solve_poisson(**make().arguments(), **settings, rtol=RTOL, backend="petsc",
                         fallback=DEFAULT_CHAIN)  # fmt: skip

@@ -23,6 +23,7 @@ import scipy.sparse.linalg as spla
 
 from isph.apps.scenes import cavity
 from isph.errors import InputError, UnknownNameError
+from isph.flow.projection.pressure_operator import PressureOperator
 from isph.flow.scene import Scene, SolverSettings
 from isph.flow.simulation import Simulation
 from isph.kernels import KERNELS
@@ -159,6 +160,26 @@ def test_two_ranks_solve_a_given_matrix(two_ranks: dict) -> None:
     assert _relative(two_ranks["matrix/x"], x) < AGREE
 
 
+@pytest.mark.parametrize("method", ["cg", "qmr", "bicg"])
+def test_an_operator_is_solved_matrix_free(method: str) -> None:
+    """An Operator goes to PETSc as a shell matrix (never assembled: ``Unassembled``
+    raises) with the preconditioner built from its approximation, and the solution
+    is the direct solve's (bicg: the shell's transposed product)."""
+    A, b = mpi_solve.operator_case()
+    pc = "jacobi" if method == "bicg" else "amg"
+    res = solve(mpi_solve.Unassembled(A), b, method=method, preconditioner=pc, rtol=RTOL,
+                backend="petsc")  # fmt: skip
+    assert res.converged and res.residual_norm <= RTOL
+    assert _relative(res.x, spla.spsolve(A.tocsc(), b)) < AGREE
+
+
+def test_two_ranks_solve_an_operator_matrix_free(two_ranks: dict) -> None:
+    A, b = mpi_solve.operator_case()
+    assert bool(two_ranks["operator/converged"])
+    assert float(two_ranks["operator/residual"]) <= RTOL
+    assert _relative(two_ranks["operator/x"], spla.spsolve(A.tocsc(), b)) < AGREE
+
+
 def test_an_error_on_one_rank_is_raised_on_every_rank(two_ranks: dict) -> None:
     lonely = int(two_ranks["lonely_index"])
     assert f"particle {lonely} without a neighbour" in str(two_ranks["lonely"])
@@ -264,12 +285,18 @@ CAVITY_AGREE = 1e-9
 
 
 @pytest.mark.parametrize("preconditioner", ["amg", "hypre"])
-def test_a_cavity_run_through_petsc_matches_the_scipy_run(preconditioner: str) -> None:
+def test_a_cavity_run_through_petsc_matches_the_scipy_run(preconditioner: str, monkeypatch) -> None:
     """Eight steps of the Lagrangian cavity with SolverSettings(backend="petsc"): the
-    step's K dp = b goes to PETSc (TFQMR with GAMG or BoomerAMG, built by PETSc; the
+    step's K dp = b goes to PETSc matrix-free (a shell matrix: K is never assembled)
+    with TFQMR and GAMG or BoomerAMG of the compact Laplacian S, built by PETSc (the
     step's preconditioner cache builds nothing), and the flow matches the scipy run
-    (isph's QMR + AMG) to the solver tolerance."""
+    (isph's QMR + AMG of S) to the solver tolerance."""
     scipy = _cavity_run(8)
+
+    def assembled(self):
+        raise AssertionError("K was assembled for PETSc")
+
+    monkeypatch.setattr(PressureOperator, "tocsr", assembled)
     petsc = _cavity_run(8, backend="petsc", preconditioner=preconditioner)
     assert petsc.step_state.preconditioner.matrix is None  # nothing built for PETSc
     assert scipy.step_state.preconditioner.matrix is not None

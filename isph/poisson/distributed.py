@@ -490,6 +490,6 @@ BACKENDS.add(
     "petsc",
     Backend(
         "petsc", solve=solve_petsc, poisson=solve_distributed, methods=KSP_TYPES,
-        preconditioners=PC_TYPES, takes_options=True, missing=missing,
+        preconditioners=PC_TYPES, takes_options=True, takes_operators=True, missing=missing,
     ),
 )  # fmt: skip

@@ -15,7 +15,8 @@ An operator says what the solver needs to know about it:
   preconditioners are built from (by default A assembled; the projection gives its
   compact Laplacian, whose AMG costs a fraction of the AMG of K);
 * :meth:`Operator.tocsr`: A assembled, for the links of a fallback chain that need
-  the matrix (ILU, a direct solve), backends without operators (PETSc) and tests.
+  the matrix (ILU, a direct solve), backends without operators and tests (PETSc
+  applies an operator as a shell matrix).
 
 References
 ----------

@@ -64,6 +64,7 @@ from ..config import one_blas_thread
 from ..errors import BackendUnavailableError, InputError
 from ..registry import Registry
 from .krylov import STAGNATED, StagnationTest
+from .operator import Operator
 from .partition import block_bounds
 from .solvers import MAX_RESTARTS, SolveResult, convergence_message, default_maxiter
 from .symmetry import is_symmetric
@@ -229,6 +230,55 @@ def aij_matrix(rows: sp.csr_matrix, comm: Any) -> Any:
     )
 
 
+class _ShellProduct:
+    """The context of a PETSc shell matrix: this rank's rows of diag(signs) A x.
+
+    Every rank holds the whole operator (the ranks pass the same A), so a product
+    gathers x, applies A to it and keeps this rank's rows: the method is the
+    scipy backend's, its products are not spread over the ranks.
+    """
+
+    def __init__(self, op: Operator, signs: np.ndarray, lo: int, hi: int) -> None:
+        self.op, self.signs, self.lo, self.hi = op, signs, lo, hi
+        self.out = np.empty(op.shape[0])
+
+    def _apply(self, product: Callable, x: Any, y: Any) -> None:
+        full = allgather(x.getArray(readonly=True), x.getComm())
+        product(full, self.out)
+        y.setArray(self.signs * self.out[self.lo : self.hi])
+
+    def mult(self, mat: Any, x: Any, y: Any) -> None:
+        self._apply(self.op.matvec_into, x, y)
+
+    def multTranspose(self, mat: Any, x: Any, y: Any) -> None:
+        # (S A)^T x = A^T (S x): scale the gathered input, not the output
+        full = allgather(self.signs * x.getArray(readonly=True), x.getComm())
+        self.op.rmatvec_into(full, self.out)
+        y.setArray(self.out[self.lo : self.hi])
+
+
+def _canonical(A: sp.sparray | sp.spmatrix) -> sp.csr_matrix:
+    """A as CSR with sorted columns (what :func:`aij_matrix` takes)."""
+    out = sp.csr_matrix(A)
+    if not out.has_sorted_indices:
+        out = out.sorted_indices()
+    return out
+
+
+def shell_matrix(op: Operator, signs: np.ndarray, lo: int, hi: int, comm: Any) -> Any:
+    """A PETSc shell matrix applying rows lo:hi of diag(signs) `op` (matrix-free).
+
+    PETSc builds the preconditioner from the matrix passed beside it (the
+    operator's ``approximation()``), as isph's scipy backend does.
+    """
+    PETSc = petsc()
+    n = op.shape[0]
+    mat = PETSc.Mat().createPython(((hi - lo, n), (hi - lo, n)),
+                                   context=_ShellProduct(op, signs, lo, hi), comm=comm)  # fmt: skip
+    mat.setUp()
+    return mat
+
+
 def allgather(local: np.ndarray, comm: Any) -> np.ndarray:
     """The ranks' `local` arrays concatenated in rank order, on every rank."""
     mpi = comm.tompi4py()
@@ -285,7 +335,8 @@ class PetscKrylov:
     Parameters
     ----------
     matrix : petsc4py.PETSc.Mat
-        The (row-scaled) system; its communicator is the KSP's.
+        The (row-scaled) system; its communicator is the KSP's.  A shell matrix
+        (:func:`shell_matrix`) needs `pmat`.
     method, preconditioner : str
         Names in :data:`KSP_TYPES`, :data:`PC_TYPES`.
     rtol, atol, maxiter, restart, options
@@ -293,6 +344,8 @@ class PetscKrylov:
     stagnation : int, optional
         The window of isph's stagnation test (:class:`~isph.poisson.krylov.StagnationTest`),
         run as the KSP's convergence test; None: PETSc's default test.
+    pmat : petsc4py.PETSc.Mat, optional
+        The assembled matrix the preconditioner is built from (default `matrix`).
     """
 
     matrix: Any
@@ -304,6 +357,7 @@ class PetscKrylov:
     restart: int | None = None
     options: Mapping[str, object] | None = None
     stagnation: int | None = None
+    pmat: Any = None
     setup_seconds: float = field(init=False, default=0.0)
 
     def __post_init__(self) -> None:
@@ -333,7 +387,7 @@ class PetscKrylov:
         self.ksp = PETSc.KSP().create(comm)
         prefix = f"isph{next(_PREFIXES)}_"
         self.ksp.setOptionsPrefix(prefix)
-        self.ksp.setOperators(self.matrix)
+        self.ksp.setOperators(self.matrix, self.matrix if self.pmat is None else self.pmat)
         self.ksp.setTolerances(rtol=self.rtol, atol=self.atol, max_it=self.maxiter)
         self.ksp.setConvergenceHistory(length=self.maxiter + 1, reset=True)
         t0 = time.perf_counter()
@@ -467,7 +521,7 @@ class PetscKrylov:
 
 
 def solve_petsc(
-    A: sp.csr_array,
+    A: sp.csr_array | Operator,
     b: np.ndarray,
     *,
     method: str,
@@ -484,25 +538,38 @@ def solve_petsc(
     """The petsc backend of :func:`isph.poisson.solve` (arguments checked there).
 
     Every rank passes the same A and b; rank r hands PETSc its block of rows
-    (:func:`block_bounds`), and every rank gets the whole x.
+    (:func:`block_bounds`), and every rank gets the whole x.  An
+    :class:`~isph.poisson.operator.Operator` A is applied without a matrix (a
+    shell, :func:`shell_matrix`) and PETSc builds the preconditioner from its
+    ``approximation()`` (the projection's compact Laplacian S), the method of the
+    scipy backend.
     """
     PETSc = petsc()
     comm = PETSc.COMM_WORLD
     kind = KSP_TYPES.get(method)
-    if kind.symmetric_only and not is_symmetric(A):
+    free = isinstance(A, Operator)
+    if kind.symmetric_only and not (A.symmetric if free else is_symmetric(A)):
         raise InputError(
             f"method={method!r} needs a symmetric matrix and A is not symmetric; "
             "use method='qmr', 'gmres' or 'bicgstab'"
         )
     lo, hi = block_bounds(A.shape[0], comm.getSize())[comm.getRank() : comm.getRank() + 2]
-    s = row_signs(A.diagonal()[lo:hi])
-    mat = aij_matrix(row_scaled(A[lo:hi], s), comm)  # A is canonical: sorted columns
+    signs = row_signs(A.diagonal())
+    s = signs[lo:hi]
+    if free:
+        mat = shell_matrix(A, s, lo, hi, comm)
+        pmat = aij_matrix(row_scaled(_canonical(A.approximation())[lo:hi], s), comm)
+    else:
+        mat = aij_matrix(row_scaled(A[lo:hi], s), comm)  # A is canonical: sorted columns
+        pmat = None
     krylov = PetscKrylov(
-        mat, method, preconditioner, rtol, atol, maxiter, restart, options, stagnation
+        mat, method, preconditioner, rtol, atol, maxiter, restart, options, stagnation, pmat
     )
     local = None if callback is None else (lambda x: callback(allgather(x, comm)))
     res = krylov.solve(s * b[lo:hi], None if x0 is None else x0[lo:hi], local)
     krylov.destroy()
-    mat.destroy()
+    for m in (mat, pmat):
+        if m is not None:
+            m.destroy()
     res.x = allgather(res.x, comm)
     return res
