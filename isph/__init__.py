@@ -3,7 +3,7 @@
 The public front door.  The package reads in data-flow order, one layer on
 the ones before it: the foundation (``errors``, ``registry``, ``config``,
 ``arguments``), the discretisation (``kernels``, ``particles`` / ``geometry``,
-``neighbours``, ``operators``), ``poisson/`` (the linear solver), ``flow/`` (the
+``shapes``, ``neighbours``, ``operators``), ``poisson/`` (the linear solver), ``flow/`` (the
 simulator: scene, physics, walls, projection step, time loop, driver), ``io/``
 (what runs write) and ``apps/`` (the case scripts' runner, the scenes, the
 ``isph`` command, studies, stress suite, benchmarks, figures).
@@ -34,6 +34,23 @@ _EXPORTS = {
     "Scene": "isph.flow.scene",
     "Simulation": "isph.flow.simulation",
     "run_case": "isph.apps.case",
+    # what a scene is written with
+    "FluidBlock": "isph.flow.scene",
+    "TimeSettings": "isph.flow.scene",
+    "SolverSettings": "isph.flow.scene",
+    "ProjectionSettings": "isph.flow.scene",
+    "OutputSettings": "isph.flow.scene",
+    "ParticleSet": "isph.particles",
+    "Box": "isph.shapes",
+    "Sphere": "isph.shapes",
+    "Cylinder": "isph.shapes",
+    "HalfPlane": "isph.shapes",
+    "Polygon": "isph.shapes",
+    "TriangleMesh": "isph.shapes",
+    "Union": "isph.shapes",
+    "Intersection": "isph.shapes",
+    "Difference": "isph.shapes",
+    "SHAPES": "isph.shapes",
     # the registries: name -> implementation, errors list the valid names
     "KERNELS": "isph.kernels",
     "LAPLACIANS": "isph.poisson.laplacian",

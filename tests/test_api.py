@@ -28,7 +28,10 @@ def test_exports_cover_the_front_door_and_the_registries() -> None:
     )
     registries = [n for n in isph.__all__ if isinstance(getattr(isph, n, None), Registry)]
     assert set(registries) == {"KERNELS", "LAPLACIANS", "SOLVERS", "PRECONDITIONERS", "BACKENDS",
-                               "PHYSICS", "PAIR_WEIGHTS"}  # fmt: skip
+                               "PHYSICS", "PAIR_WEIGHTS", "SHAPES"}  # fmt: skip
+    # what a scene is written with (issue: FluidBlock, TimeSettings, ParticleSet were missing)
+    assert {"FluidBlock", "TimeSettings", "ParticleSet", "Sphere", "Polygon",
+            "TriangleMesh"} <= set(isph.__all__)  # fmt: skip
     assert "qmr" in isph.SOLVERS and "quartic" in isph.KERNELS
     with pytest.raises(AttributeError, match="no attribute 'nonsense'"):
         isph.nonsense  # noqa: B018

@@ -43,6 +43,10 @@ SMOKE = {
         {"front_rms_error": 0.3, "particles_outside_tank": 1},  # 0.12, 0
         "front.csv",
     ),
+    "elliptical_drop": (  # a disk 10 particles across: 72 particles
+        ["--nx", "10"], 72, {"axes_error": 0.05, "kinetic_change": 0.1},  # 0.026, 0.052
+        "drop.csv",
+    ),
     "standing_wave": (  # 2 nx across the tank, nx deep; three zero crossings
         ["--nx", "10", "--periods", "1.5"], 20 * 10, {"period_error": 0.2},  # 0.115
         "wave.csv",

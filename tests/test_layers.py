@@ -15,7 +15,7 @@ ROOT = Path(isph.__file__).parent
 #: the layers in data-flow order: top-level modules or subpackages of isph
 LAYERS = [
     {"errors", "registry", "config", "arguments"},
-    {"kernels", "particles", "geometry", "neighbours", "operators"},
+    {"kernels", "particles", "geometry", "shapes", "neighbours", "operators"},
     {"poisson"},
     {"io"},
     {"flow"},

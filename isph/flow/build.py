@@ -1,22 +1,22 @@
-"""The particles of a scene: fluid blocks on the lattice, wall layers behind the walls."""
+"""The particles of a scene: fluid regions on the lattice, wall layers behind the walls."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from ..errors import InputError, particle_list
-from ..geometry import SIDES, box_walls, jitter, lattice, side_axis
+from ..geometry import SIDES, box_walls, jitter, side_axis
 from ..particles import FLUID, WALL, ParticleSet
 from .physics import Physics
 from .projection import wrap
 from .scene import Scene
 from .walls import inside_walls
 
-__all__ = ["build_particles", "check_particles"]
+__all__ = ["build_particles", "check_particles", "fluid_points"]
 
 
 def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
-    """Fluid blocks on the cell-centred lattice and the wall particles behind each wall.
+    """The fluid regions on the lattice and the wall particles behind each wall.
 
     Wall particles continue the lattice ``scene.wall_layers`` spacings beyond
     every wall face; each belongs to one wall (corner blocks to the first side
@@ -24,7 +24,7 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
     outward normal.
     """
     dx, d = scene.dx, scene.dim
-    fluid = np.concatenate([lattice(b.lo, b.hi, dx) for b in scene.fluid])
+    fluid = fluid_points(scene)
     if scene.initial_position is not None:
         fluid = np.asarray(scene.initial_position(fluid), dtype=float)
         if fluid.ndim != 2 or fluid.shape[1] != d:
@@ -52,6 +52,23 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
     if scene.initial_pressure is not None:
         ps.p[ps.fluid] = np.asarray(scene.initial_pressure(ps.x[ps.fluid]), dtype=float)
     return ps
+
+
+def fluid_points(scene: Scene) -> np.ndarray:
+    """The fluid regions' lattice points (:meth:`isph.shapes.Shape.fill`), in the
+    order of the regions; a point two regions share is kept once."""
+    window = (scene.lo, scene.hi)
+    parts = [shape.fill(scene.dx, scene.lo, window) for shape in scene.fluid]
+    for k, part in enumerate(parts):
+        if part.shape[0] == 0:
+            raise InputError(f"scene.fluid[{k}] holds no lattice point (dx = {scene.dx:g})")
+    points = np.concatenate(parts)
+    if len(parts) > 1:
+        key = np.rint((points - scene.lo) / (1e-6 * scene.dx)).astype(np.int64)
+        _, first = np.unique(key, axis=0, return_index=True)
+        if first.size < points.shape[0]:
+            points = points[np.sort(first)]
+    return points
 
 
 def check_particles(ps: ParticleSet, scene: Scene) -> ParticleSet:

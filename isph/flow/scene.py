@@ -24,6 +24,7 @@ from ..poisson.backends import get_backend
 from ..poisson.defaults import DEFAULT_METHOD, DEFAULT_PRECONDITIONER, SCENE_RTOL
 from ..poisson.fallback import FallbackChain
 from ..poisson.tolerance import AUTO
+from ..shapes import Box, Shape, shape_from_dict
 
 __all__ = [
     "FluidBlock",
@@ -35,12 +36,8 @@ __all__ = [
 ]
 
 
-@dataclass
-class FluidBlock:
-    """A box [lo, hi] filled with fluid particles on the cell-centred lattice."""
-
-    lo: tuple[float, ...]
-    hi: tuple[float, ...]
+#: a box [lo, hi] of fluid on its own cell-centred lattice: the box shape
+FluidBlock = Box
 
 
 #: the scene's callables: named in its plain data, not stored
@@ -197,7 +194,10 @@ class Scene:
     domain : (lo, hi)
         The box holding the particles (walls sit on its faces, periodic axes
         wrap around it).
-    fluid : list of FluidBlock
+    fluid : list of Shape
+        The regions the fluid fills (:mod:`isph.shapes`): a box
+        (:class:`FluidBlock`) on its own cell-centred lattice, any other shape on
+        the domain's lattice lo + (k + 1/2) dx, the points inside it.
     walls : tuple of str
         Box faces that are solid walls ("x-", "x+", "y-", "y+", "z-", "z+").
     effects : dict
@@ -218,7 +218,7 @@ class Scene:
     dim: int
     dx: float
     domain: tuple[tuple[float, ...], tuple[float, ...]]
-    fluid: list[FluidBlock]
+    fluid: list[Shape]
     walls: tuple[str, ...] = ()
     effects: dict[str, dict[str, Any]] = field(default_factory=dict)
     kernel: str = "quartic"
@@ -276,12 +276,14 @@ class Scene:
                 f"valid: {', '.join(SIDES[: 2 * self.dim])}"
             )
         if not self.fluid:
-            raise InputError("scene.fluid must hold at least one FluidBlock")
-        for k, block in enumerate(self.fluid):
-            b_lo, b_hi = np.asarray(block.lo, float), np.asarray(block.hi, float)
-            if b_lo.shape != (self.dim,) or not (b_hi > b_lo).all():
-                raise InputError(f"scene.fluid[{k}] must have lo < hi with {self.dim} numbers")
-            if (b_lo < lo - 1e-12).any() or (b_hi > hi + 1e-12).any():
+            raise InputError("scene.fluid must hold at least one shape (a FluidBlock, ...)")
+        for k, shape in enumerate(self.fluid):
+            if not isinstance(shape, Shape) or shape.dim != self.dim:
+                raise InputError(f"scene.fluid[{k}] must be a {self.dim}D shape; got {shape!r}")
+            b_lo, b_hi = shape.bounds()
+            if isinstance(shape, Box) and ((b_lo < lo - 1e-12).any() or (b_hi > hi + 1e-12).any()):
+                raise InputError(f"scene.fluid[{k}] lies outside scene.domain")
+            if (np.maximum(b_lo, lo) >= np.minimum(b_hi, hi)).any():
                 raise InputError(f"scene.fluid[{k}] lies outside scene.domain")
         for name, params in self.effects.items():
             PHYSICS.get(name).check(params, self)
@@ -350,7 +352,8 @@ class Scene:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able description (the initial-velocity callable is named, not stored)."""
-        d = dataclasses.asdict(self)
+        d = dataclasses.asdict(dataclasses.replace(self, fluid=[]))
+        d["fluid"] = [shape.to_dict() for shape in self.fluid]
         for name in CALLABLES:
             d[name] = getattr(getattr(self, name), "__name__", None)
         return _jsonable(d)
@@ -370,10 +373,7 @@ class Scene:
             if key in d:
                 d[key] = sub(**_strict(d[key], sub, f"scene.{key}"))
         if "fluid" in d:
-            d["fluid"] = [
-                FluidBlock(**_strict(b, FluidBlock, f"scene.fluid[{k}]"))
-                for k, b in enumerate(d["fluid"])
-            ]
+            d["fluid"] = [_fluid_shape(b, k) for k, b in enumerate(d["fluid"])]
         if "domain" in d:
             d["domain"] = (tuple(d["domain"][0]), tuple(d["domain"][1]))
         d["walls"] = tuple(d.get("walls", ()))
@@ -381,6 +381,17 @@ class Scene:
         if missing:
             raise InputError(f"scene is missing {missing}")
         return cls(**d).check()
+
+
+def _fluid_shape(data: Any, k: int) -> Shape:
+    """A fluid region from plain data: a shape mapping, or ``{"lo", "hi"}`` (a box,
+    as scenes wrote them before shapes)."""
+    if not isinstance(data, Mapping):
+        raise InputError(f"scene.fluid[{k}] must be a mapping; got {type(data).__name__}")
+    try:
+        return shape_from_dict(data if "shape" in data else {"shape": "box", **data})
+    except InputError as exc:
+        raise InputError(f"scene.fluid[{k}]: {exc}") from None
 
 
 def _required(f: dataclasses.Field) -> bool:
