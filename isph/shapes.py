@@ -47,7 +47,6 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .errors import InputError
-from .geometry import lattice
 from .registry import Registry
 
 __all__ = [
@@ -244,7 +243,7 @@ def _box_query(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Query:
 
 @dataclass(frozen=True)
 class Box(Shape):
-    """The box [lo, hi] (axis-aligned); ``fill`` gives its own cell-centred lattice."""
+    """The box [lo, hi] (axis-aligned)."""
 
     kind: ClassVar[str] = "box"
     lo: tuple[float, ...]
@@ -266,11 +265,6 @@ class Box(Shape):
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return np.asarray(self.lo), np.asarray(self.hi)
-
-    def fill(self, dx: float, origin: Sequence[float] = (), window: Any = None) -> np.ndarray:
-        """The box's own lattice lo + (k + 1/2) dx (its corners are cell corners);
-        `origin` and `window` are not used."""
-        return lattice(self.lo, self.hi, dx)
 
     def to_dict(self) -> dict[str, Any]:
         return {"shape": self.kind, "lo": list(self.lo), "hi": list(self.hi)}

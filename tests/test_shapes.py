@@ -214,7 +214,7 @@ def test_fill_keeps_the_lattice_points_inside() -> None:
     assert np.allclose(np.sort(pts, axis=0), np.sort(expected, axis=0))
     assert abs(pts.shape[0] * 0.02**2 - np.pi * 0.09) < 2 * np.pi * 0.3 * 0.02
     box = Box((0.0, 0.0), (1.0, 0.6))
-    assert np.array_equal(box.fill(0.1), lattice((0.0, 0.0), (1.0, 0.6), 0.1))
+    assert np.allclose(box.fill(0.1, (0.0, 0.0)), lattice((0.0, 0.0), (1.0, 0.6), 0.1))
     floor = HalfPlane((0.0, 0.3), (0.0, -1.0))  # everything above y = 0.3
     above = floor.fill(0.1, (0.0, 0.0), window=((0.0, 0.0), (1.0, 1.0)))
     assert above.shape == (70, 2) and above[:, 1].min() == pytest.approx(0.35)

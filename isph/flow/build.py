@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ..errors import InputError, particle_list
-from ..geometry import SIDES, box_walls, jitter, side_axis
+from ..geometry import SIDES, box_walls, jitter, lattice, side_axis
 from ..particles import FLUID, WALL, ParticleSet
+from ..shapes import Box
 from .physics import Physics
 from .projection import wrap
 from .scene import Scene
+from .solids import FLUID_GAP, solid_layers, trim_fluid
 from .walls import inside_walls
 
 __all__ = ["build_particles", "check_particles", "fluid_points"]
@@ -31,6 +35,17 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
             raise InputError(
                 f"scene.initial_position must return an (n, {d}) array; got {fluid.shape}"
             )
+    if scene.solids:
+        fluid, removed = trim_fluid(fluid, scene.solids, dx)
+        if removed:
+            warnings.warn(
+                "scene.fluid overlaps solids: " + ", ".join(
+                    f"{n} lattice points inside or within {FLUID_GAP:g} dx of {name}"
+                    for name, n in removed.items()) + " not built",
+                stacklevel=2,
+            )  # fmt: skip
+        if fluid.shape[0] == 0:
+            raise InputError("scene.fluid lies entirely inside the solids")
     blocks = [(fluid, FLUID, None, -1)]
     owner = np.zeros(0, dtype=int)
     if scene.walls:
@@ -40,6 +55,12 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
             a, sgn = side_axis(side)
             normals[owner == k, a] = sgn
         blocks.append((dummy, WALL, normals, -1))
+    if scene.solids:
+        solid_x, solid_owner, solid_normals = solid_layers(
+            scene.solids, dx, scene.wall_layers, scene.lo, scene.hi
+        )
+        blocks.append((solid_x, WALL, solid_normals, -1))
+        owner = np.concatenate([owner, solid_owner])
     ps = ParticleSet.assemble(d, blocks, scene.rho0, dx**d)
     ps.wall[fluid.shape[0] :] = owner
     if scene.jitter > 0:
@@ -55,10 +76,13 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
 
 
 def fluid_points(scene: Scene) -> np.ndarray:
-    """The fluid regions' lattice points (:meth:`isph.shapes.Shape.fill`), in the
-    order of the regions; a point two regions share is kept once."""
+    """The fluid regions' lattice points, in the order of the regions: a box's own
+    cell-centred lattice (every box scene's particles), any other shape's points of
+    the domain's lattice (:meth:`isph.shapes.Shape.fill`); a point two regions share
+    is kept once."""
     window = (scene.lo, scene.hi)
-    parts = [shape.fill(scene.dx, scene.lo, window) for shape in scene.fluid]
+    parts = [lattice(shape.lo, shape.hi, scene.dx) if isinstance(shape, Box)
+             else shape.fill(scene.dx, scene.lo, window) for shape in scene.fluid]  # fmt: skip
     for k, part in enumerate(parts):
         if part.shape[0] == 0:
             raise InputError(f"scene.fluid[{k}] holds no lattice point (dx = {scene.dx:g})")
@@ -76,9 +100,6 @@ def check_particles(ps: ParticleSet, scene: Scene) -> ParticleSet:
     the particles (:meth:`ParticleSet.check`, with the scene's dimension), or the
     wall whose face fluid particles lie beyond; returns `ps`."""
     ps.check(scene.dim)
-    for side, inside in inside_walls(ps, scene.walls, scene.dx).items():
-        raise InputError(
-            f"particle array x: fluid {particle_list(inside)} inside the {side} wall "
-            "(beyond its face)"
-        )
+    for side, inside in inside_walls(ps, scene.walls, scene.dx, scene.solids).items():
+        raise InputError(f"particle array x: fluid {particle_list(inside)} inside the {side}")
     return ps

@@ -70,8 +70,8 @@ class InvariantCheck:
             bad = ps.non_finite(name)
             if bad.size:
                 raise InvariantError(f"non-finite {name} {where} at {_named(ps, bad)}")
-        for side, inside in inside_walls(ps, scene.walls, scene.dx).items():
-            raise InvariantError(f"fluid inside the {side} wall {where}: {_named(ps, inside)}")
+        for side, inside in inside_walls(ps, scene.walls, scene.dx, scene.solids).items():
+            raise InvariantError(f"fluid inside the {side} {where}: {_named(ps, inside)}")
 
 
 def _named(ps, idx: np.ndarray) -> str:

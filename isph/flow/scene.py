@@ -25,6 +25,7 @@ from ..poisson.defaults import DEFAULT_METHOD, DEFAULT_PRECONDITIONER, SCENE_RTO
 from ..poisson.fallback import FallbackChain
 from ..poisson.tolerance import AUTO
 from ..shapes import Box, Shape, shape_from_dict
+from .solids import Solid
 
 __all__ = [
     "FluidBlock",
@@ -200,6 +201,9 @@ class Scene:
         the domain's lattice lo + (k + 1/2) dx, the points inside it.
     walls : tuple of str
         Box faces that are solid walls ("x-", "x+", "y-", "y+", "z-", "z+").
+    solids : list of Solid
+        Solid bodies of any shape inside the domain (:mod:`isph.flow.solids`),
+        filled with wall particles to ``wall_layers`` spacings below their surface.
     effects : dict
         Effect name -> parameters, e.g. ``{"viscosity": {"nu": 0.01}}``.
     kernel, h_factor : smoothing kernel and h / dx
@@ -220,6 +224,7 @@ class Scene:
     domain: tuple[tuple[float, ...], tuple[float, ...]]
     fluid: list[Shape]
     walls: tuple[str, ...] = ()
+    solids: list[Solid] = field(default_factory=list)
     effects: dict[str, dict[str, Any]] = field(default_factory=dict)
     kernel: str = "quartic"
     h_factor: float = 1.3
@@ -285,6 +290,10 @@ class Scene:
                 raise InputError(f"scene.fluid[{k}] lies outside scene.domain")
             if (np.maximum(b_lo, lo) >= np.minimum(b_hi, hi)).any():
                 raise InputError(f"scene.fluid[{k}] lies outside scene.domain")
+        for k, solid in enumerate(self.solids):
+            if not isinstance(solid, Solid):
+                raise InputError(f"scene.solids[{k}] must be a Solid; got {solid!r}")
+            solid.check(k, self.dim)
         for name, params in self.effects.items():
             PHYSICS.get(name).check(params, self)
         t = self.time
@@ -352,8 +361,9 @@ class Scene:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able description (the initial-velocity callable is named, not stored)."""
-        d = dataclasses.asdict(dataclasses.replace(self, fluid=[]))
+        d = dataclasses.asdict(dataclasses.replace(self, fluid=[], solids=[]))
         d["fluid"] = [shape.to_dict() for shape in self.fluid]
+        d["solids"] = [solid.to_dict() for solid in self.solids]
         for name in CALLABLES:
             d[name] = getattr(getattr(self, name), "__name__", None)
         return _jsonable(d)
@@ -374,6 +384,8 @@ class Scene:
                 d[key] = sub(**_strict(d[key], sub, f"scene.{key}"))
         if "fluid" in d:
             d["fluid"] = [_fluid_shape(b, k) for k, b in enumerate(d["fluid"])]
+        if "solids" in d:
+            d["solids"] = [Solid.from_dict(b, k) for k, b in enumerate(d["solids"])]
         if "domain" in d:
             d["domain"] = (tuple(d["domain"][0]), tuple(d["domain"][1]))
         d["walls"] = tuple(d.get("walls", ()))

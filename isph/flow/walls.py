@@ -1,4 +1,4 @@
-"""Keep fluid particles inside the walls of the domain box.
+"""Keep fluid particles inside the walls of the domain box and out of the solids.
 
 Wall particles impose no-slip and the pressure condition, but nothing stops a
 Lagrangian fluid particle that a first-order step carries across a wall line
@@ -8,16 +8,20 @@ remedy is exact and cheap: after each advection (to the pressure positions
 x^{n+1}) a fluid coordinate is held at least ``min_gap`` from every wall face
 (the face lies half a spacing inside the wall's innermost particle layer, so
 moving walls are followed), and a particle held back loses its velocity into
-the wall.  The initial gap is dx/2; the default ``min_gap`` is dx/4.
+the wall.  The initial gap is dx/2; the default ``min_gap`` is dx/4.  Solids of any
+shape (:mod:`isph.flow.solids`) are held off the same way along their normal.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.sparse as sp
 
 from ..geometry import SIDES, side_axis
 from ..particles import FLUID, WALL, ParticleSet
+from .solids import SOLID_BASE, Solid
 
 __all__ = [
     "ghost_velocities",
@@ -39,33 +43,54 @@ def wall_faces(ps: ParticleSet, walls: tuple[str, ...], dx: float) -> dict[str, 
     return faces
 
 
-def inside_walls(ps: ParticleSet, walls: tuple[str, ...], dx: float) -> dict[str, np.ndarray]:
-    """The fluid particles on the wall side of each wall face (side -> indices; only
-    sides with some)."""
+def inside_walls(
+    ps: ParticleSet, walls: tuple[str, ...], dx: float, solids: Sequence[Solid] = ()
+) -> dict[str, np.ndarray]:
+    """The fluid particles on the wall side of each wall face or inside each solid
+    (side or solid label -> indices; only those with some)."""
     fluid = np.flatnonzero(ps.kind == FLUID)
     out = {}
     for side, face in wall_faces(ps, walls, dx).items():
         a, sgn = side_axis(side)
         inside = fluid[sgn * (ps.x[fluid, a] - face) > 0.0]
         if inside.size:
-            out[side] = inside
+            out[f"{side} wall"] = inside
+    for k, solid in enumerate(solids):
+        inside = fluid[solid.shape.signed_distance(ps.x[fluid]) < 0.0]
+        if inside.size:
+            out[solid.label(k)] = inside
     return out
 
 
-def mirror_offsets(ps: ParticleSet, walls: tuple[str, ...], dx: float) -> np.ndarray:
+def mirror_offsets(
+    ps: ParticleSet, walls: tuple[str, ...], dx: float, solids: Sequence[Solid] = ()
+) -> np.ndarray:
     """x_m - x_b for every wall particle b: its mirror image through every wall face it
-    lies beyond (two faces for a corner block: the point reflection through the edge)."""
+    lies beyond (two faces for a corner block: the point reflection through the edge),
+    or through its solid's closest surface point x_s (x_m = 2 x_s - x_b)."""
     out = np.zeros_like(ps.x)
     wall = ps.kind == WALL
     for side, face in wall_faces(ps, walls, dx).items():
         a, sgn = side_axis(side)
         beyond = wall & (sgn * (ps.x[:, a] - face) > 0)
         out[beyond, a] = 2.0 * (face - ps.x[beyond, a])
+    for k, solid in enumerate(solids):
+        on = np.flatnonzero(wall & (ps.wall == SOLID_BASE + k))
+        if on.size:
+            out[on] = 2.0 * (solid.shape.closest_point(ps.x[on]) - ps.x[on])
     return out
 
 
-def keep_inside(ps: ParticleSet, walls: tuple[str, ...], dx: float, min_gap: float) -> int:
-    """Clamp fluid particles to `min_gap` inside the wall faces (in place).
+def keep_inside(
+    ps: ParticleSet,
+    walls: tuple[str, ...],
+    dx: float,
+    min_gap: float,
+    solids: Sequence[Solid] = (),
+) -> int:
+    """Clamp fluid particles to `min_gap` inside the wall faces and outside the solids
+    (along the solid's normal), in place; a clamped particle's velocity into the wall
+    is removed.
 
     Returns the number of particles moved.
     """
@@ -80,6 +105,16 @@ def keep_inside(ps: ParticleSet, walls: tuple[str, ...], dx: float, min_gap: flo
             into = out & (sgn * ps.v[:, a] > 0)
             ps.v[into, a] = 0.0
             moved |= out
+    f = np.flatnonzero(fluid)
+    for solid in solids:
+        q = solid.shape.query(ps.x[f])
+        close = q.distance < min_gap
+        if close.any():
+            i, n = f[close], q.normal[close]
+            ps.x[i] += (min_gap - q.distance[close])[:, None] * n
+            vn = (ps.v[i] * n).sum(axis=1)
+            ps.v[i] -= np.minimum(vn, 0.0)[:, None] * n
+            moved[i] = True
     return int(moved.sum())
 
 

@@ -253,7 +253,7 @@ def _advance(
         books["potential.moves"] = energy.potential(m, dt * ps.v[f_idx], g)
         books["potential.shift"] = energy.potential(m, shift[f_idx], g)
     ps.x += ctx.wall_displacement
-    keep_inside(ps, scene.walls, scene.dx, MIN_WALL_GAP * scene.dx)
+    keep_inside(ps, scene.walls, scene.dx, MIN_WALL_GAP * scene.dx, scene.solids)
     if periodic is not None:
         wrap(ps.x, scene, periodic)
     _close_books(books, m, ps.v[f_idx], ps.x[f_idx], x_old, g, k_carried)
@@ -300,7 +300,8 @@ def projection_form(scene: Scene, physics: Physics) -> str:
     """The scene's projection form, "incremental" or "standard" (its "auto" resolved
     from whether some term provides a body force and the scene has walls: asked of
     the terms, not of the scene's names, which have aliases)."""
-    return scene.projection.projection_form(physics.provides("body_force"), bool(scene.walls))
+    walled = bool(scene.walls or scene.solids)
+    return scene.projection.projection_form(physics.provides("body_force"), walled)
 
 
 def step_operators(
@@ -357,8 +358,8 @@ def ghost_field(ps: ParticleSet, scene: Scene, physics: Physics) -> np.ndarray:
     smooth field through the wall faces that probes and centrelines interpolate."""
     nl = _neighbours(ps, scene, _periodic(physics, scene))
     fluid, wall = ps.kind == FLUID, ps.kind == WALL
-    space = pressure_space(nl, fluid, fluid, wall, h=scene.h,
-                           mirror_offsets=mirror_offsets(ps, scene.walls, scene.dx))  # fmt: skip
+    mirrors = mirror_offsets(ps, scene.walls, scene.dx, scene.solids)
+    space = pressure_space(nl, fluid, fluid, wall, h=scene.h, mirror_offsets=mirrors)
     return ghost_velocities(ps.v, space.ghost, space.wall_weight, wall)
 
 
@@ -377,8 +378,8 @@ def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timin
     if state.zero_sums is None:
         state.zero_sums = ZeroSumSolver()
     weights = pair_weights(scene.projection.weights, nl, kgf, V, fluid, unknown, state.zero_sums)
-    space = pressure_space(nl, fluid, unknown, wall, h=scene.h,
-                           mirror_offsets=mirror_offsets(ps, scene.walls, scene.dx))  # fmt: skip
+    mirrors = mirror_offsets(ps, scene.walls, scene.dx, scene.solids)
+    space = pressure_space(nl, fluid, unknown, wall, h=scene.h, mirror_offsets=mirrors)
     t1 = time.perf_counter()
     eps = scene.projection.theta(ctx.surface_mask is not None)
     operator = scene.projection.operator
