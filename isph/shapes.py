@@ -98,6 +98,13 @@ class Shape(ABC):
     def to_dict(self) -> dict[str, Any]:
         """Plain data that :func:`shape_from_dict` turns back into this shape."""
 
+    def boundary(self, spacing: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The surface as cells of about `spacing`: (vertices (m, d), cells (k, d)
+        vertex indices: segments in 2D, triangles in 3D, ordered so that the cell
+        normal points out), or None where the shape has no exact one (then the zero
+        level of phi is contoured: :func:`isph.flow.forces.surface_mesh`)."""
+        return None
+
     def query(self, x: object) -> Query:
         """Signed distance, closest surface point and outward normal at points x (n, d)."""
         return self._query(_points(x, self.dim))
@@ -266,6 +273,12 @@ class Box(Shape):
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return np.asarray(self.lo), np.asarray(self.hi)
 
+    def boundary(self, spacing: float) -> tuple[np.ndarray, np.ndarray] | None:
+        if self.dim == 3:
+            return None
+        (x0, y0), (x1, y1) = self.lo, self.hi
+        return _closed_polyline(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]), spacing)
+
     def to_dict(self) -> dict[str, Any]:
         return {"shape": self.kind, "lo": list(self.lo), "hi": list(self.hi)}
 
@@ -300,6 +313,15 @@ class Sphere(Shape):
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         c = np.asarray(self.centre)
         return c - self.radius, c + self.radius
+
+    def boundary(self, spacing: float) -> tuple[np.ndarray, np.ndarray] | None:
+        if self.dim == 3:
+            return None
+        m = max(8, int(np.ceil(2 * np.pi * self.radius / spacing)))
+        t = 2 * np.pi * np.arange(m) / m
+        v = np.asarray(self.centre) + self.radius * np.column_stack([np.cos(t), np.sin(t)])
+        k = np.arange(m)
+        return v, np.column_stack([k, np.roll(k, -1)])
 
     def to_dict(self) -> dict[str, Any]:
         return {"shape": self.kind, "centre": list(self.centre), "radius": self.radius}
@@ -499,6 +521,9 @@ class Polygon(Shape):
         v = np.asarray(self.vertices)
         return v.min(axis=0), v.max(axis=0)
 
+    def boundary(self, spacing: float) -> tuple[np.ndarray, np.ndarray] | None:
+        return _closed_polyline(np.asarray(self.vertices), spacing)
+
     def to_dict(self) -> dict[str, Any]:
         return {"shape": self.kind, "vertices": [list(v) for v in self.vertices]}
 
@@ -506,6 +531,18 @@ class Polygon(Shape):
     def from_params(cls, params: Mapping[str, Any]) -> Polygon:
         _keys(cls, params, "vertices")
         return cls(tuple(map(tuple, params["vertices"])))
+
+
+def _closed_polyline(corners: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """The closed polygon through `corners` (counter-clockwise) with each edge cut into
+    pieces of at most `spacing`: (vertices, segments)."""
+    pts = []
+    for a, b in zip(corners, np.roll(corners, -1, axis=0), strict=True):
+        m = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)))
+        pts.append(a + np.arange(m)[:, None] / m * (b - a))
+    v = np.concatenate(pts)
+    k = np.arange(v.shape[0])
+    return v, np.column_stack([k, np.roll(k, -1)])
 
 
 def _even_odd(x: np.ndarray, p: np.ndarray, e: np.ndarray) -> np.ndarray:
@@ -606,6 +643,9 @@ class TriangleMesh(Shape):
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
+
+    def boundary(self, spacing: float) -> tuple[np.ndarray, np.ndarray] | None:
+        return self.vertices, self.faces
 
     def to_dict(self) -> dict[str, Any]:
         if self.path is not None:

@@ -2,7 +2,7 @@
 
 :func:`record_columns` turns a run's :class:`~isph.flow.projection.StepRecord` list
 into arrays (``records.<field>``, ``records.timings.<stage>``,
-``records.energy.<entry>``) and
+``records.energy.<entry>``, ``records.forces.<solid>.<part>.<axis>``) and
 :func:`records_from_columns` reads them back; a step's fallback links are one
 string per step (:data:`LINK_SEPARATOR`).
 """
@@ -27,7 +27,7 @@ __all__ = [
 #: joins a step's fallback links in a record column (link names hold no comma)
 LINK_SEPARATOR = ","
 #: the record fields that are a dict of numbers a step (a column per key)
-DICT_FIELDS = ("timings", "energy")
+DICT_FIELDS = ("timings", "energy", "forces")
 
 
 def scalar_fields() -> list[str]:

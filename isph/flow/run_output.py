@@ -14,6 +14,7 @@ Layout of an output folder::
     particles.pvd                  the time series (open this in ParaView)
     frames/particles_000000.vtu    one frame per output time, every particle
     checkpoints/checkpoint_*.npz   the last `keep` (2) checkpoints
+    solids/<name>.vtp              each solid's surface (scenes with solids)
     summary.json                   written by the driver / case scripts
 
 Frame fields (:data:`FRAME_FIELDS`) are in the units of the scene, which are
@@ -36,6 +37,7 @@ from ..errors import InputError
 from ..io import (
     FrameWriter,
     PVDSeries,
+    atomic_write,
     checkpoint_path,
     latest_checkpoint,
     list_checkpoints,
@@ -45,6 +47,7 @@ from ..io import (
 from ..kernels import get_kernel
 from ..neighbours import find_neighbours
 from ..particles import ParticleSet
+from .forces import surface_mesh
 from .scene import Scene
 from .simulation import Simulation, reached
 
@@ -53,6 +56,8 @@ __all__ = [
     "resume",
 ]  # fmt: skip
 
+#: the folder of the solids' surfaces: ``<dir>/solids/<name>.vtp``
+SOLIDS = "solids"
 #: name of the frame series: ``<dir>/particles.pvd``, ``<dir>/frames/particles_*.vtu``
 SERIES = "particles"
 CHECKPOINTS = "checkpoints"
@@ -228,7 +233,10 @@ class RunOutput:
         return sorted(times)
 
     def attach(self, sim: Simulation) -> RunOutput:
-        """Observe `sim` from its current time: write the frame due now, if any."""
+        """Observe `sim` from its current time: write the frame due now, if any, and
+        the solids' surfaces (``solids/<name>.vtp``, once)."""
+        if self.frames is not None and sim.scene.solids:
+            self.write_surfaces(sim)
         if self.frames is not None:
             if _on_grid(sim.t, self.every):
                 self.write_frame(sim)
@@ -273,6 +281,24 @@ class RunOutput:
             return None
         fields = frame_fields(sim, neighbours=self.neighbours)
         return self.frames.write(sim.t, sim.particles.x, fields)
+
+    def write_surfaces(self, sim: Simulation) -> list[Path]:
+        """Each solid's surface as ``solids/<label>.vtp`` (ParaView opens it beside the
+        particles; :func:`isph.flow.forces.surface_mesh`)."""
+        from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter  # pyvista's VTK, on demand
+
+        folder = self.directory / SOLIDS
+        folder.mkdir(exist_ok=True)
+        sc, out = sim.scene, []
+        for k, solid in enumerate(sc.solids):
+            path = folder / f"{solid.label(k).replace(' ', '_')}.vtp"
+            with atomic_write(path) as tmp:
+                writer = vtkXMLPolyDataWriter()  # pyvista's save picks a writer by suffix
+                writer.SetFileName(str(tmp))
+                writer.SetInputData(surface_mesh(solid.shape, sc.lo, sc.hi, sc.dx))
+                writer.Write()
+            out.append(path)
+        return out
 
     def write_checkpoint(self, sim: Simulation) -> Path:
         """Checkpoint the full state (particles, t, steps, dt, records, cache, scene)."""

@@ -17,6 +17,7 @@ from ..errors import SolverBreakdownError
 from ..particles import ParticleSet
 from .build import build_particles, check_particles
 from .energy import balance
+from .forces import SurfaceQuadrature, solid_forces, surface_quadrature
 from .order import reorder_if_due
 from .physics import Physics
 from .projection import STAGES, StepRecord, StepState, advance, projection_form, time_step
@@ -64,6 +65,7 @@ class Simulation:
         self.step_state = StepState()
         self.wall_time = 0.0
         self.observers: list[Callable[[Simulation, StepRecord], None]] = []
+        self._surfaces: list[SurfaceQuadrature] | None = None
         self.physics.set_wall_velocities(self.particles, self.t)  # the first dt sees the lid
         # diagnostics each step overwrites, present from the start so that every
         # frame of a series holds the same arrays
@@ -72,6 +74,19 @@ class Simulation:
         ps.extra.setdefault("divergence", np.zeros(ps.n))
         if self.physics.free_surface:
             ps.extra.setdefault("free_surface", np.zeros(ps.n, dtype=np.int8))
+
+    @property
+    def surfaces(self) -> list[SurfaceQuadrature]:
+        """Each solid's surface cells (built on first use; the solids do not move)."""
+        if self._surfaces is None:
+            sc = self.scene
+            self._surfaces = [surface_quadrature(s.shape, sc.lo, sc.hi, sc.dx) for s in sc.solids]
+        return self._surfaces
+
+    def _forces(self) -> dict[str, float]:
+        sc = self.scene
+        mu = sc.rho0 * float(sc.effects.get("viscosity", {}).get("nu", 0.0))
+        return solid_forces(self.particles, sc.solids, self.surfaces, sc.h, sc.dx, mu)
 
     def next_dt(self, until: float) -> float:
         """The adaptive time step, shortened to land exactly on `until`."""
@@ -95,6 +110,8 @@ class Simulation:
         t0 = time.perf_counter()
         reorder_if_due(self)
         rec = advance(self.particles, self.scene, self.physics, self.t, dt, self.step_state)
+        if self.scene.solids:
+            rec.forces = self._forces()
         self.wall_time += time.perf_counter() - t0
         self.t = rec.t if abs(rec.t - until) > 1e-12 * max(1.0, abs(until)) else until
         rec.t = self.t

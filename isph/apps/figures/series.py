@@ -25,9 +25,10 @@ from ...errors import InputError
 from ...flow.projection import StepRecord
 from ...flow.records import records_from_columns
 from ...flow.run_output import CHECKPOINTS
+from ...io import write_csv
 from ...io.checkpoint import latest_checkpoint, load_checkpoint
 from .canvas import save_png, subplots
-from .lines import plot_energy
+from .lines import plot_comparison, plot_energy
 from .particles import ParticleFrame, load_frame, particle_figure, render_field, value_range
 
 __all__ = ["animate", "plot_strip", "run_figures", "run_frames"]
@@ -244,7 +245,24 @@ def run_figures(
         records = [] if latest is None else records_from_columns(load_checkpoint(latest)[0])
     if energy_figure(run_dir / "energy.png", records) is not None:
         paths.append(run_dir / "energy.png")
+    paths += forces_outputs(run_dir, records)
     return paths
+
+
+def forces_outputs(run_dir: Path, records: list[StepRecord]) -> list[Path]:
+    """``forces.csv`` (t and every ``records.forces`` entry) and ``forces.png`` (each
+    solid's force components against t) of a run with solids; [] without."""
+    recs = [r for r in records if r.forces]
+    if not recs:
+        return []
+    keys = sorted({k for r in recs for k in r.forces})
+    t = np.array([r.t for r in recs])
+    table = {"t": t, **{k: np.array([r.forces.get(k, np.nan) for r in recs]) for k in keys}}
+    write_csv(run_dir / "forces.csv", table)
+    curves = {k: (t, table[k]) for k in keys if ".moment" not in k}
+    plot_comparison(run_dir / "forces.png", curves, {}, xlabel="t", ylabel="force on the solid",
+                    title="forces of the fluid on the solids", dpi=120)  # fmt: skip
+    return [run_dir / "forces.csv", run_dir / "forces.png"]
 
 
 def energy_figure(path: str | os.PathLike[str], records: list[StepRecord]) -> Any:

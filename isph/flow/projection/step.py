@@ -94,7 +94,8 @@ class StepRecord:
     was solved to (the scene's, its "auto" resolved); ``energy`` holds the fluid's
     energy books of the step (:mod:`isph.flow.energy`: "start", "end", the entries
     and the "residual" they leave); ``spray`` counts the fluid particles that moved
-    ballistically (:func:`spray_particles`).
+    ballistically (:func:`spray_particles`); ``forces`` the force and moment on every
+    solid (:func:`isph.flow.forces.solid_forces`, empty without solids).
     """
 
     t: float
@@ -109,6 +110,7 @@ class StepRecord:
     rtol: float = math.nan
     energy: dict[str, float] = field(default_factory=dict)
     spray: int = 0
+    forces: dict[str, float] = field(default_factory=dict)
 
 
 def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
