@@ -317,7 +317,7 @@ class Sphere(Shape):
     def boundary(self, spacing: float) -> tuple[np.ndarray, np.ndarray] | None:
         if self.dim == 3:
             return None
-        m = max(8, int(np.ceil(2 * np.pi * self.radius / spacing)))
+        m = max(32, int(np.ceil(2 * np.pi * self.radius / spacing)))  # area within 0.7 %
         t = 2 * np.pi * np.arange(m) / m
         v = np.asarray(self.centre) + self.radius * np.column_stack([np.cos(t), np.sin(t)])
         k = np.arange(m)

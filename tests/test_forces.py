@@ -43,10 +43,9 @@ def test_the_fits_are_exact_for_their_polynomials():
 
 
 def _tank_with_bodies():
-    """The sloped tank at rest with a submerged box and a disk, 3 rows or more under
-    the surface (test_solids: nearer, the surface does not keep still)."""
+    """The sloped tank at rest with its submerged box (3 rows or more from the surface:
+    nearer, the fluid does not keep still, test_solids)."""
     scene = sloped_tank(16, obstacle=True)
-    scene.solids.append(Solid(Sphere((0.7, 0.3), 0.06), name="disk"))
     H = 0.5
     scene.initial_pressure = lambda x: scene.rho0 * G * (H - x[:, 1])
     with warnings.catch_warnings():
@@ -54,25 +53,39 @@ def _tank_with_bodies():
         return Simulation(scene)
 
 
+def _flat_tank_with_a_disk():
+    H = 0.625  # 10 rows
+    scene = Scene(
+        name="disk", dim=2, dx=1.0 / 16, domain=((0.0, 0.0), (1.0, 1.0)),
+        fluid=[FluidBlock((0.0, 0.0), (1.0, H))], walls=("x-", "x+", "y-"),
+        solids=[Solid(Sphere((0.5, 0.3), 0.1), name="disk")],
+        effects={"gravity": {"g": (0.0, -G)}, "free_surface": {}}, rho0=1000.0,
+        initial_pressure=lambda x: 1000.0 * G * (H - x[:, 1]), time=TimeSettings(t_end=1.0),
+    )  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        return Simulation(scene)
+
+
 def test_a_submerged_body_feels_archimedes():
-    """At rest in the hydrostatic tank: the pressure force on each body is rho g A
-    upward (A the area inside its boundary cells, the exact box, the disk's polygon)
-    and nothing sideways or viscous; the slope carries the weight above it."""
-    sim = _tank_with_bodies()
-    for _ in range(3):
-        rec = sim.step()
-    rho = sim.scene.rho0
-    disk = sim.scene.solids[2].shape
-    v, _ = disk.boundary(0.5 * sim.scene.dx)
-    polygon_area = 0.5 * abs(
-        np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1])
-    )
-    assert polygon_area == pytest.approx(math.pi * 0.06**2, rel=0.05)  # 13 sides (dx / 2)
-    for name, area in (("obstacle", 0.2 * 0.1), ("disk", polygon_area)):
+    """At rest in a hydrostatic tank: the pressure force on a body is rho g A upward
+    (A the area inside its boundary cells: the exact box, the disk's polygon) and
+    nothing sideways or viscous; the slope carries the weight above it."""
+    for make, name in ((_tank_with_bodies, "obstacle"), (_flat_tank_with_a_disk, "disk")):
+        sim = make()
+        for _ in range(3):
+            rec = sim.step()
+        ps = sim.particles
+        assert np.abs(ps.v[ps.fluid]).max() < 1e-10  # at rest: the pressure is hydrostatic
+        k = [s.label(i) for i, s in enumerate(sim.scene.solids)].index(name)
+        v, _ = sim.scene.solids[k].shape.boundary(0.5 * sim.scene.dx)
+        area = 0.5 * abs(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+        rho = sim.scene.rho0
         assert rec.forces[f"{name}.pressure.y"] == pytest.approx(rho * G * area, rel=1e-9)
         assert abs(rec.forces[f"{name}.pressure.x"]) < 1e-9 * rho * G * area
-        assert abs(rec.forces[f"{name}.viscous.x"]) == 0.0  # no viscosity named
-    assert rec.forces["slope.pressure.y"] < 0  # the water presses the floor down
+        assert rec.forces[f"{name}.viscous.x"] == 0.0  # no viscosity named
+    assert area == pytest.approx(math.pi * 0.1**2, rel=0.01)  # the disk: 32 sides or more
+    assert _tank_with_bodies().step().forces["slope.pressure.y"] < 0  # pressed down
 
 
 def channel(nx: int, t_end: float) -> Scene:
@@ -118,7 +131,7 @@ def test_forces_are_recorded_written_and_plotted(tmp_path):
     assert again[-1].forces == sim.records[-1].forces
     paths = forces_outputs(tmp_path, sim.records)
     header = (tmp_path / "forces.csv").read_text().splitlines()[0]
-    assert "obstacle.pressure.y" in header and "disk.moment" in header
+    assert "obstacle.pressure.y" in header and "obstacle.moment" in header
     assert (tmp_path / "forces.png").stat().st_size > 0 and len(paths) == 2
     # each solid's surface beside the frames, its length the perimeter
     box = pv.read(tmp_path / "solids" / "obstacle.vtp")
