@@ -18,15 +18,15 @@ from isph.apps.case import case_arguments, run_case
 from isph.apps.scenes.dam_break import FrontLog, figures, make_scene, validate
 
 
-def main(argv: list[str] | None = None, dim: int = 2) -> dict:
-    name = "dam_break" if dim == 2 else "dam_break_3d"
+def main(argv: list[str] | None = None, dim: int = 2, obstacle: bool = False) -> dict:
+    name = ("dam_break" if dim == 2 else "dam_break_3d") + ("_obstacle" if obstacle else "")
     parser = case_arguments(__doc__.splitlines()[0], {"nx": 20 if dim == 2 else 12, "case": name})
     parser.add_argument(
         "--T-end", dest="T_end", type=float, default=8.0 if dim == 2 else 6.0,
         help="end time in T = t sqrt(2g/L) units",
     )  # fmt: skip
     args = parser.parse_args(argv)
-    scene = make_scene(args.nx, args.T_end, dim)
+    scene = make_scene(args.nx, args.T_end, dim, obstacle)
     log = FrontLog()
     return run_case(scene, args, validate=lambda sim: validate(sim, log),
                     figures=lambda sim, out: figures(sim, out, log), observers=[log])  # fmt: skip

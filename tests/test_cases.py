@@ -43,6 +43,11 @@ SMOKE = {
         {"front_rms_error": 0.3, "particles_outside_tank": 1},  # 0.12, 0
         "front.csv",
     ),
+    "dam_break_obstacle": (  # nx 10 (the box 2 particles wide) to T = 3: the surge hits it
+        ["--nx", "10", "--T-end", "3"], 10 * 20,
+        {"particles_outside_tank": 1, "fluid_in_obstacle": 1},  # 0, 0
+        "forces.csv",
+    ),
     "elliptical_drop": (  # a disk 10 particles across: 72 particles
         ["--nx", "10"], 72, {"axes_error": 0.05, "kinetic_change": 0.1},  # 0.026, 0.052
         "drop.csv",

@@ -142,3 +142,23 @@ def test_projection_step_does_not_amplify():
         e[k] += eps
         J[:, k] = (step_from(e) - base) / eps
     assert np.abs(np.linalg.eigvals(J)).max() <= 1.0 + 1e-6
+
+
+def test_an_output_time_rounded_just_before_the_end_leaves_no_sliver_step(tmp_path) -> None:
+    """Output times are rounded to 12 digits: 8 T of the dam break lands 2.9e-12 s
+    after the frame time 32 x 0.25 T, and the run took that step (dt = 2.9e-12, its
+    pressure 9e12 Pa).  Now a stop that near the end is the end."""
+    from isph.flow.driver import Driver
+    from isph.flow.run_output import RunOutput
+    from isph.flow.simulation import landing_times
+
+    end = 8.0 * dam_break.T_SCALE
+    frame = float(f"{32 * 0.25 * dam_break.T_SCALE:.12g}")
+    assert 0 < end - frame < 1e-11  # the rounding that made the sliver
+    assert landing_times(0.0, end, [frame, 0.5 * end]) == [0.5 * end, end]
+    scene = dam_break.make_scene(6, 8.0)
+    sim = Simulation(scene)
+    sim.t = frame - 2e-3  # a few steps before the end
+    Driver(sim, RunOutput(tmp_path, every=0.25 * dam_break.T_SCALE)).run()
+    assert sim.t == end
+    assert min(r.dt for r in sim.records) > 1e-6

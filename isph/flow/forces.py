@@ -147,9 +147,9 @@ def polynomial_fit(
     (fits (m, k), reached (m,)).
 
     Weights (1 - r/R)^4 (1 + 4 r/R) (Wendland C2).  A probe with fewer than two
-    points more than the basis, or an ill-conditioned fit (condition > 1e8), takes
-    the fit one order lower (order 0: the weighted mean); one with no point gets 0
-    and reached = False.
+    points more than the basis, an ill-conditioned fit (condition > 1e8) or a value
+    beyond its points' range by more than their span takes the fit one order lower
+    (order 0: the weighted mean); one with no point gets 0 and reached = False.
     """
     d = probes.shape[1]
     values = values.reshape(values.shape[0], -1)
@@ -167,7 +167,7 @@ def polynomial_fit(
     q = np.where(near, dist / radius, 1.0)
     w = (1 - q) ** 4 * (1 + 4 * q)  # 0 where there is no neighbour
     r = (x[idx] - probes[:, None, :]) / radius
-    terms = [np.ones((m, most, 1)), r]
+    terms = [np.ones((m, most, 1))] + ([r] if order >= 1 else [])
     if order == 2:
         a, b = np.triu_indices(d)
         terms.append(r[..., a] * r[..., b])
@@ -179,8 +179,19 @@ def polynomial_fit(
     out[:] = mean
     if ok.any():
         out[ok] = np.linalg.solve(A[ok], rhs[ok])[:, 0]
-    if order == 2 and not ok.all():
-        out[~ok] = polynomial_fit(probes[~ok], x, values, radius, tree, order=1)[0]
+        # a fit far outside its data's range (nearly collinear points: a thin jet) is
+        # refused too
+        vals = values[idx]
+        lo = np.where(near[..., None], vals, np.inf).min(axis=1)
+        hi = np.where(near[..., None], vals, -np.inf).max(axis=1)
+        lo[~reached], hi[~reached] = 0.0, 0.0  # no point: nothing fitted (out = 0)
+        span = np.maximum(hi - lo, np.abs(hi) + np.abs(lo)) + np.finfo(float).tiny
+        wild = ((out < lo - span) | (out > hi + span)).any(axis=1)
+        ok &= ~wild
+        out[wild] = mean[wild]
+    if order > 0 and not ok.all():
+        lower = polynomial_fit(probes[~ok], x, values, radius, tree, order=order - 1)[0]
+        out[~ok] = lower
     return out, reached
 
 

@@ -33,10 +33,18 @@ def reached(t: float, mark: float) -> bool:
     return t >= mark * (1 - 1e-12) - 1e-15
 
 
+#: stops nearer than this (relative to max(1, |t_end|)) to t_end are t_end: an output
+#: time rounded to 12 digits just before t_end would otherwise leave a step of 1e-12
+#: (measured: the dam break's last step of 2.9e-12 s gave pressures of 9e12 Pa)
+LANDING_TOLERANCE = 1e-9
+
+
 def landing_times(t: float, t_end: float, stops: Iterable[float]) -> list[float]:
-    """The times a run from `t` lands on: the `stops` strictly between t and t_end,
-    in order and once each, then t_end."""
-    return [*sorted({float(s) for s in stops if t < s < t_end}), t_end]
+    """The times a run from `t` lands on: the `stops` strictly between t and t_end
+    (those within :data:`LANDING_TOLERANCE` of t_end merged into it), in order and
+    once each, then t_end."""
+    near = LANDING_TOLERANCE * max(1.0, abs(t_end))
+    return [*sorted({float(s) for s in stops if t < s < t_end - near}), t_end]
 
 
 class Simulation:

@@ -20,9 +20,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ...errors import InputError
 from ...flow.scene import FluidBlock, OutputSettings, Scene, TimeSettings
+from ...flow.solids import Solid
 from ...io import write_csv
 from ...neighbours import find_neighbours
+from ...shapes import Box
 from ..figures import plot_comparison, render_field, run_figures
 from .tables import read_table
 
@@ -52,9 +55,12 @@ T_SCALE = np.sqrt(L / (2 * G))  # t = T * T_SCALE
 T_IMPACT = 3.1  # the last reference point before the surge meets the far wall (T = 3.096)
 WIDTH_3D = 0.5 * L
 FRONT_TABLE = "dambreak_front.csv"  # Koshizuka & Oka (1996): T, Z
+#: the obstacle of ``make_scene(obstacle=True)``: x from 2.4 L to 2.6 L, up to 0.4 L
+#: (in the floor: the box reaches below it, into the floor's wall layers)
+OBSTACLE = ((2.4 * L, 0.0), (2.6 * L, 0.4 * L))
 
 
-def make_scene(nx: int = 20, t_end_T: float = 8.0, dim: int = 2) -> Scene:
+def make_scene(nx: int = 20, t_end_T: float = 8.0, dim: int = 2, obstacle: bool = False) -> Scene:
     """The dam-break scene, the column at rest with its hydrostatic pressure.
 
     Parameters
@@ -64,16 +70,27 @@ def make_scene(nx: int = 20, t_end_T: float = 8.0, dim: int = 2) -> Scene:
     t_end_T : float
         End time in units of T = t sqrt(2 g / L).
     dim : {2, 3}
+    obstacle : bool
+        A box OBSTACLE on the floor in the surge's path (solid ``obstacle``).
 
     Returns
     -------
     Scene
-        Named ``dam_break`` (2D) or ``dam_break_3d``.
+        Named ``dam_break`` (2D), ``dam_break_3d`` or ``dam_break_obstacle``.
     """
     across = () if dim == 2 else (WIDTH_3D,)
     walls = ("x-", "x+", "y-") if dim == 2 else ("x-", "x+", "y-", "y+", "z-")
+    name = "dam_break" if dim == 2 else "dam_break_3d"
+    solids = []
+    if obstacle:
+        if dim != 2:
+            raise InputError("the dam break's obstacle is 2D only (dim = 2)")
+        (x0, _), (x1, top) = OBSTACLE
+        solids = [Solid(Box((x0, -L), (x1, top)), name="obstacle")]
+        name = "dam_break_obstacle"
     return Scene(
-        name="dam_break" if dim == 2 else "dam_break_3d",
+        name=name,
+        solids=solids,
         dim=dim,
         dx=L / nx,
         rho0=RHO,
@@ -108,12 +125,13 @@ def front(sim: Simulation) -> float:
 
 class FrontLog:
     """Observer: the front every 0.05 T, and the fluid particles ever found outside
-    the tank (beyond a wall face)."""
+    the tank (beyond a wall face) or inside a solid (at most, in one step)."""
 
     def __init__(self) -> None:
         self.rows: list[tuple[float, float]] = []
         self.next = 0.0
         self.escaped = 0
+        self.in_solids = 0
 
     def __call__(self, sim: Simulation, record: StepRecord) -> None:
         T = sim.t / T_SCALE
@@ -123,6 +141,8 @@ class FrontLog:
         if scene.dim == 3:
             outside |= (x[:, 1] < 0) | (x[:, 1] > WIDTH_3D)
         self.escaped = max(self.escaped, int(outside.sum()))
+        for solid in scene.solids:
+            self.in_solids = max(self.in_solids, int(solid.shape.contains(x).sum()))
         if T >= self.next - 1e-9:
             self.rows.append((T, front(sim)))
             self.next += 0.05
@@ -154,6 +174,8 @@ def validate(sim: Simulation, log: FrontLog) -> dict[str, Any]:
         return {}
     rows = np.array(log.rows)
     inside = (ref[:, 0] <= rows[-1, 0] + 1e-9) & (ref[:, 0] <= T_IMPACT)
+    if sim.scene.solids:  # the experiment had no obstacle: compare until the front nears it
+        inside &= ref[:, 1] <= OBSTACLE[0][0] / L - 0.1
     z = np.interp(ref[inside, 0], rows[:, 0], rows[:, 1])
     rel = (z - ref[inside, 1]) / ref[inside, 1]
     return {
@@ -162,7 +184,18 @@ def validate(sim: Simulation, log: FrontLog) -> dict[str, Any]:
         "front_relative_rms_error": float(np.sqrt(np.mean(rel**2))),
         "T_end": float(rows[-1, 0]),
         "particles_outside_tank": log.escaped,
+        **_obstacle_rows(sim, log),
     }
+
+
+def _obstacle_rows(sim: Simulation, log: FrontLog) -> dict[str, Any]:
+    """With the obstacle: the most fluid particles ever inside it and the largest
+    horizontal force on it (N per unit width; the pressure and viscous parts)."""
+    if not sim.scene.solids:
+        return {}
+    fx = [r.forces.get("obstacle.pressure.x", 0.0) + r.forces.get("obstacle.viscous.x", 0.0)
+          for r in sim.records]  # fmt: skip
+    return {"fluid_in_obstacle": log.in_solids, "peak_force_x": float(max(fx, default=0.0))}
 
 
 def figures(sim: Simulation, out: Path, log: FrontLog) -> None:
