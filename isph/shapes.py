@@ -60,8 +60,10 @@ __all__ = [
     "Query",
     "Shape",
     "Sphere",
+    "Transformed",
     "TriangleMesh",
     "Union",
+    "rotation_2d",
     "shape_from_dict",
 ]
 
@@ -756,6 +758,79 @@ def _winding_number(x, a, ab, ac):
     return out
 
 
+# --- placement -------------------------------------------------------------------------
+
+
+class Transformed(Shape):
+    """`base` moved rigidly: x = R X + b for its points X (R a rotation, (d, d)).
+
+    A solid's shape at time t under a prescribed motion
+    (:mod:`isph.flow.physics.moving_solids`), or a shape placed at an angle.
+    """
+
+    kind: ClassVar[str] = "transformed"
+
+    def __init__(self, base: Shape, rotation: object, translation: object) -> None:
+        R = np.asarray(rotation, dtype=np.float64)
+        b = np.asarray(translation, dtype=np.float64)
+        d = base.dim
+        if R.shape != (d, d) or not np.allclose(R @ R.T, np.eye(d), atol=1e-10):
+            raise InputError(f"transformed: rotation must be a ({d}, {d}) rotation matrix")
+        if b.shape != (d,) or not np.isfinite(b).all():
+            raise InputError(f"transformed: translation must be {d} finite numbers")
+        self.base, self.rotation, self.translation = base, R, b
+
+    @property
+    def dim(self) -> int:  # type: ignore[override]
+        return self.base.dim
+
+    def _query(self, x: np.ndarray) -> Query:
+        q = self.base._query((x - self.translation) @ self.rotation)  # R^T (x - b), row-wise
+        R, b = self.rotation, self.translation
+        return Query(q.distance, q.closest @ R.T + b, q.normal @ R.T)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = self.base.bounds()
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            return np.full(self.dim, -np.inf), np.full(self.dim, np.inf)
+        corners = np.array(np.meshgrid(*zip(lo, hi, strict=True), indexing="ij"))
+        corners = corners.reshape(self.dim, -1).T @ self.rotation.T + self.translation
+        return corners.min(axis=0), corners.max(axis=0)
+
+    def boundary(self, spacing: float) -> tuple[np.ndarray, np.ndarray] | None:
+        exact = self.base.boundary(spacing)
+        if exact is None:
+            return None
+        v, cells = exact
+        return v @ self.rotation.T + self.translation, cells
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "shape": self.kind,
+            "base": self.base.to_dict(),
+            "rotation": self.rotation.tolist(),
+            "translation": self.translation.tolist(),
+        }
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> Transformed:
+        _keys(cls, params, "base", "rotation", "translation")
+        return cls(shape_from_dict(params["base"]), params["rotation"], params["translation"])
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, Transformed) and other.base == self.base
+                and np.array_equal(other.rotation, self.rotation)
+                and np.array_equal(other.translation, self.translation))  # fmt: skip
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def rotation_2d(angle: float) -> np.ndarray:
+    """The 2D rotation by `angle` (radians, counter-clockwise)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
 # --- combinations ---------------------------------------------------------------------
 
 
@@ -855,5 +930,5 @@ class Difference(Intersection):
 
 
 for _cls in (Box, Sphere, HalfPlane, Cylinder, Polygon, TriangleMesh, Union, Intersection,
-             Difference):  # fmt: skip
+             Difference, Transformed):  # fmt: skip
     SHAPES.add(_cls.kind, _cls)

@@ -12,15 +12,16 @@ A_c); x_0 is the centroid of the surface.  p(x_c) is the linear least-squares fi
 of the fluid pressures within 2h of x_c, evaluated on the surface (exact for a
 hydrostatic pressure: on the closed polygon of a body's exact boundary a submerged
 body feels rho g V to round-off, Archimedes); du/dn is the one-sided second-order
-difference (4 u(x_c + dx n) - u(x_c + 2 dx n) - 3 u_s) / (2 dx) of quadratic fits of
-the fluid velocity (exact for a Poiseuille profile), u_s = 0 the solid's velocity (on a no-slip
+difference (4 w(x_c + dx n) - w(x_c + 2 dx n)) / (2 dx) of quadratic fits of the
+fluid velocity less the solid's rigid velocity, w = u - u_rigid (exact for a
+Poiseuille profile; a rigid motion has no strain and w = 0 on the wall) (on a no-slip
 wall (grad u)^T n = 0, so mu du/dn is the whole viscous traction).  A cell no fluid
 reaches (dry, or beyond the fluid) feels nothing.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -202,10 +203,14 @@ def solid_forces(
     h: float,
     dx: float,
     mu: float,
+    rigid: Sequence[Callable[[np.ndarray], np.ndarray] | None] | None = None,
 ) -> dict[str, float]:
     """Each solid's pressure and viscous force and their moment about its surface
     centroid: ``{"<label>.pressure.x": ..., "<label>.viscous.x": ..., "<label>.moment"
-    (2D; ".moment.x/y/z" in 3D)}`` (see the module docstring)."""
+    (2D; ".moment.x/y/z" in 3D)}`` (see the module docstring).  `rigid[k]`: the
+    velocity field of solid k's rigid motion, x (n, d) -> (n, d) (None or absent: at
+    rest); the traction is mu d(u - u_rigid)/dn (a rigid motion has no strain, and
+    u - u_rigid vanishes on the wall: a rotating body's own shear is not its stress)."""
     f = ps.fluid
     x, p, v = ps.x[f], ps.p[f], ps.v[f]
     tree = cKDTree(x) if x.shape[0] else None
@@ -221,9 +226,13 @@ def solid_forces(
             ps_fit, wet = polynomial_fit(quad.points, x, p, radius, tree)
             pressure = np.where(wet[:, None], -ps_fit[:, :1] * n, 0.0) * w[:, None]
             if mu > 0:
-                u1, r1 = polynomial_fit(quad.points + dx * n, x, v, radius, tree, order=2)
-                u2, r2 = polynomial_fit(quad.points + 2 * dx * n, x, v, radius, tree, order=2)
-                dudn = (4 * u1 - u2) / (2 * dx)  # the solid's velocity is 0
+                p1, p2 = quad.points + dx * n, quad.points + 2 * dx * n
+                u1, r1 = polynomial_fit(p1, x, v, radius, tree, order=2)
+                u2, r2 = polynomial_fit(p2, x, v, radius, tree, order=2)
+                motion = rigid[k] if rigid is not None else None
+                if motion is not None:
+                    u1, u2 = u1 - motion(p1), u2 - motion(p2)
+                dudn = (4 * u1 - u2) / (2 * dx)
                 viscous = np.where((wet & r1 & r2)[:, None], mu * dudn, 0.0) * w[:, None]
         lever = quad.points - quad.centre if w.size else np.zeros((0, ps.dim))
         for name, part in (("pressure", pressure), ("viscous", viscous)):

@@ -70,7 +70,8 @@ class InvariantCheck:
             bad = ps.non_finite(name)
             if bad.size:
                 raise InvariantError(f"non-finite {name} {where} at {_named(ps, bad)}")
-        for side, inside in inside_walls(ps, scene.walls, scene.dx, scene.solids).items():
+        solids = sim.physics.place_solids(scene.solids, sim.t)
+        for side, inside in inside_walls(ps, scene.walls, scene.dx, solids).items():
             raise InvariantError(f"fluid inside the {side} {where}: {_named(ps, inside)}")
 
 

@@ -92,9 +92,22 @@ class Simulation:
         return self._surfaces
 
     def _forces(self) -> dict[str, float]:
+        """The forces on the solids where they are now (moving ones moved with their
+        surface cells, which carry the solid's velocity)."""
         sc = self.scene
         mu = sc.rho0 * float(sc.effects.get("viscosity", {}).get("nu", 0.0))
-        return solid_forces(self.particles, sc.solids, self.surfaces, sc.h, sc.dx, mu)
+        placed = self.physics.place_solids(sc.solids, self.t)
+        surfaces, rigid = [], []
+        for k, (solid, q) in enumerate(zip(placed, self.surfaces, strict=True)):
+            if solid is sc.solids[k]:
+                surfaces.append(q)
+                rigid.append(None)
+                continue
+            R, b = solid.shape.rotation, solid.shape.translation
+            surfaces.append(SurfaceQuadrature(q.points @ R.T + b, q.normals @ R.T, q.weights,
+                                              q.centre @ R.T + b))  # fmt: skip
+            rigid.append(lambda x, k=k: self.physics.solid_velocity(k, x, self.t))
+        return solid_forces(self.particles, placed, surfaces, sc.h, sc.dx, mu, rigid)
 
     def next_dt(self, until: float) -> float:
         """The adaptive time step, shortened to land exactly on `until`."""

@@ -13,6 +13,7 @@ from . import (  # noqa: F401  (registration)
     eulerian,
     free_surface,
     gravity,
+    moving_solids,
     moving_walls,
     periodic,
     shifting,

@@ -28,6 +28,7 @@ HOOKS = (
     "dt_limit",  # (scene, particles) -> the largest stable time step of the term
     "shift",  # (ctx) -> particle shifts after the projection
     "fixed_frame",  # (attribute) the particles do not move (Eulerian frame)
+    "place_solids",  # (solids, t) -> the scene's solids where they are at time t
 )
 
 
@@ -147,6 +148,19 @@ class Physics:
         """Wall velocities and accelerations at t + dt into `ctx` (in place)."""
         for term in self._hooks["wall_velocity"]:
             term.wall_velocity(ctx)
+
+    def place_solids(self, solids: list, t: float) -> list:
+        """The scene's solids where they are at time t (as given without moving ones)."""
+        for term in self._hooks["place_solids"]:
+            solids = term.place(solids, t)
+        return solids
+
+    def solid_velocity(self, k: int, x: np.ndarray, t: float) -> np.ndarray:
+        """The velocity of solid k at points x (n, d) at time t (zero unless it moves)."""
+        for term in self._hooks["place_solids"]:
+            if k in term.motions:
+                return term.motions[k].velocity(x, t)
+        return np.zeros_like(x)
 
     def surface(self, ctx: Any) -> Any:
         """The free surface of this step (:class:`~isph.flow.physics.free_surface.Surface`),

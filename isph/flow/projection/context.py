@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,6 +39,8 @@ class StepContext:
     space: PressureSpace | None = None
     surface_mask: np.ndarray | None = None
     surface_normals: np.ndarray | None = None
+    #: the scene's solids where they are at t (moving ones placed by their motion)
+    solids: list = field(default_factory=list)
     _sums: tuple[np.ndarray, np.ndarray] | None = None
     _grad_u: np.ndarray | None = None
     _moments: np.ndarray | None = None

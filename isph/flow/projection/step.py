@@ -255,7 +255,8 @@ def _advance(
         books["potential.moves"] = energy.potential(m, dt * ps.v[f_idx], g)
         books["potential.shift"] = energy.potential(m, shift[f_idx], g)
     ps.x += ctx.wall_displacement
-    keep_inside(ps, scene.walls, scene.dx, MIN_WALL_GAP * scene.dx, scene.solids)
+    solids = physics.place_solids(scene.solids, t + dt)
+    keep_inside(ps, scene.walls, scene.dx, MIN_WALL_GAP * scene.dx, solids)
     if periodic is not None:
         wrap(ps.x, scene, periodic)
     _close_books(books, m, ps.v[f_idx], ps.x[f_idx], x_old, g, k_carried)
@@ -324,6 +325,7 @@ def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
     nl = kept.nl if kept is not None else _neighbours(ps, scene, periodic)
     timings["neighbours"] = time.perf_counter() - t0
     ctx = StepContext(scene, ps, t, dt, nl, np.zeros_like(ps.v), np.zeros_like(ps.v), ps.v.copy())
+    ctx.solids = physics.place_solids(scene.solids, t)
     physics.wall_velocity(ctx)
     surface = physics.surface(ctx)
     if surface is not None:
@@ -354,13 +356,14 @@ def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
     return ctx, geo, r
 
 
-def ghost_field(ps: ParticleSet, scene: Scene, physics: Physics) -> np.ndarray:
+def ghost_field(ps: ParticleSet, scene: Scene, physics: Physics, t: float = 0.0) -> np.ndarray:
     """The velocity of every particle, wall particles carrying their no-slip ghost
-    velocities (:func:`isph.flow.walls.ghost_velocities`) at the present positions: the
-    smooth field through the wall faces that probes and centrelines interpolate."""
+    velocities (:func:`isph.flow.walls.ghost_velocities`) at the present positions (the
+    time `t`, for moving solids): the smooth field through the wall faces that probes
+    and centrelines interpolate."""
     nl = _neighbours(ps, scene, _periodic(physics, scene))
     fluid, wall = ps.kind == FLUID, ps.kind == WALL
-    mirrors = mirror_offsets(ps, scene.walls, scene.dx, scene.solids)
+    mirrors = mirror_offsets(ps, scene.walls, scene.dx, physics.place_solids(scene.solids, t))
     space = pressure_space(nl, fluid, fluid, wall, h=scene.h, mirror_offsets=mirrors)
     return ghost_velocities(ps.v, space.ghost, space.wall_weight, wall)
 
@@ -380,7 +383,7 @@ def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timin
     if state.zero_sums is None:
         state.zero_sums = ZeroSumSolver()
     weights = pair_weights(scene.projection.weights, nl, kgf, V, fluid, unknown, state.zero_sums)
-    mirrors = mirror_offsets(ps, scene.walls, scene.dx, scene.solids)
+    mirrors = mirror_offsets(ps, scene.walls, scene.dx, ctx.solids)
     space = pressure_space(nl, fluid, unknown, wall, h=scene.h, mirror_offsets=mirrors)
     t1 = time.perf_counter()
     eps = scene.projection.theta(ctx.surface_mask is not None)
