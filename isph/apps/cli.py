@@ -27,7 +27,10 @@ COMMANDS: Registry[tuple[str, Callable, Callable]] = Registry("command")
 
 
 def _run_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("script", help="a case script, e.g. cases/lid_driven_cavity.py")
+    p.add_argument(
+        "script",
+        help="a case script (cases/lid_driven_cavity.py) or a scene file (scene.json, .toml)",
+    )
     p.add_argument(
         "case_args", nargs=argparse.REMAINDER, metavar="...",
         help="the case's options (see: isph run SCRIPT --help)",
@@ -41,8 +44,13 @@ def run_script(script: str, argv: Sequence[str] = ()) -> int:
     """
     path = Path(script)
     if not path.is_file():
-        print(f"isph run: no such case script: {script}", file=sys.stderr)
+        print(f"isph run: no such case script or scene file: {script}", file=sys.stderr)
         return 2
+    from .scene_file import SCENE_SUFFIXES, run_scene_file  # the simulator, on demand
+
+    if path.suffix.lower() in SCENE_SUFFIXES:  # a scene written as a file
+        run_scene_file(path, argv)
+        return 0
     saved_argv, saved_path = sys.argv, list(sys.path)
     sys.argv = [str(path), *argv]
     sys.path.insert(0, str(path.resolve().parent))
@@ -59,7 +67,11 @@ def _run(args: argparse.Namespace) -> int:
 
 COMMANDS.add(
     "run",
-    ("run a case script with its options (isph run cases/CASE.py --help)", _run_arguments, _run),
+    (
+        "run a case script or a scene file with its options (isph run cases/CASE.py --help)",
+        _run_arguments,
+        _run,
+    ),
 )
 
 

@@ -222,24 +222,25 @@ def run_figures(
     records: list[StepRecord] | None = None,
 ) -> list[Path]:
     """The figures of a run's frames: ``animation_<field>.<animation>``, with
-    `strip` > 0 ``strip_<field>.png`` (`strip` snapshots), and ``energy.png``, the
-    energy books of `records` (default: the steps in the run's latest checkpoint);
-    the paths written.
+    `strip` > 0 ``strip_<field>.png`` (`strip` snapshots), and those of its records
+    (default: the steps in the run's latest checkpoint): ``energy.png``, the energy
+    books, and with solids ``forces.csv`` / ``forces.png``; the paths written.
 
     What the case scripts and ``isph figures RUN_DIR`` call.  A run without
-    frames (``--output-every 0``) gets none, with a warning.
+    frames (``--output-every 0``) gets no frame figures, with a warning.
     """
+    run_dir = Path(run_dir)
+    paths: list[Path] = []
     try:
         run_frames(run_dir)
     except InputError as exc:
         warnings.warn(f"no figures of the frames: {exc}", stacklevel=2)
-        return []
-    run_dir = Path(run_dir)
-    paths = [animate(run_dir, field, run_dir / f"animation_{field}.{animation}", fps=fps,
-                     time_label=time_label)]  # fmt: skip
-    if strip > 0:
-        paths.append(run_dir / f"strip_{field}.png")
-        plot_strip(run_dir, paths[-1], field=field, count=strip, time_label=time_label)
+    else:
+        paths.append(animate(run_dir, field, run_dir / f"animation_{field}.{animation}",
+                             fps=fps, time_label=time_label))  # fmt: skip
+        if strip > 0:
+            paths.append(run_dir / f"strip_{field}.png")
+            plot_strip(run_dir, paths[-1], field=field, count=strip, time_label=time_label)
     if records is None:
         latest = latest_checkpoint(run_dir / CHECKPOINTS)
         records = [] if latest is None else records_from_columns(load_checkpoint(latest)[0])
