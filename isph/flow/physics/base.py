@@ -34,11 +34,13 @@ HOOKS = (
 
 @dataclass(frozen=True)
 class Param:
-    """A term parameter: default (None: required), validity check and its meaning."""
+    """A term parameter: default (None: required), validity check, its meaning and
+    its units (SI, in the scene's units; "" for a number without or a name)."""
 
     default: Any
     check: Callable[[Any, Scene], bool]
     meaning: str
+    units: str = ""
 
 
 class Term:

@@ -68,7 +68,7 @@ class DensityRelaxation(Term):
     NAME = "density_relaxation"
     PARAMS = {
         "tau": Param(10.0, lambda v, s: 0 < float(v) < np.inf,
-                     "relaxation time in units of h / max|u|"),
+                     "relaxation time", "h / max|u|"),
         "on": Param("positions", lambda v, s: v in SOURCE_ON,
                     "'positions' (a transport velocity) or 'velocity' (the fluid's)"),
         "rtol": Param(1e-2, lambda v, s: 0 < float(v) < 1,

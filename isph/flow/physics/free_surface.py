@@ -57,7 +57,7 @@ class FreeSurface(Term):
             "div r below which a particle is on the surface",
         ),
         "delta": Param(
-            0.5, lambda v, s: 0 <= float(v) <= 1.5, "distance of p = 0 beyond the particle, in dx"
+            0.5, lambda v, s: 0 <= float(v) <= 1.5, "distance of p = 0 beyond the particle", "dx"
         ),
     }
     HOOKS = ("surface",)

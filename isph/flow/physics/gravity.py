@@ -36,7 +36,7 @@ class Gravity(Term):
     """
 
     NAME = "gravity"
-    PARAMS = {"g": Param(None, _vector, "acceleration vector, one component per axis")}
+    PARAMS = {"g": Param(None, _vector, "acceleration vector, one component per axis", "m/s^2")}
     HOOKS = ("body_force", "acceleration", "dt_limit")
 
     def __init__(self, scene, **params) -> None:

@@ -43,7 +43,7 @@ class MovingWalls(Term):
 
     NAME = "moving_walls"
     PARAMS = {
-        "velocity": Param(None, _motions, "mapping side -> velocity vector or callable(t)"),
+        "velocity": Param(None, _motions, "mapping side -> velocity vector or callable(t)", "m/s"),
         "move": Param(False, lambda v, s: isinstance(v, bool), "advect the wall particles"),
     }
     HOOKS = ("wall_velocity",)

@@ -96,7 +96,7 @@ class Shifting(Term):
         "kind": Param("lind", lambda v, s: v in ("lind", "xu"), "'lind' or 'xu'"),
         "A": Param(2.0, lambda v, s: 0 < float(v) <= 10, "Lind coefficient A (1..6 typical)"),
         "C": Param(0.04, lambda v, s: 0 < float(v) <= 1, "Xu coefficient C"),
-        "max_shift": Param(0.1, lambda v, s: 0 < float(v) <= 0.5, "largest shift, in dx"),
+        "max_shift": Param(0.1, lambda v, s: 0 < float(v) <= 0.5, "largest shift", "dx"),
         "speed": Param("max", lambda v, s: v in ("max", "local"), "'max' or 'local' speed in D"),
         "limit": Param(
             "stable",

@@ -60,7 +60,10 @@ class Viscosity(Term):
     NAME = "viscosity"
     PARAMS = {
         "nu": Param(
-            None, lambda v, s: float(v) > 0 and math.isfinite(float(v)), "kinematic viscosity > 0"
+            None,
+            lambda v, s: float(v) > 0 and math.isfinite(float(v)),
+            "kinematic viscosity > 0",
+            "m^2/s",
         ),
         "operator": Param(
             "auto",
