@@ -52,6 +52,10 @@ SMOKE = {
         ["--nx", "10"], 72, {"axes_error": 0.05, "kinetic_change": 0.1},  # 0.026, 0.052
         "drop.csv",
     ),
+    "periodic_cylinders": (  # 10 across the cell, a fifth solid: 76 fluid particles
+        ["--nx", "10", "--t-end", "0.05"], 76, {"steady": 1.0},
+        "forces.csv",
+    ),
     "standing_wave": (  # 2 nx across the tank, nx deep; three zero crossings
         ["--nx", "10", "--periods", "1.5"], 20 * 10, {"period_error": 0.2},  # 0.115
         "wave.csv",
