@@ -36,6 +36,7 @@ References
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from abc import ABC, abstractmethod
@@ -96,9 +97,20 @@ class Shape(ABC):
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) of a box holding the shape (entries may be infinite)."""
 
-    @abstractmethod
     def to_dict(self) -> dict[str, Any]:
-        """Plain data that :func:`shape_from_dict` turns back into this shape."""
+        """Plain data that :func:`shape_from_dict` turns back into this shape (here:
+        a dataclass shape's fields, vectors as lists)."""
+        fields = {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        return {"shape": self.kind, **fields}
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> Shape:
+        """The shape of :meth:`to_dict`'s fields (here: a dataclass shape's)."""
+        fields = dataclasses.fields(cls)
+        required = [f.name for f in fields if f.default is dataclasses.MISSING]
+        optional = tuple(f.name for f in fields if f.name not in required)
+        _keys(cls, params, *required, optional=optional)
+        return cls(**{k: _tupled(v) for k, v in params.items()})
 
     def boundary(self, spacing: float) -> tuple[np.ndarray, np.ndarray] | None:
         """The surface as cells of about `spacing`: (vertices (m, d), cells (k, d)
@@ -281,14 +293,6 @@ class Box(Shape):
         (x0, y0), (x1, y1) = self.lo, self.hi
         return _closed_polyline(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]), spacing)
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"shape": self.kind, "lo": list(self.lo), "hi": list(self.hi)}
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, Any]) -> Box:
-        _keys(cls, params, "lo", "hi")
-        return cls(tuple(params["lo"]), tuple(params["hi"]))
-
 
 @dataclass(frozen=True)
 class Sphere(Shape):
@@ -325,14 +329,6 @@ class Sphere(Shape):
         k = np.arange(m)
         return v, np.column_stack([k, np.roll(k, -1)])
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"shape": self.kind, "centre": list(self.centre), "radius": self.radius}
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, Any]) -> Sphere:
-        _keys(cls, params, "centre", "radius")
-        return cls(tuple(params["centre"]), params["radius"])
-
 
 @dataclass(frozen=True)
 class HalfPlane(Shape):
@@ -360,15 +356,6 @@ class HalfPlane(Shape):
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return np.full(self.dim, -np.inf), np.full(self.dim, np.inf)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"shape": self.kind, "point": list(self.point),
-                "normal_vector": list(self.normal_vector)}  # fmt: skip
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, Any]) -> HalfPlane:
-        _keys(cls, params, "point", "normal_vector")
-        return cls(tuple(params["point"]), tuple(params["normal_vector"]))
 
 
 @dataclass(frozen=True)
@@ -420,16 +407,6 @@ class Cylinder(Shape):
         ends = np.stack([c - 0.5 * self.length * a, c + 0.5 * self.length * a])
         return ends.min(axis=0) - disc, ends.max(axis=0) + disc
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"shape": self.kind, "centre": list(self.centre), "axis": list(self.axis),
-                "radius": self.radius, "length": self.length}  # fmt: skip
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, Any]) -> Cylinder:
-        _keys(cls, params, "centre", "axis", "radius", "length")
-        return cls(tuple(params["centre"]), tuple(params["axis"]), params["radius"],
-                   params.get("length"))  # fmt: skip
-
 
 def _perpendicular(a: np.ndarray) -> np.ndarray:
     """A unit vector perpendicular to the unit vector a."""
@@ -438,17 +415,26 @@ def _perpendicular(a: np.ndarray) -> np.ndarray:
     return p / np.linalg.norm(p)
 
 
-def _keys(cls: type, params: Mapping[str, Any], *required: str) -> bool:
-    """Refuse unknown or missing keys of a shape's plain data; True when all is well."""
-    unknown = [k for k in params if k not in required]
+def _keys(cls: type, params: Mapping[str, Any], *required: str, optional: tuple = ()) -> None:
+    """Refuse unknown or missing keys of a shape's plain data."""
+    valid = (*required, *optional)
+    unknown = [k for k in params if k not in valid]
     if unknown:
         raise InputError(f"shape {cls.kind!r}: unknown key {unknown[0]!r}; valid keys are: "
-                         + ", ".join(required))  # fmt: skip
-    optional = {"length"}
-    missing = [k for k in required if k not in params and k not in optional]
+                         + ", ".join(valid))  # fmt: skip
+    missing = [k for k in required if k not in params]
     if missing:
         raise InputError(f"shape {cls.kind!r} is missing {missing}")
-    return True
+
+
+def _plain(value: Any) -> Any:
+    """Tuples as lists, recursively (JSON's arrays)."""
+    return [_plain(v) for v in value] if isinstance(value, tuple | list) else value
+
+
+def _tupled(value: Any) -> Any:
+    """Lists as tuples, recursively (a dataclass shape's fields)."""
+    return tuple(_tupled(v) for v in value) if isinstance(value, list | tuple) else value
 
 
 # --- polygon (2D) and triangle mesh (3D) ------------------------------------------------
@@ -525,14 +511,6 @@ class Polygon(Shape):
 
     def boundary(self, spacing: float) -> tuple[np.ndarray, np.ndarray] | None:
         return _closed_polyline(np.asarray(self.vertices), spacing)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"shape": self.kind, "vertices": [list(v) for v in self.vertices]}
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, Any]) -> Polygon:
-        _keys(cls, params, "vertices")
-        return cls(tuple(map(tuple, params["vertices"])))
 
 
 def _closed_polyline(corners: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
