@@ -122,3 +122,21 @@ def test_placed_shapes_and_bad_motions():
     scene.effects["moving_solids"] = {"motions": {"wheel": {"angular_velocity": 1.0}}}
     with pytest.raises(InputError, match="moving_solids"):
         scene.check()
+
+
+def test_a_3d_motion_is_a_rigid_rotation_about_its_centre():
+    """The rotation vector form (Rodrigues): carried points keep their distances, the
+    velocity is omega x (x - c) + V, and a quarter turn about z maps x to y."""
+    from isph.flow.physics.moving_solids import Motion
+
+    w = np.array([0.0, 0.0, math.pi / 2])
+    m = Motion({"angular_velocity": w, "velocity": (1.0, 0.0, 0.0)}, np.zeros(3), 3, "top")
+    x = np.random.default_rng(4).normal(size=(20, 3))
+    y = m.carry(x, 0.0, 1.0)
+    d0 = np.linalg.norm(x[:, None] - x[None], axis=2)
+    assert np.allclose(np.linalg.norm(y[:, None] - y[None], axis=2), d0)
+    e = np.array([[1.0, 0.0, 0.0]])
+    assert np.allclose(m.carry(e, 0.0, 1.0), [[1.0, 1.0, 0.0]])  # turned, then moved by V
+    assert np.allclose(m.velocity(x, 0.0), np.cross(w, x) + np.array([1.0, 0.0, 0.0]), atol=1e-6)
+    shape = m.placed(Sphere((0.0, 0.0, 0.0), 0.5), 1.0)
+    assert np.allclose(shape.signed_distance([[1.0, 0.0, 0.0]]), [-0.5])
