@@ -41,6 +41,7 @@ _EXPORTS = {
     "ProjectionSettings": "isph.flow.scene",
     "OutputSettings": "isph.flow.scene",
     "ParticleSet": "isph.particles",
+    "Solid": "isph.flow.solids",
     "Box": "isph.shapes",
     "Sphere": "isph.shapes",
     "Cylinder": "isph.shapes",
