@@ -80,3 +80,27 @@ def test_bad_scene_files_are_refused_naming_the_file(tmp_path):
     good.write_text(TOML)
     with pytest.raises(SystemExit):
         cli(["run", str(good), "--nx", "20"])
+
+
+def test_the_walkthroughs_toml_is_a_scene(tmp_path):
+    """docs/scenes.md's TOML example loads and is the scene its Python steps build."""
+    import re
+    from pathlib import Path
+
+    import isph
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "scenes.md").read_text()
+    toml = re.search(r"```toml\n(.*?)```", page, re.S).group(1)
+    path = tmp_path / "tank.toml"
+    path.write_text(toml)
+    scene = load_scene(path)
+    assert [s.name for s in scene.solids] == ["slope", "obstacle"]
+    built = isph.Scene(
+        name="tank", dim=2, dx=0.02, domain=((0.0, 0.0), (1.0, 1.0)),
+        fluid=[isph.FluidBlock((0.0, 0.0), (1.0, 0.5))], walls=("x-", "x+", "y-"),
+        effects={"gravity": {"g": (0.0, -9.81)}, "free_surface": {}}, rho0=1000.0,
+        solids=[isph.Solid(isph.HalfPlane((0.0, 0.05), (-1.0, 5.0)), name="slope"),
+                isph.Solid(isph.Box((0.15, 0.2), (0.35, 0.3)), name="obstacle")],
+        time=isph.TimeSettings(t_end=1.0),
+    )  # fmt: skip
+    assert scene.to_dict() == built.check().to_dict()
