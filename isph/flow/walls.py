@@ -105,7 +105,7 @@ def keep_inside(
             into = out & (sgn * ps.v[:, a] > 0)
             ps.v[into, a] = 0.0
             moved |= out
-    f = np.flatnonzero(fluid)
+    f = np.flatnonzero(fluid) if solids else np.zeros(0, dtype=np.int64)
     for solid in solids:
         q = solid.shape.query(ps.x[f])
         close = q.distance < min_gap
