@@ -129,6 +129,7 @@ def test_a_tank_with_a_slope_and_an_obstacle_stays_at_rest():
     H = 0.5
     scene.initial_pressure = lambda x: scene.rho0 * G * (H - x[:, 1])
     scene.time.t_end = 100 * math.sqrt(H / G)
+    scene.time.force = 0.5  # dt = 0.5 sqrt(h / g): half the steps, a harder test if any
     scene.effects["viscosity"] = {"nu": 1e-3}
     sim = _quiet(lambda: Simulation(scene))
     fastest = 0.0
