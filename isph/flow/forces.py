@@ -1,22 +1,24 @@
 """The force and moment the fluid exerts on every solid, and the solids' surfaces.
 
-Each solid's surface is the zero level of its signed distance, contoured on a grid
-of dx / 2 (pyvista) with the vertices moved onto the exact surface
-(:func:`surface_mesh`: line segments in 2D, triangles in 3D; written beside the
-frames for ParaView).  The force is the surface integral of the traction,
+Each solid's surface is its exact boundary where the shape has one
+(:meth:`isph.shapes.Shape.boundary`: a box, disk, polygon or mesh), else the zero
+level of its signed distance contoured on a grid of dx / 2 (pyvista) with the
+vertices moved onto the surface (:func:`surface_mesh`: segments in 2D, triangles in
+3D; written beside the frames for ParaView).  The force is the surface integral of
+the traction,
 
-    F = sum_c (-p(x_c) n_c + mu (du/dn)(x_c)) A_c,    M = sum_c (x_c - x_0) x dF_c,
+    F = sum_c (-p(x_c) n_c + mu (dw/dn)(x_c)) A_c,    M = sum_c (x_c - x_0) x dF_c,
 
-over the cells c (centre x_c, outward normal n_c of the solid, length or area
-A_c); x_0 is the centroid of the surface.  p(x_c) is the linear least-squares fit
-of the fluid pressures within 2h of x_c, evaluated on the surface (exact for a
-hydrostatic pressure: on the closed polygon of a body's exact boundary a submerged
-body feels rho g V to round-off, Archimedes); du/dn is the one-sided second-order
-difference (4 w(x_c + dx n) - w(x_c + 2 dx n)) / (2 dx) of quadratic fits of the
-fluid velocity less the solid's rigid velocity, w = u - u_rigid (exact for a
-Poiseuille profile; a rigid motion has no strain and w = 0 on the wall) (on a no-slip
-wall (grad u)^T n = 0, so mu du/dn is the whole viscous traction).  A cell no fluid
-reaches (dry, or beyond the fluid) feels nothing.
+over the cells c (centre x_c, the cell's own outward normal n_c, length or area A_c;
+x_0 the centroid of the surface).  p(x_c) is the linear least-squares fit of the
+fluid pressures within 2h of x_c, evaluated on the surface (exact for a hydrostatic
+pressure: on the closed polygon of an exact boundary a submerged body feels rho g V
+to round-off, Archimedes).  dw/dn is the one-sided second-order difference
+(4 w(x_c + dx n) - w(x_c + 2 dx n)) / (2 dx) of quadratic fits of w = u - u_rigid,
+the fluid velocity less the solid's rigid velocity: w = 0 on a no-slip wall, so
+(grad w)^T n = 0 there and mu dw/dn is the whole viscous traction (a rigid motion has
+no strain); exact for a Poiseuille profile.  A cell no fluid reaches (dry, or beyond
+the fluid) feels nothing.
 """
 
 from __future__ import annotations
