@@ -140,3 +140,24 @@ def test_a_3d_motion_is_a_rigid_rotation_about_its_centre():
     assert np.allclose(m.velocity(x, 0.0), np.cross(w, x) + np.array([1.0, 0.0, 0.0]), atol=1e-6)
     shape = m.placed(Sphere((0.0, 0.0, 0.0), 0.5), 1.0)
     assert np.allclose(shape.signed_distance([[1.0, 0.0, 0.0]]), [-0.5])
+
+
+def test_a_run_with_a_moving_solid_resumes_where_the_solid_is():
+    """Turned by 90 degrees, fluid lies where the paddle was at t = 0: the check of
+    a resumed state must not hold it against the paddle's first place (it did), and the
+    resumed run continues as the uninterrupted one."""
+    sim = _quiet(lambda: Simulation(paddle()))
+    while sim.t < 0.8:
+        sim.step()
+    ps = sim.particles
+    f = np.flatnonzero(ps.fluid)
+    k = f[np.argmin(np.linalg.norm(ps.x[f] - (0.3, 0.5), axis=1))]
+    ps.x[k] = (0.3, 0.5)  # in the paddle's first place, outside the turned paddle
+    assert sim.physics.place_solids(sim.scene.solids, sim.t)[0].shape.signed_distance(
+        ps.x[k : k + 1])[0] > 0.1  # fmt: skip
+    arrays, meta = sim.state()
+    again = Simulation.from_state(sim.scene, arrays, meta)
+    for s in (sim, again):
+        s.step()
+    assert again.t == sim.t
+    assert np.array_equal(again.particles.x, sim.particles.x)

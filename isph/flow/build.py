@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Collection
 
 import numpy as np
 
@@ -95,11 +96,14 @@ def fluid_points(scene: Scene) -> np.ndarray:
     return points
 
 
-def check_particles(ps: ParticleSet, scene: Scene) -> ParticleSet:
+def check_particles(ps: ParticleSet, scene: Scene, moving: Collection[int] = ()) -> ParticleSet:
     """Refuse a particle set a run of `scene` cannot start from, naming the array and
     the particles (:meth:`ParticleSet.check`, with the scene's dimension), or the
-    wall whose face fluid particles lie beyond; returns `ps`."""
+    wall or solid fluid particles lie beyond or inside; returns `ps`.  The solids
+    listed in `moving` are not checked: a resumed state's are not where the scene
+    gives them (the run's invariant check places them)."""
     ps.check(scene.dim)
-    for side, inside in inside_walls(ps, scene.walls, scene.dx, scene.solids).items():
+    solids = [s for k, s in enumerate(scene.solids) if k not in moving]
+    for side, inside in inside_walls(ps, scene.walls, scene.dx, solids).items():
         raise InputError(f"particle array x: fluid {particle_list(inside)} inside the {side}")
     return ps

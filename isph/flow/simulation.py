@@ -63,7 +63,7 @@ class Simulation:
         self.scene = scene.check()
         self.physics = Physics(scene)
         self.particles = (
-            check_particles(particles, scene)
+            check_particles(particles, scene, self.physics.moving_solids())
             if particles is not None
             else build_particles(scene, self.physics)
         )

@@ -157,6 +157,10 @@ class Physics:
             solids = term.place(solids, t)
         return solids
 
+    def moving_solids(self) -> set[int]:
+        """The indices of the scene's solids that some term moves."""
+        return {k for term in self._hooks["place_solids"] for k in term.motions}
+
     def solid_velocity(self, k: int, x: np.ndarray, t: float) -> np.ndarray:
         """The velocity of solid k at points x (n, d) at time t (zero unless it moves)."""
         for term in self._hooks["place_solids"]:
