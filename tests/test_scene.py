@@ -133,3 +133,36 @@ def test_an_initial_position_of_the_wrong_shape_is_refused_by_name():
         Simulation(scene)
     moved = Simulation(sw.make_scene(6, 0.1)).particles
     assert moved.x[moved.fluid, 1].max() > sw.H - sw.H / 12  # the crest at the wall: raised
+
+
+def test_a_given_particle_set_takes_the_scenes_initial_fields_and_is_checked_for_volume():
+    """Issue: initial_velocity was silently ignored for given particles and a wrong
+    volume accepted.  A resumed state keeps its own velocities (from_state)."""
+    import dataclasses
+
+    import numpy as np
+
+    from isph.errors import InputError
+    from isph.flow.build import build_particles
+    from isph.flow.physics import Physics
+    from isph.flow.scene import FluidBlock, Scene
+    from isph.flow.simulation import Simulation
+
+    def spin(x):
+        return np.column_stack([-x[:, 1], x[:, 0]])
+
+    box = FluidBlock((0.0, 0.0), (1.0, 1.0))
+    scene = Scene(name="box", dim=2, dx=0.1, domain=((0.0, 0.0), (1.0, 1.0)), fluid=[box],
+                  walls=("x-", "x+", "y-", "y+"))  # fmt: skip
+    ps = build_particles(scene, Physics(scene))
+    given = dataclasses.replace(scene, initial_velocity=spin)
+    sim = Simulation(given, ps.take(np.arange(ps.n)))
+    f = sim.particles.fluid
+    assert np.array_equal(sim.particles.v[f], spin(sim.particles.x[f]))
+    arrays, meta = sim.state()
+    arrays = {**arrays, "particles.v": np.zeros_like(arrays["particles.v"])}
+    assert not Simulation.from_state(given, arrays, meta).particles.v.any()
+    heavy = ps.take(np.arange(ps.n))
+    heavy.m[heavy.fluid] *= 10.0
+    with pytest.raises(InputError, match=r"m / rho: fluid particles .* not within a factor 2"):
+        Simulation(scene, heavy)

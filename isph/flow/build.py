@@ -17,7 +17,7 @@ from .scene import Scene
 from .solids import FLUID_GAP, solid_layers, trim_fluid
 from .walls import inside_walls
 
-__all__ = ["build_particles", "check_particles", "fluid_points"]
+__all__ = ["apply_initial_fields", "build_particles", "check_particles", "fluid_points"]
 
 
 def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
@@ -69,10 +69,23 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
         moved = jitter(ps.x[f], dx, scene.jitter, seed=1)
         wrap(moved, scene, physics.periodic_axes(d))
         ps.x[f] = moved
-    if scene.initial_velocity is not None:
-        ps.v[ps.fluid] = np.asarray(scene.initial_velocity(ps.x[ps.fluid]), dtype=float)
-    if scene.initial_pressure is not None:
-        ps.p[ps.fluid] = np.asarray(scene.initial_pressure(ps.x[ps.fluid]), dtype=float)
+    return apply_initial_fields(ps, scene)
+
+
+def apply_initial_fields(ps: ParticleSet, scene: Scene) -> ParticleSet:
+    """The scene's ``initial_velocity`` and ``initial_pressure`` on the fluid particles
+    of `ps` (in place; built or given: both start from them); returns `ps`."""
+    f = ps.fluid
+    for name, field in (("initial_velocity", "v"), ("initial_pressure", "p")):
+        fn = getattr(scene, name)
+        if fn is None:
+            continue
+        value = np.asarray(fn(ps.x[f]), dtype=float)
+        target = getattr(ps, field)
+        if value.shape != target[f].shape or not np.isfinite(value).all():
+            raise InputError(f"scene.{name} must return finite values of shape "
+                             f"{target[f].shape}; got {value.shape}")  # fmt: skip
+        target[f] = value
     return ps
 
 
@@ -103,6 +116,15 @@ def check_particles(ps: ParticleSet, scene: Scene, moving: Collection[int] = ())
     listed in `moving` are not checked: a resumed state's are not where the scene
     gives them (the run's invariant check places them)."""
     ps.check(scene.dim)
+    volume = ps.m[ps.fluid] / ps.rho[ps.fluid]
+    cell = scene.dx**scene.dim
+    off = np.flatnonzero(~((volume > 0.5 * cell) & (volume < 2 * cell)))
+    if off.size:
+        raise InputError(
+            f"particle arrays m / rho: fluid {particle_list(np.flatnonzero(ps.fluid)[off])} "
+            f"have volumes {volume[off[0]]:.3g}..., not within a factor 2 of dx^{scene.dim} = "
+            f"{cell:.3g} (the kernel's h follows dx)"
+        )
     solids = [s for k, s in enumerate(scene.solids) if k not in moving]
     for side, inside in inside_walls(ps, scene.walls, scene.dx, solids).items():
         raise InputError(f"particle array x: fluid {particle_list(inside)} inside the {side}")

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import SolverBreakdownError
 from ..particles import ParticleSet
-from .build import build_particles, check_particles
+from .build import apply_initial_fields, build_particles, check_particles
 from .energy import balance
 from .forces import SurfaceQuadrature, solid_forces, surface_quadrature
 from .order import reorder_if_due
@@ -56,17 +56,23 @@ class Simulation:
         Checked on construction (:meth:`Scene.check`).
     particles : ParticleSet, optional
         Initial state (default: built from the scene), checked on construction
-        (:func:`isph.flow.build.check_particles`).
+        (:func:`isph.flow.build.check_particles`: positions, walls, solids, volumes);
+        the scene's ``initial_velocity`` / ``initial_pressure`` apply to it too.
+    initial : bool
+        Apply them (False: `particles` is a state to continue, :meth:`from_state`).
     """
 
-    def __init__(self, scene: Scene, particles: ParticleSet | None = None) -> None:
+    def __init__(
+        self, scene: Scene, particles: ParticleSet | None = None, *, initial: bool = True
+    ) -> None:
         self.scene = scene.check()
         self.physics = Physics(scene)
-        self.particles = (
-            check_particles(particles, scene, self.physics.moving_solids())
-            if particles is not None
-            else build_particles(scene, self.physics)
-        )
+        if particles is None:
+            self.particles = build_particles(scene, self.physics)
+        else:
+            self.particles = check_particles(particles, scene, self.physics.moving_solids())
+            if initial:  # a state to continue (from_state) keeps its own fields
+                apply_initial_fields(self.particles, scene)
         self.t = 0.0
         self.steps = 0
         self.records: list[StepRecord] = []
@@ -288,7 +294,7 @@ class Simulation:
         """A new simulation of `scene` continuing from a saved state."""
         sim = cls(scene, particles=ParticleSet.from_arrays(
             {k[10:]: v for k, v in arrays.items() if k.startswith("particles.")}
-        ))  # fmt: skip
+        ), initial=False)  # fmt: skip
         return sim.restore(arrays, meta)
 
 
