@@ -91,7 +91,8 @@ class Simulation:
 
     @property
     def surfaces(self) -> list[SurfaceQuadrature]:
-        """Each solid's surface cells (built on first use; the solids do not move)."""
+        """Each solid's surface cells where the scene gives it (built on first use;
+        :meth:`_forces` moves a moving solid's with it)."""
         if self._surfaces is None:
             sc = self.scene
             self._surfaces = [surface_quadrature(s.shape, sc.lo, sc.hi, sc.dx) for s in sc.solids]

@@ -99,9 +99,9 @@ def solid_layers(
     taken = np.zeros((0, d))
     for k, solid in enumerate(solids):
         x = solid.shape.fill(dx, lo, (lo, hi))
-        q = solid.shape.query(x) if x.size else None
-        if q is None:
+        if not x.size:
             raise InputError(f"scene.solids[{k}] ({solid.label(k)}) holds no lattice point")
+        q = solid.shape.query(x)
         keep = q.distance >= -layers * dx
         x, normal = x[keep], -q.normal[keep]
         if taken.shape[0]:

@@ -242,13 +242,9 @@ class _ShellProduct:
         self.op, self.signs, self.lo, self.hi = op, signs, lo, hi
         self.out = np.empty(op.shape[0])
 
-    def _apply(self, product: Callable, x: Any, y: Any) -> None:
-        full = allgather(x.getArray(readonly=True), x.getComm())
-        product(full, self.out)
-        y.setArray(self.signs * self.out[self.lo : self.hi])
-
     def mult(self, mat: Any, x: Any, y: Any) -> None:
-        self._apply(self.op.matvec_into, x, y)
+        self.op.matvec_into(allgather(x.getArray(readonly=True), x.getComm()), self.out)
+        y.setArray(self.signs * self.out[self.lo : self.hi])
 
     def multTranspose(self, mat: Any, x: Any, y: Any) -> None:
         # (S A)^T x = A^T (S x): scale the gathered input, not the output

@@ -23,6 +23,7 @@ import numpy as np
 from ...errors import InputError
 from ...flow.scene import FluidBlock, OutputSettings, Scene, TimeSettings
 from ...flow.solids import Solid
+from ...flow.walls import inside_walls
 from ...io import write_csv
 from ...neighbours import find_neighbours
 from ...shapes import Box
@@ -141,8 +142,8 @@ class FrontLog:
         if scene.dim == 3:
             outside |= (x[:, 1] < 0) | (x[:, 1] > WIDTH_3D)
         self.escaped = max(self.escaped, int(outside.sum()))
-        for solid in scene.solids:
-            self.in_solids = max(self.in_solids, int(solid.shape.contains(x).sum()))
+        inside = inside_walls(ps, (), scene.dx, scene.solids)
+        self.in_solids = max(self.in_solids, sum(i.size for i in inside.values()))
         if T >= self.next - 1e-9:
             self.rows.append((T, front(sim)))
             self.next += 0.05

@@ -26,7 +26,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...particles import WALL
-from ...shapes import Transformed
+from ...shapes import Transformed, rotation_2d
 from ..solids import SOLID_BASE
 from .base import Param, Term, register
 
@@ -46,9 +46,7 @@ def _motions(value: Any, scene: Any) -> bool:
 def _rotation(angle: np.ndarray, dim: int) -> np.ndarray:
     """R of a 2D angle or a 3D rotation vector (Rodrigues)."""
     if dim == 2:
-        a = float(np.asarray(angle).reshape(-1)[0])
-        c, s = np.cos(a), np.sin(a)
-        return np.array([[c, -s], [s, c]])
+        return rotation_2d(float(np.asarray(angle).reshape(-1)[0]))
     w = np.asarray(angle, dtype=float)
     th = float(np.linalg.norm(w))
     if th == 0.0:
