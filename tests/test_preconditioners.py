@@ -276,3 +276,26 @@ def test_preconditioner_cache_embeds_small_changes_and_rebuilds_large_ones() -> 
     np.testing.assert_array_equal(M2.matvec(r), M1.matvec(r))
     M3, built = cache.get(_grid_system(k, large), "amg", large)  # half changed > 10 %
     assert built and not isinstance(M3, Embedded) and np.array_equal(cache.key, large)
+
+
+def test_a_kept_amg_holds_one_copy_of_its_matrix() -> None:
+    """The step keeps two AMG hierarchies (the pressure's S, the zero-sum graph
+    Laplacian) between steps: the cache's copy of the matrix (for checkpoints) is the
+    hierarchy's finest level, not a second copy (3D dam break nx 40: the step's peak
+    memory 1432 -> 1324 MB).  A matrix with negative diagonal rows still gets its own
+    scaled copy, and the caller's matrix is never changed."""
+    from isph.flow.projection import PreconditionerCache
+
+    A = poisson((20, 20), format="csr")
+    cache = PreconditionerCache()
+    M, built = cache.get(A, "amg", np.arange(A.shape[0]))
+    finest = M.levels[0][0]
+    assert built and np.shares_memory(finest.data, cache.matrix.data)
+    assert not np.shares_memory(cache.matrix.data, A.data)
+    negative = sp.csr_array(-A)
+    data = negative.data.copy()
+    M = PRECONDITIONERS.get("amg")(negative)
+    assert not np.shares_memory(M.levels[0][0].data, negative.data)
+    np.testing.assert_array_equal(negative.data, data)
+    r = np.random.default_rng(0).standard_normal(A.shape[0])
+    np.testing.assert_allclose(M.matvec(r), -PRECONDITIONERS.get("amg")(A).matvec(r), rtol=1e-12)

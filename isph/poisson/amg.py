@@ -19,7 +19,7 @@ import scipy.sparse as sp
 from numba import njit
 
 from .preconditioners import PRECONDITIONERS, Preconditioner, as_square_csr, diagonal_signs
-from .symmetry import is_symmetric, row_scaled
+from .symmetry import is_symmetric, row_scaled, sign_scaled
 
 __all__ = ["build_amg"]
 
@@ -278,7 +278,7 @@ def _build_amg(A: object, max_coarse: int, sweeps: int) -> Preconditioner:
 
     A = as_square_csr(A)
     sign = diagonal_signs(A, "amg")
-    B = row_scaled(A, sign)
+    B = sign_scaled(A, sign)
     symmetric = is_symmetric(B)
     if symmetric:
         ml = pyamg.smoothed_aggregation_solver(

@@ -11,7 +11,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-__all__ = ["is_sign_symmetric", "is_symmetric", "row_scaled"]
+__all__ = ["is_sign_symmetric", "is_symmetric", "row_scaled", "sign_scaled"]
 
 
 def is_symmetric(A: sp.spmatrix | sp.sparray, rtol: float = 1e-10) -> bool:
@@ -80,6 +80,13 @@ def row_scaled(A: sp.csr_array, s: np.ndarray) -> sp.csr_array:
     data = np.empty_like(A.data)
     _scale_rows(A.indptr, A.data, np.asarray(s, dtype=np.float64), data)
     return sp.csr_array((data, A.indices.copy(), A.indptr.copy()), shape=A.shape)
+
+
+def sign_scaled(A: sp.csr_array, sign: np.ndarray) -> sp.csr_array:
+    """B = diag(sign) A for diagonal signs (+-1): `A` itself when every sign is +1 (no
+    copy: a preconditioner that keeps B then shares the caller's matrix, which is what
+    keeps a 3D step's two AMG hierarchies at one copy of their matrices each)."""
+    return A if bool((sign > 0).all()) else row_scaled(A, sign)
 
 
 @njit(cache=True)

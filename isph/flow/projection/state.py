@@ -75,8 +75,9 @@ class PreconditionerCache:
         return embedded, built
 
     def _build(self, A: sp.csr_matrix, name: str, key: np.ndarray) -> Any:
+        # built from the kept copy, which a hierarchy that keeps its matrix shares
         self.name, self.age, self.key, self.matrix = name, 0, key.copy(), A.copy()
-        self.preconditioner = PRECONDITIONERS.get(name)(A)
+        self.preconditioner = PRECONDITIONERS.get(name)(self.matrix)
         return self.preconditioner
 
     def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
