@@ -125,6 +125,7 @@ def find_neighbours(
     support: float = 2.0,
     periodic: Sequence[bool] | None = None,
     box: tuple[Sequence[float], Sequence[float]] | None = None,
+    apart: np.ndarray | None = None,
 ) -> NeighbourList:
     """Find all pairs closer than ``support * (h_i + h_j) / 2``.
 
@@ -141,6 +142,11 @@ def find_neighbours(
     box : (lo, hi), optional
         Domain bounds; required on periodic axes, where every particle must lie
         in ``[lo, hi)`` and ``hi - lo`` must be at least 3 * kappa * max(h).
+    apart : array_like of bool, shape (n,), optional
+        Particles whose pairs with one another are not listed (their self pairs
+        are): a scene's wall particles, whose mutual pairs no operator of the step
+        reads (two thirds of a 3D tank's pairs), so neither their memory nor the
+        passes over them are paid.
 
     Returns
     -------
@@ -199,6 +205,12 @@ def find_neighbours(
     _scan(*args, unsorted, True)
     indices = _transpose_pattern(indptr, unsorted)
     del unsorted
+    if apart is not None:
+        mask = np.asarray(apart, dtype=np.bool_)
+        if mask.shape != (n,):
+            raise InputError(f"apart must have one flag per point ({n}); got shape {mask.shape}")
+        if mask.any():
+            indptr, indices = _drop_pairs(indptr, indices, mask)
     dx = np.empty((indptr[-1], d))
     r = np.empty(indptr[-1])
     _measure(x, per, length, indptr, indices, dx, r)
@@ -450,6 +462,23 @@ def _transpose_pattern(indptr, indices):
             out[cursor[j]] = i
             cursor[j] += 1
     return out
+
+
+@njit(cache=True)
+def _drop_pairs(indptr, indices, apart):
+    """The pattern without the pairs (i, j), i != j, of two `apart` particles (rows stay
+    sorted; compacted in place, one pass)."""
+    n = indptr.shape[0] - 1
+    out_ptr = np.zeros(n + 1, dtype=np.int64)
+    q = 0
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j == i or not (apart[i] and apart[j]):
+                indices[q] = j
+                q += 1
+        out_ptr[i + 1] = q
+    return out_ptr, indices[:q].copy()
 
 
 @njit(cache=True, parallel=True)

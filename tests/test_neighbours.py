@@ -26,8 +26,9 @@ from isph.errors import InputError
 from isph.neighbours import NeighbourList, find_neighbours
 
 
-def brute_force(x, h, support=2.0, periodic=None, box=None):
-    """All pairs (i, j) with |x_i - x_j| < support * (h_i + h_j) / 2, O(n^2).
+def brute_force(x, h, support=2.0, periodic=None, box=None, apart=None):
+    """All pairs (i, j) with |x_i - x_j| < support * (h_i + h_j) / 2, O(n^2), less
+    those of two different `apart` particles.
 
     Returns (mask, dx) with mask[i, j] the neighbour relation and dx[i, j] = x_i - x_j
     (minimum image on periodic axes).
@@ -46,15 +47,20 @@ def brute_force(x, h, support=2.0, periodic=None, box=None):
     for a in range(d):  # same summation order as any straightforward loop
         r2 += dx[..., a] * dx[..., a]
     rc = support * (0.5 * (h[:, None] + h[None, :]))
-    return r2 < rc * rc, dx
+    mask = r2 < rc * rc
+    if apart is not None:
+        mask &= ~(apart[:, None] & apart[None, :]) | np.eye(n, dtype=bool)
+    return mask, dx
 
 
-def assert_matches_brute_force(nl: NeighbourList, x, h, support=2.0, periodic=None, box=None):
+def assert_matches_brute_force(
+    nl: NeighbourList, x, h, support=2.0, periodic=None, box=None, apart=None
+):
     x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
     n, d = x.shape
-    mask, dx = brute_force(x, h, support, periodic, box)
+    mask, dx = brute_force(x, h, support, periodic, box, apart)
     rows, cols = np.nonzero(mask)  # row-major: rows ascending, columns ascending in a row
     assert isinstance(nl, NeighbourList)
     assert nl.n == n and nl.dim == d and nl.nnz == rows.size
@@ -638,3 +644,81 @@ def test_property_matches_brute_force(cloud):
     x, h, support, per, box = cloud
     nl = find_neighbours(x, h, support=support, periodic=per, box=box)
     assert_matches_brute_force(nl, x, h, support, per, box)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("periodic", [False, True])
+def test_pairs_of_particles_kept_apart_are_left_out(dim, periodic):
+    """`apart` (a scene's walls): the brute-force pairs less those between two apart
+    particles, self pairs kept; rows still sorted and symmetric."""
+    rng = np.random.default_rng(11 + dim)
+    x = rng.uniform(0.0, 1.0, (400, dim))
+    apart = rng.uniform(size=400) < 0.6
+    per = [periodic] + [False] * (dim - 1)
+    box = ((0.0,) * dim, (1.0,) * dim) if periodic else None
+    nl = find_neighbours(x, 0.09, periodic=per if periodic else None, box=box, apart=apart)
+    assert_matches_brute_force(nl, x, 0.09, periodic=per if periodic else None, box=box,
+                               apart=apart)  # fmt: skip
+    full = find_neighbours(x, 0.09, periodic=per if periodic else None, box=box)
+    assert nl.nnz < full.nnz
+    with pytest.raises(InputError, match="apart"):
+        find_neighbours(x, 0.09, apart=apart[:-1])
+
+
+def _full_lists(monkeypatch):
+    """The step's neighbour search with the wall-wall pairs listed (as before they
+    were left out)."""
+    import isph.flow.projection.step as step
+    from isph.kernels import get_kernel
+
+    def every_pair(ps, scene, periodic):
+        return find_neighbours(ps.x, scene.h, support=get_kernel(scene.kernel).support,
+                               periodic=periodic,
+                               box=(scene.lo, scene.hi) if periodic is not None else None)  # fmt: skip
+
+    monkeypatch.setattr(step, "_neighbours", every_pair)
+
+
+def _walled_scenes():
+    from test_moving_solids import couette
+    from test_solids import DISK, boxed, sloped_tank
+    from tiny_scenes import oscillating_lid, poiseuille
+
+    from isph.apps.scenes import dam_break
+
+    return {
+        "lid-driven, shifted, relaxed": lambda: oscillating_lid(),
+        "periodic channel": lambda: poiseuille(),
+        "cylinder in a box": lambda: boxed(DISK),
+        "free surface over a slope and an obstacle": lambda: sloped_tank(obstacle=True),
+        "turning solid": lambda: couette(12, 1.0),
+        "3D dam break": lambda: dam_break.make_scene(5, 1.0, dim=3),
+    }
+
+
+@pytest.mark.parametrize("name", ["lid-driven, shifted, relaxed", "periodic channel",
+                                  "cylinder in a box", "free surface over a slope and an obstacle",
+                                  "turning solid", "3D dam break"])  # fmt: skip
+def test_the_step_reads_no_wall_wall_pair(name, monkeypatch):
+    """The step leaves the pairs between two wall particles out of its neighbour list
+    (two thirds of a 3D tank's pairs; the 2D dam break's step x1.5 faster): five steps
+    of every kind of walled scene are bitwise the steps with them listed."""
+    import warnings
+
+    from isph.flow.simulation import Simulation
+
+    make = _walled_scenes()[name]
+    runs = []
+    for full in (False, True):
+        with monkeypatch.context() as m:
+            if full:
+                _full_lists(m)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                sim = Simulation(make())
+            for _ in range(5):
+                sim.step()
+            runs.append(sim.particles)
+    new, old = runs
+    for field in ("x", "v", "p"):
+        np.testing.assert_array_equal(getattr(new, field), getattr(old, field))

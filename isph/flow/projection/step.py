@@ -369,9 +369,11 @@ def ghost_field(ps: ParticleSet, scene: Scene, physics: Physics, t: float = 0.0)
 
 
 def _neighbours(ps: ParticleSet, scene: Scene, periodic) -> NeighbourList:
+    """The step's neighbour list: wall-wall pairs left out (no operator reads them:
+    every step bitwise the same without them, ``tests/test_neighbours.py``)."""
     return find_neighbours(
         ps.x, scene.h, support=get_kernel(scene.kernel).support, periodic=periodic,
-        box=(scene.lo, scene.hi) if periodic is not None else None,
+        box=(scene.lo, scene.hi) if periodic is not None else None, apart=ps.kind == WALL,
     )  # fmt: skip
 
 
