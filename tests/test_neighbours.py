@@ -672,9 +672,9 @@ def _full_lists(monkeypatch):
     from isph.kernels import get_kernel
 
     def every_pair(ps, scene, periodic):
-        return find_neighbours(ps.x, scene.h, support=get_kernel(scene.kernel).support,
-                               periodic=periodic,
-                               box=(scene.lo, scene.hi) if periodic is not None else None)  # fmt: skip
+        box = (scene.lo, scene.hi) if periodic is not None else None
+        support = get_kernel(scene.kernel).support
+        return find_neighbours(ps.x, scene.h, support=support, periodic=periodic, box=box)
 
     monkeypatch.setattr(step, "_neighbours", every_pair)
 
