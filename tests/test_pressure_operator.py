@@ -129,3 +129,28 @@ def test_an_unknown_operator_names_the_valid_ones():
     with pytest.raises(UnknownNameError, match=r"assembled.*matrix_free|matrix_free.*assembled"):
         scene.check()
     assert set(PRESSURE_OPERATORS.names()) == {"assembled", "matrix_free"}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_the_diagonal_bound_bounds_the_diagonal(name):
+    """diag K <= (sum_k |R_ki| ||C0_k||_w)^2 + theta S_ii, with equality on the unknowns
+    whose row of C is one row of C0 (the bound the closed-group test rules groups open
+    with); the groups found are those of the assembled K; the signs of diag K without
+    forming it.  (The exact diagonal took a tenth of the 3D dam break's step.)"""
+    sim = CASES[name]()
+    sim.scene.projection.stabilisation = 0.2
+    _, ops, _ = operators(sim)
+    K = ops.projection.K
+    exact, bound = np.diag(K.toarray()), K.diagonal_bound()
+    assert np.all(bound >= exact * (1 - 1e-12))
+    single = np.diff(K.RT.indptr) == 1
+    np.testing.assert_allclose(bound[single], exact[single], rtol=1e-12)
+    # the solvers' sign test reads the signs without the exact diagonal
+    K._diag = None
+    np.testing.assert_array_equal(K.diagonal_signs(), np.sign(exact))
+    assert K._diag is None
+    groups = floating_groups(K)
+    assembled = floating_groups(sp.csr_matrix(K.tocsr()))
+    assert len(groups) == len(assembled)
+    for g, h in zip(groups, assembled, strict=True):
+        np.testing.assert_array_equal(g, h)

@@ -150,10 +150,9 @@ def sign_symmetry(A: sp.csr_array | Operator, M: object) -> np.ndarray | None:
     """
     if M is not None and not isinstance(M, Preconditioner):
         return None  # an arbitrary operator: nothing known about its transpose
-    d = A.diagonal()
-    if not np.all(d != 0):
+    s = A.diagonal_signs() if isinstance(A, Operator) else np.sign(A.diagonal())
+    if not np.all(s != 0):
         return None
-    s = np.sign(d)
     if M is not None and not M.sign_symmetric(s):
         return None
     if isinstance(A, Operator):

@@ -66,6 +66,11 @@ class Operator(ABC):
     def tocsr(self) -> sp.csr_array:
         """A assembled (canonical CSR)."""
 
+    def diagonal_signs(self) -> np.ndarray:
+        """sign(diag A), (n,): what the solvers' sign test reads (an operator that
+        knows its signs without forming its diagonal says so here)."""
+        return np.sign(self.diagonal())
+
     def approximation(self) -> sp.csr_array:
         """The matrix named preconditioners are built from (A assembled by default)."""
         return self.tocsr()

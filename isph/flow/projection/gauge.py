@@ -44,12 +44,17 @@ def floating_groups(K: sp.csr_matrix | PressureOperator, rtol: float = 1e-9) -> 
     n = K.shape[0]
     if n == 0:
         return []
+    rowsum = K @ np.ones(n)
     if isinstance(K, PressureOperator):
         labels = K.component_labels()
+        # ruled open on an upper bound of the diagonal, the exact one only if some
+        # group may be closed (a free surface opens every group it touches)
+        maybe = _closed(labels, rowsum, K.diagonal_bound(), rtol)
+        closed = _closed(labels, rowsum, K.diagonal(), rtol) if maybe.any() else maybe
     else:
         K = sp.csr_matrix(K)
         labels = row_components(K.indptr, K.indices, n, square=True)
-    closed = _closed(labels, K @ np.ones(n), K.diagonal(), rtol)
+        closed = _closed(labels, rowsum, K.diagonal(), rtol)
     order = np.argsort(labels, kind="stable")
     bounds = np.searchsorted(labels[order], np.arange(closed.size + 1))
     return [order[bounds[c] : bounds[c + 1]] for c in np.flatnonzero(closed)]

@@ -129,6 +129,23 @@ class PressureOperator(Operator):
                                    *self._s, self.theta, chunks)  # fmt: skip
         return self._diag + self.pin
 
+    def diagonal_signs(self) -> np.ndarray:
+        """+1 everywhere without the diagonal when theta S_ii > 0 on every unknown
+        (diag K >= theta S_ii + pin, C diag(w) C^T being positive semi-definite)."""
+        if self.theta > 0 and self.S is not None and np.all(self.S.diagonal() > 0):
+            return np.ones(self.shape[0])
+        return super().diagonal_signs()
+
+    def diagonal_bound(self) -> np.ndarray:
+        """An upper bound of diag K at the cost of one pass over C0 and R: by the
+        triangle inequality in the w-norm, (C diag(w) C^T)_ii = ||sum_k R_ki C0_k||_w^2
+        <= (sum_k |R_ki| ||C0_k||_w)^2, exact on a row of C that is one row of C0 (every
+        fluid unknown).  What the closed-group test needs to rule a group open without
+        the exact diagonal (a tenth of a 3D step)."""
+        threads_for(self.C0.nnz)
+        return _diagonal_bound(*_csr_arrays(self.C0), *_csr_arrays(self.RT), self._w,
+                               *self._s, self.theta) + self.pin  # fmt: skip
+
     # --- assembled forms ------------------------------------------------------------
     def tocsr(self) -> sp.csr_array:
         """K assembled with :func:`gram_product` (the pin added)."""
@@ -328,6 +345,31 @@ def _diagonal(c_ptr, c_idx, c_val, q_ptr, q_idx, q_val, w, s_ptr, s_idx, s_val, 
                         q += theta * s_val[p]
             d[i] = q
     return d
+
+
+@njit(cache=True, parallel=True)
+def _diagonal_bound(c_ptr, c_idx, c_val, q_ptr, q_idx, q_val, w, s_ptr, s_idx, s_val, theta):
+    """(sum_k |R_ki| ||C0_k||_w)^2 + theta S_ii of every unknown i (q: R^T in CSR)."""
+    m = c_ptr.size - 1
+    norm = np.zeros(m)
+    for k in prange(m):
+        t = 0.0
+        for p in range(c_ptr[k], c_ptr[k + 1]):
+            t += c_val[p] * c_val[p] * w[c_idx[p]]
+        norm[k] = np.sqrt(t)
+    n = q_ptr.size - 1
+    out = np.zeros(n)
+    for i in prange(n):
+        b = 0.0
+        for e in range(q_ptr[i], q_ptr[i + 1]):
+            b += abs(q_val[e]) * norm[q_idx[e]]
+        q = b * b
+        if theta != 0.0:
+            for p in range(s_ptr[i], s_ptr[i + 1]):
+                if s_idx[p] == i:
+                    q += theta * s_val[p]
+        out[i] = q
+    return out
 
 
 def _balanced_cuts(work_ptr: np.ndarray, chunks: int) -> np.ndarray:

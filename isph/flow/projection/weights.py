@@ -46,6 +46,7 @@ from ...config import threads_for
 from ...neighbours import NeighbourList
 from ...operators import small_adjugate
 from ...poisson import solve
+from ...poisson.operator import CSROperator
 from ...registry import Registry
 from .state import PreconditionerCache
 
@@ -271,9 +272,10 @@ class ZeroSumSolver:
         out = np.empty_like(rhs)
         n_all = int(idx.max()) + 1
         start = self.last if self.last is not None and self.last.shape[0] >= n_all else None
+        A = CSROperator(L, symmetric=True)  # a graph Laplacian: no symmetry test a solve
         for a in range(rhs.shape[1]):
             x0 = None if start is None else start[idx, a]
-            res = solve(L, rhs[:, a], method="cg", preconditioner=M, x0=x0, rtol=self.rtol)
+            res = solve(A, rhs[:, a], method="cg", preconditioner=M, x0=x0, rtol=self.rtol)
             if not res.converged:  # never accept a partial correction
                 res.x = spla.splu(L.tocsc()).solve(rhs[:, a])
             out[:, a] = res.x
