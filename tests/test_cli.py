@@ -123,6 +123,27 @@ def test_run_passes_the_exit_status_and_restores_argv(tmp_path):
     assert (tmp_path / "got").read_text() == "--nx 4"
 
 
+def test_a_setting_the_scene_refuses_is_one_line_and_status_2(capsys, tmp_path):
+    """`isph run cases/lid_driven_cavity.py --cfl 5` printed a 29-line traceback: now the
+    setting named in one line, exit status 2 (as argparse's own errors), nothing run;
+    the same for a scene file whose scene is wrong."""
+    case = TESTS.parent / "cases" / "lid_driven_cavity.py"
+    out = tmp_path / "cavity"
+    with pytest.raises(SystemExit) as info:
+        cli.main(["run", str(case), "--nx", "8", "--cfl", "5", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert info.value.code == 2 and len(err) == 1
+    assert "scene.time.cfl" in err[0] and "5" in err[0]
+    assert not (out / "summary.json").exists()
+    bad = tmp_path / "bad.json"
+    scene = {"name": "bad", "dim": 2, "dx": 0.1, "domain": [[0, 0], [1, 1]],
+             "fluid": [{"lo": [0, 0], "hi": [1, 1]}], "time": {"cfl": 7}}  # fmt: skip
+    bad.write_text(json.dumps(scene))
+    assert cli.main(["run", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("isph run: ") and "cfl" in err[0]
+
+
 def test_run_of_a_missing_script(capsys, tmp_path):
     assert cli.main(["run", str(tmp_path / "nope.py")]) == 2
     assert "no such case script" in capsys.readouterr().err

@@ -226,9 +226,15 @@ def run_case(
     "interrupted", with the message; after a breakdown with the validation and
     figures of the last good state) and the script exits with the message
     (:class:`SystemExit`, status 1; 130 for Ctrl-C) instead of a traceback;
-    any other error writes the summary (status "failed") and propagates.
+    any other error writes the summary (status "failed") and propagates.  A setting
+    the scene refuses (an :class:`~isph.errors.InputError` from the options) prints
+    one line naming it and exits with status 2, as argparse's errors do.
     """
-    scene = apply_arguments(scene, args)
+    try:
+        scene = apply_arguments(scene, args)
+    except InputError as exc:  # a setting out of range: one line, as argparse's errors
+        print(f"{scene.name}: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
     quiet = bool(getattr(args, "quiet", False))
     if getattr(args, "resume", None):
         try:

@@ -40,22 +40,29 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
 def run_script(script: str, argv: Sequence[str] = ()) -> int:
     """Run `script` as ``python script *argv`` would (as __main__, sys.argv set).
 
-    A :class:`SystemExit` raised by the script propagates, as with python.
+    A :class:`SystemExit` raised by the script propagates, as with python; a scene
+    the script or the file sets up wrongly (an :class:`~isph.errors.InputError`)
+    prints one line and returns 2.
     """
+    from ..errors import InputError
+
     path = Path(script)
     if not path.is_file():
         print(f"isph run: no such case script or scene file: {script}", file=sys.stderr)
         return 2
     from .scene_file import SCENE_SUFFIXES, run_scene_file  # the simulator, on demand
 
-    if path.suffix.lower() in SCENE_SUFFIXES:  # a scene written as a file
-        run_scene_file(path, argv)
-        return 0
     saved_argv, saved_path = sys.argv, list(sys.path)
-    sys.argv = [str(path), *argv]
-    sys.path.insert(0, str(path.resolve().parent))
     try:
+        if path.suffix.lower() in SCENE_SUFFIXES:  # a scene written as a file
+            run_scene_file(path, argv)
+            return 0
+        sys.argv = [str(path), *argv]
+        sys.path.insert(0, str(path.resolve().parent))
         runpy.run_path(str(path), run_name="__main__")
+    except InputError as exc:
+        print(f"isph run: {exc}", file=sys.stderr)
+        return 2
     finally:
         sys.argv, sys.path[:] = saved_argv, saved_path
     return 0
