@@ -92,3 +92,101 @@ def test_the_parser_resolves_relative_and_deferred_imports():
     )
     found = [top for _, top in _parse(source, ["isph", "poisson", "sub"])]
     assert sorted(found) == ["apps", "io", "kernels", "poisson", "poisson"]
+
+
+# --- no import cycles, inside a layer either ---------------------------------------
+
+
+def _module_name(path: Path) -> str:
+    return ".".join(_module(path) if path != ROOT / "__init__.py" else ["isph"])
+
+
+def _module_imports(source: str, package: list[str], known: set[str]) -> set[str]:
+    """The isph modules a source imports (deferred ones too; not those under
+    ``if TYPE_CHECKING:``, which never run): ``from a.b import c`` is module a.b.c
+    when there is one, else a.b."""
+    tree = ast.parse(source)
+    typing_only = {
+        id(sub)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.dump(node.test)
+        for stmt in node.body
+        for sub in ast.walk(stmt)
+    }
+    out = set()
+    for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                target = ".".join(base + (node.module.split(".") if node.module else []))
+            else:
+                target = node.module or ""
+            for alias in node.names:
+                name = f"{target}.{alias.name}"
+                out.add(name if name in known else target)
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+    return out & known
+
+
+def _import_graph() -> dict[str, set[str]]:
+    paths = [*MODULES, ROOT / "__init__.py"]
+    known = {_module_name(p) for p in paths}
+    graph = {}
+    for p in paths:
+        mod = _module(p) if p != ROOT / "__init__.py" else ["isph"]
+        package = mod if p.name == "__init__.py" else mod[:-1]
+        name = _module_name(p)
+        graph[name] = _module_imports(p.read_text(), package, known) - {name}
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_module_imports_itself_back():
+    """No import cycle anywhere in the package, deferred imports included (registration
+    by an import at the bottom of a module, a method importing its importer, two
+    figure modules importing each other were the cycles found)."""
+    assert _cycles(_import_graph()) == []
+
+
+def test_the_cycle_finder_finds_a_deferred_cycle():
+    known = {"isph.a", "isph.b"}
+    graph = {"isph.a": _module_imports("def f():\n    from .b import g\n", ["isph"], known),
+             "isph.b": _module_imports("from isph import a\n", ["isph"], known)}  # fmt: skip
+    assert graph == {"isph.a": {"isph.b"}, "isph.b": {"isph.a"}}
+    assert _cycles(graph) == [["isph.a", "isph.b"]]
+    typed = _module_imports("if TYPE_CHECKING:\n    from .b import g\n", ["isph"], {"isph.b"})
+    assert typed == set()

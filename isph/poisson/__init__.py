@@ -4,7 +4,10 @@
 the lower-level stages it strings together.
 """
 
-from . import distributed  # noqa: F401  (registers the petsc backend)
+from . import (
+    amg,  # noqa: F401  (registers the "amg" preconditioner, built on preconditioners)
+    distributed,  # noqa: F401  (registers the petsc backend)
+)
 from .backends import BACKENDS
 from .laplacian import LAPLACIANS, assemble_laplacian
 from .preconditioners import PRECONDITIONERS

@@ -372,9 +372,3 @@ def build_ic(A: object, *, max_shifts: int = 20) -> Preconditioner:
         )
     L = sp.csr_array((data, lower.indices, lower.indptr), shape=lower.shape)
     return _IC(L, sign)
-
-
-# --- smoothed aggregation AMG --------------------------------------------------
-
-
-from . import amg as _amg  # noqa: E402, F401  (registers "amg"; it builds on the above)

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .particles import WALL_COLOUR, ParticleFrame, field_label, value_range
+from .frames import WALL_COLOUR, ParticleFrame, field_label, value_range
 
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 

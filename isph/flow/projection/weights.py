@@ -48,7 +48,7 @@ from ...operators import small_adjugate
 from ...poisson import solve
 from ...poisson.operator import CSROperator
 from ...registry import Registry
-from .state import PreconditionerCache
+from .caches import PreconditionerCache
 
 __all__ = [
     "MIN_EIGENVALUE",
