@@ -189,6 +189,36 @@ def test_report_conclusions_match_a_brute_force_reading_of_the_rows(poisson):
 # --- the rule and the helpers ---------------------------------------------------------
 
 
+def test_report_verdicts_follow_the_numbers(monkeypatch):
+    """The report's verdicts were fixed prose ("stall", "it does not pay", "tighter than
+    needed") whatever the numbers said: each is now chosen from them, both ways."""
+    from isph.apps.studies import poisson_report as report
+
+    assert report.convergence_verb([0.1, 0.3]) == "stall at"
+    assert report.convergence_verb([0.1, 1.9]) == "reach"
+    assert "does not pay" in report.accuracy_gain(1e-3, 2e-3)
+    assert report.accuracy_gain(1e-3, 2.5e-4) == "the consistent Laplacian is x4.0 more accurate"
+    assert report.tightness([1.0, 1.0]) == "1e-8 was needed in every problem"
+    assert report.tightness([100.0, 1e4]) == "1e-8 is 100-10,000 times tighter than needed"
+    assert report.tightness([1.0, 50.0]).endswith("(needed in 1 of 2)")
+    # through the report's Laplacian lines: a converging radial Laplacian on disordered
+    # particles, which the consistent one never matches, and a full lattice where the
+    # consistent one is the more accurate
+    pay = [{"dim": 2, "particles": "jittered", "laplacian": "brookshaw", "n": 4096,
+            "error": 1e-4, "total_s": 1.0, "order": 1.8, "cost_same_n": None},
+           {"dim": 2, "particles": "lattice-full", "laplacian": "brookshaw_normalised",
+            "n": 4096, "error": 1e-3, "total_s": 1.0, "order": 2.0}]  # fmt: skip
+    orders = [{"dim": 2, "particles": "lattice-full", "laplacian": "consistent",
+               "error_finest": 1e-5}]  # fmt: skip
+    monkeypatch.setattr(report, "laplacian_payoff", lambda rows: pay)
+    monkeypatch.setattr(report, "convergence_orders", lambda rows: orders)
+    first, second = report.laplacian_lines([])
+    assert "brookshaw(_normalised) reach 1.0e-04" in first and "stall" not in first
+    assert "does not reach that error at any n" in first
+    assert "is x100.0 more accurate" in second and "does not pay" not in second
+
+
+
 def test_pareto_front_matches_brute_force():
     rng = np.random.default_rng(3)
     cost, err = rng.random(200), rng.random(200)

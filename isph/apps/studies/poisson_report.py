@@ -68,6 +68,8 @@ FMT = {
 }
 PCS = ("none", "jacobi", "ilu", "ic", "amg")
 DISORDERED = ("jittered", "random")
+#: an observed order below this at the finest level is reported as a stall
+STALL_ORDER = 0.5
 
 
 def _range(values, fmt: str) -> str:
@@ -101,10 +103,31 @@ def preconditioner_lines(rows: list[dict]) -> list[str]:
     pc, k = slowest.most_common(1)[0]
     lines.append(
         f"Slowest preconditioner: {pc} at {k} of {len(ranking)} timed levels (n where the "
-        f"fastest solve takes >= {1e3 * NOISE_S:.0f} ms), x{_range(ratios, '.1f')} the fastest: "
-        "its set-up costs more than the iterations it saves."
+        f"fastest solve takes >= {1e3 * NOISE_S:.0f} ms), x{_range(ratios, '.1f')} the fastest."
     )
     return lines
+
+
+def convergence_verb(orders: list[float]) -> str:
+    """"stall at" when every finest-level order is below :data:`STALL_ORDER`, else
+    "reach"."""
+    return "stall at" if max(orders) < STALL_ORDER else "reach"
+
+
+def accuracy_gain(radial_error: float, consistent_error: float) -> str:
+    """What the consistent Laplacian's finest error says against the radial one's."""
+    if consistent_error >= radial_error:
+        return "the consistent Laplacian does not pay (no more accurate)"
+    return f"the consistent Laplacian is x{radial_error / consistent_error:.1f} more accurate"
+
+
+def tightness(tighter: list[float]) -> str:
+    """How 1e-8 compares with the loosest sufficient rtol of each problem (their ratios)."""
+    needed = sum(t <= 1.0 for t in tighter)
+    if needed == len(tighter):
+        return "1e-8 was needed in every problem"
+    text = f"1e-8 is {_range([t for t in tighter if t > 1.0], ',.0f')} times tighter than needed"
+    return text + (f" (needed in {needed} of {len(tighter)})" if needed else "")
 
 
 def _first(rows: list[dict], **match) -> dict | None:
@@ -123,10 +146,11 @@ def laplacian_lines(rows: list[dict]) -> list[str]:
         matched = [p for p in dis if p.get("speedup")]
         text = (
             f"Consistent Laplacian, {dim[0]}D, jittered and random particles: "
-            f"brookshaw(_normalised) stall at {_range([p['error'] for p in dis], '.1e')} "
-            f"relative error at the finest level (order there "
-            f"{_range([p['order'] for p in dis], '.2f')}); the consistent Laplacian reaches "
-            "that error"
+            f"brookshaw(_normalised) {convergence_verb([p['order'] for p in dis])} "
+            f"{_range([p['error'] for p in dis], '.1e')} relative error at the finest level "
+            f"(order there {_range([p['order'] for p in dis], '.2f')}); the consistent "
+            f"Laplacian {'reaches' if matched else 'does not reach'} that error"
+            + ("" if matched else " at any n of the study")
         )
         if matched:
             text += (
@@ -144,7 +168,8 @@ def laplacian_lines(rows: list[dict]) -> list[str]:
         cons = _first(orders, dim=dim[0], particles="lattice-full", laplacian="consistent")
         if full is not None and cons is not None:
             lines.append(
-                f"On a full-support lattice ({dim[0]}D) it does not pay: brookshaw_normalised "
+                f"On a full-support lattice ({dim[0]}D) "
+                f"{accuracy_gain(full['error'], cons['error_finest'])}: brookshaw_normalised "
                 f"converges at order {full['order']:.2f} to {full['error']:.2e}, the consistent "
                 f"Laplacian to {cons['error_finest']:.2e}."
             )
@@ -161,9 +186,9 @@ def tolerance_lines(rows: list[dict]) -> list[str]:
     lines = [
         f"Tolerance: rtol <= {k:.3f} x the discretisation error kept the error within 2 % of "
         f"the direct solve in all {len(loose)} problems (the loosest that did: "
-        f"{_range([t['loosest'] for t in loose], '.0e')}); 1e-8 is "
-        f"{_range(tighter, ',.0f')} times tighter than needed, and the loosest sufficient rtol "
-        f"took x{statistics.median(times):.2f} (median) the total time of 1e-8."
+        f"{_range([t['loosest'] for t in loose], '.0e')}); {tightness(tighter)}, and the "
+        f"loosest sufficient rtol took x{statistics.median(times):.2f} (median) the total "
+        "time of 1e-8."
     ]
     autos = [t["loosest"] / t["auto_rtol"] for t in loose if t.get("auto_rtol")]
     if autos:
