@@ -201,6 +201,8 @@ class Scene:
         the domain's lattice lo + (k + 1/2) dx, the points inside it.
     walls : tuple of str
         Box faces that are solid walls ("x-", "x+", "y-", "y+", "z-", "z+").
+    free_slip : tuple of str
+        The walls among them with no shear stress (the others are no-slip).
     solids : list of Solid
         Solid bodies of any shape inside the domain (:mod:`isph.flow.solids`),
         filled with wall particles to ``wall_layers`` spacings below their surface.
@@ -224,6 +226,7 @@ class Scene:
     domain: tuple[tuple[float, ...], tuple[float, ...]]
     fluid: list[Shape]
     walls: tuple[str, ...] = ()
+    free_slip: tuple[str, ...] = ()
     solids: list[Solid] = field(default_factory=list)
     effects: dict[str, dict[str, Any]] = field(default_factory=dict)
     kernel: str = "quartic"
@@ -279,6 +282,12 @@ class Scene:
             raise InputError(
                 f"scene.walls: unknown sides {sorted(bad)}; "
                 f"valid: {', '.join(SIDES[: 2 * self.dim])}"
+            )
+        bad = set(self.free_slip) - set(self.walls)
+        if bad:
+            raise InputError(
+                f"scene.free_slip: {sorted(bad)} are not walls; the walls are: "
+                f"{', '.join(self.walls) or '(none)'}"
             )
         if not self.fluid:
             raise InputError("scene.fluid must hold at least one shape (a FluidBlock, ...)")
@@ -389,6 +398,7 @@ class Scene:
         if "domain" in d:
             d["domain"] = (tuple(d["domain"][0]), tuple(d["domain"][1]))
         d["walls"] = tuple(d.get("walls", ()))
+        d["free_slip"] = tuple(d.get("free_slip", ()))
         missing = [f.name for f in dataclasses.fields(cls) if f.name not in d and _required(f)]
         if missing:
             raise InputError(f"scene is missing {missing}")

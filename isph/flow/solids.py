@@ -32,7 +32,7 @@ __all__ = ["FLUID_GAP", "SLIPS", "SOLID_BASE", "Solid", "solid_layers", "trim_fl
 #: ``ParticleSet.wall`` of solid k's particles is SOLID_BASE + k (the box sides first)
 SOLID_BASE = len(SIDES)
 #: the wall conditions a solid can have
-SLIPS = ("no_slip",)
+SLIPS = ("no_slip", "free_slip")
 #: fluid lattice points nearer than this (in dx) to a solid's surface are not built
 #: (the step's clamp holds a particle dx / 4 off it)
 FLUID_GAP = 0.25
@@ -48,7 +48,8 @@ class Solid:
         Where the solid is (phi < 0 inside).
     slip : str
         ``"no_slip"`` (the fluid's velocity continued through the surface to the
-        solid's; the only one built so far).
+        solid's) or ``"free_slip"`` (no shear stress: the fluid's velocity at the
+        mirror point reflected in the surface, :func:`isph.flow.walls.slip_reflections`).
     name : str
         Named in errors and records ("solid k" if empty).
     """

@@ -15,6 +15,7 @@ shape (:mod:`isph.flow.solids`) are held off the same way along their normal.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -24,9 +25,11 @@ from ..particles import FLUID, WALL, ParticleSet
 from .solids import SOLID_BASE, Solid
 
 __all__ = [
+    "SlipReflections",
     "ghost_velocities",
     "keep_inside",
     "mirror_offsets",
+    "slip_reflections",
     "wall_faces",
 ]
 
@@ -81,6 +84,67 @@ def mirror_offsets(
     return out
 
 
+@dataclass(frozen=True)
+class SlipReflections:
+    """The free-slip wall particles and their reflections H (k, d, d): the ghost velocity
+    of row ``rows[k]`` is u_b = H_k u(x_m) + (I - H_k) u_wall."""
+
+    rows: np.ndarray
+    reflect: np.ndarray
+
+    def mask(self, n: int) -> np.ndarray:
+        """The free-slip rows as a boolean (n,)."""
+        out = np.zeros(n, dtype=bool)
+        out[self.rows] = True
+        return out
+
+
+def slip_reflections(
+    ps: ParticleSet,
+    walls: tuple[str, ...],
+    free_slip: tuple[str, ...],
+    dx: float,
+    solids: Sequence[Solid] = (),
+) -> SlipReflections | None:
+    """The reflections of the free-slip wall particles (None without one).
+
+    A free-slip wall carries no shear stress: the velocity continued through it keeps
+    its tangential part and mirrors its normal part about the wall's,
+    u_b = u(x_m) - 2 ((u(x_m) - u_w) . n) n, with x_m the particle's mirror point
+    (:func:`mirror_offsets`): exact for a field whose tangential part has zero normal
+    derivative and whose normal part is linear through u_w . n at the face.  A box
+    particle beyond several faces (a corner block) is reflected in each (H = I - 2 sum
+    e_a e_a^T over those axes), and is free-slip only if every one of them is; a
+    solid's particle in its surface normal n (H = I - 2 n n^T).
+    """
+    n, d = ps.x.shape
+    wall = ps.kind == WALL
+    free = np.zeros(n, dtype=bool)
+    axes = np.zeros((n, d), dtype=bool)
+    fixed = np.zeros(n, dtype=bool)  # beyond a no-slip face
+    for side, face in wall_faces(ps, walls, dx).items():
+        a, sgn = side_axis(side)
+        beyond = wall & (sgn * (ps.x[:, a] - face) > 0)
+        axes[beyond, a] = True
+        if side in free_slip:
+            free |= beyond
+        else:
+            fixed |= beyond
+    free &= ~fixed
+    H = np.zeros((n, d, d))
+    H[:] = np.eye(d)
+    for a in range(d):
+        H[axes[:, a], a, a] = -1.0
+    for k, solid in enumerate(solids):
+        on = np.flatnonzero(wall & (ps.wall == SOLID_BASE + k))
+        if on.size and solid.slip == "free_slip":
+            normal = solid.shape.query(ps.x[on]).normal
+            H[on] = np.eye(d) - 2.0 * normal[:, :, None] * normal[:, None, :]
+            free[on] = True
+    rows = np.flatnonzero(free)
+    return SlipReflections(rows, H[rows]) if rows.size else None
+
+
 def keep_inside(
     ps: ParticleSet,
     walls: tuple[str, ...],
@@ -119,7 +183,11 @@ def keep_inside(
 
 
 def ghost_velocities(
-    u: np.ndarray, ghost: sp.spmatrix, wall_weight: np.ndarray, wall: np.ndarray
+    u: np.ndarray,
+    ghost: sp.spmatrix,
+    wall_weight: np.ndarray,
+    wall: np.ndarray,
+    slip: SlipReflections | None = None,
 ) -> np.ndarray:
     """`u` with every wall particle's entry (its wall's velocity u_wall) replaced by the
     no-slip ghost velocity
@@ -135,9 +203,16 @@ def ghost_velocities(
     average of the fluid): exact for a linear profile only, it left 2 % of u_max of
     slip beside the walls of a steady Poiseuille flow (nx 10), which this is exact
     for.  A wall particle with no fluid in reach keeps u_wall.
+
+    Free-slip rows (`slip`, :func:`slip_reflections`) hold the unconstrained fit at
+    their mirror point x_m instead: u_b = H (ghost u_F)_b + (I - H) u_wall.
     """
     out = np.array(u, dtype=np.float64)
     seen = ghost @ np.where(wall[:, None], 0.0, u)
     reached = wall & (np.diff(ghost.tocsr().indptr) > 0)
     out[reached] = seen[reached] + wall_weight[reached, None] * u[reached]
+    if slip is not None:
+        on = reached[slip.rows]
+        rows, uw = slip.rows[on], u[slip.rows[on]]
+        out[rows] = uw + np.einsum("kab,kb->ka", slip.reflect[on], seen[rows] - uw)
     return out

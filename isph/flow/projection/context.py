@@ -93,7 +93,8 @@ class StepContext:
     def mirrored(self, u: np.ndarray) -> np.ndarray:
         """`u` (n, d) with the wall particles' no-slip ghost velocities, the wall
         velocity being u's own wall entries (:func:`isph.flow.walls.ghost_velocities`)."""
-        return ghost_velocities(u, self.space.ghost, self.space.wall_weight, self.wall)
+        return ghost_velocities(u, self.space.ghost, self.space.wall_weight, self.wall,
+                                self.space.slip)  # fmt: skip
 
     def first_moments(self) -> np.ndarray:
         """(n, d, d) first moments M1 of the pair weights (:func:`~.weights.first_moments`);

@@ -32,6 +32,7 @@ from numba import njit, prange
 
 from ...config import threads_for
 from ...neighbours import NeighbourList
+from ..walls import SlipReflections
 from .dense import cholesky_solve, well_conditioned
 
 __all__ = [
@@ -74,7 +75,10 @@ class PressureSpace:
         No-slip wall velocities: the quadratic fit of the fluid over the same
         neighbourhood, constrained to take the wall's value on the wall face,
         evaluated at the boundary particle, u_b = (ghost u)_b + wall_weight_b u_wall
-        (:func:`isph.flow.walls.ghost_velocities`).
+        (:func:`isph.flow.walls.ghost_velocities`); on free-slip rows the fit without
+        the constraint, evaluated at the mirror point (wall_weight 0).
+    slip : SlipReflections or None
+        The free-slip rows and their reflections.
     linear : int
         Boundary particles with a linear fit (the others have a Shepard fit).
     """
@@ -86,6 +90,7 @@ class PressureSpace:
     data: sp.csr_matrix
     ghost: sp.csr_matrix
     wall_weight: np.ndarray
+    slip: SlipReflections | None = None
 
     @property
     def n_particles(self) -> int:
@@ -116,6 +121,7 @@ def pressure_space(
     *,
     h: float,
     mirror_offsets: np.ndarray | None = None,
+    slip: SlipReflections | None = None,
 ) -> PressureSpace:
     """Build R and the affine offsets; see the module docstring.
 
@@ -130,6 +136,9 @@ def pressure_space(
         x_m - x_b of every boundary particle's mirror image through the wall faces
         (:func:`isph.flow.walls.mirror_offsets`; the face point is halfway), for the
         ghost velocities.
+    slip : SlipReflections, optional
+        The free-slip boundary particles (:func:`isph.flow.walls.slip_reflections`):
+        their ghost fits are evaluated at the mirror point, unconstrained.
 
     The fit reaches ``FIT_RANGE`` h, beyond one support: its fluid is gathered in
     two hops through fluid neighbours of the list (pair vectors add up hop by hop,
@@ -143,8 +152,9 @@ def pressure_space(
     radius = nl.support * FIT_RANGE * h
     args = (*_gather_all(nl.indptr, nl.indices, nl.dx, boundary, fluid, radius), boundary)
     b_rows, b_cols, b_vals, offset, linear, _ = _fit(
-        *args, np.zeros((n, d)), 1, h, radius, MIN_FIT[d], MAX_CONDITION
-    )
+        *args, np.zeros((n, d)), np.zeros(n, dtype=bool), 1, h, radius, MIN_FIT[d],
+        MAX_CONDITION,
+    )  # fmt: skip
     on_unknown = unknown[b_cols]
     R = sp.csr_matrix(
         (np.r_[np.ones(idx.size), b_vals[on_unknown]],
@@ -158,12 +168,13 @@ def pressure_space(
     )  # fmt: skip
     ghost, wall_weight = sp.csr_matrix((n, n)), np.zeros(n)
     if mirror_offsets is not None:
+        at_mirror = slip.mask(n) if slip is not None else np.zeros(n, dtype=bool)
         m_rows, m_cols, m_vals, _, _, wall_weight = _fit(
-            *args, np.ascontiguousarray(mirror_offsets, float), 2, radius, radius,
+            *args, np.ascontiguousarray(mirror_offsets, float), at_mirror, 2, radius, radius,
             MIN_FIT_QUADRATIC[d], MAX_CONDITION_GHOST,
         )  # fmt: skip
         ghost = sp.csr_matrix((m_vals, (m_rows, m_cols)), shape=(n, n))
-    return PressureSpace(idx, R, offset, int(linear), data, ghost, wall_weight)
+    return PressureSpace(idx, R, offset, int(linear), data, ghost, wall_weight, slip)
 
 
 @njit(cache=True)
@@ -248,16 +259,17 @@ def _gather_rows(indptr, indices, dx, rows, fluid, radius, chunks):
     return ptr, out_j, out_dx
 
 
-def _fit(g_ptr, g_idx, g_dx, target, shift, order, scale, radius, nmin, maxcond):
+def _fit(g_ptr, g_idx, g_dx, target, shift, at_mirror, order, scale, radius, nmin, maxcond):
     """:func:`_fit_rows` on all threads when the gather is large (rows are independent)."""
     chunks = threads_for(int(g_ptr[-1]))
     rows = np.flatnonzero(target & (np.diff(g_ptr) > 0))
-    return _fit_rows(g_ptr, g_idx, g_dx, rows, chunks, shift, order, scale, radius, nmin,
-                     maxcond)  # fmt: skip
+    return _fit_rows(g_ptr, g_idx, g_dx, rows, chunks, shift, at_mirror, order, scale, radius,
+                     nmin, maxcond)  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
-def _fit_rows(g_ptr, g_idx, g_dx, rows, chunks, shift, order, scale, radius, nmin, maxcond):
+def _fit_rows(g_ptr, g_idx, g_dx, rows, chunks, shift, at_mirror, order, scale, radius, nmin,
+              maxcond):  # fmt: skip
     """Weights (row, fluid column, weight) that evaluate the kernel-weighted
     least-squares polynomial fit (degree `order`, 1 or 2) of the fluid around every
     row b of `rows` at x_b, falling back to a Shepard (constant) fit, and the offsets
@@ -265,7 +277,8 @@ def _fit_rows(g_ptr, g_idx, g_dx, rows, chunks, shift, order, scale, radius, nmi
 
     Where shift_b != 0 the fit is constrained to pass through a wall value at
     x_b + shift_b / 2 (the face point between b and its mirror image); the weight of
-    that value is returned per row (n,), zero elsewhere.  Row b's weights go to
+    that value is returned per row (n,), zero elsewhere.  Where `at_mirror` the fit is
+    evaluated at x_b + shift_b instead, without the constraint.  Row b's weights go to
     positions g_ptr[b]: of its gather, so the `chunks` threads (each every
     chunks-th row: the costly rows are clustered) fill them in the serial order."""
     n = g_ptr.shape[0] - 1
@@ -279,15 +292,15 @@ def _fit_rows(g_ptr, g_idx, g_dx, rows, chunks, shift, order, scale, radius, nmi
     wall_coef = np.zeros(n)
     linear = np.zeros(chunks, dtype=np.int64)
     for ch in prange(chunks):
-        linear[ch] = _fit_block(g_ptr, g_idx, g_dx, rows[ch::chunks], shift, order, scale,
-                                radius, nmin, maxcond, m, out_r, out_c, out_v, off,
+        linear[ch] = _fit_block(g_ptr, g_idx, g_dx, rows[ch::chunks], shift, at_mirror, order,
+                                scale, radius, nmin, maxcond, m, out_r, out_c, out_v, off,
                                 wall_coef)  # fmt: skip
     return out_r, out_c, out_v, off, linear.sum(), wall_coef
 
 
 @njit(cache=True)
-def _fit_block(g_ptr, g_idx, g_dx, rows, shift, order, scale, radius, nmin, maxcond, m,
-               out_r, out_c, out_v, off, wall_coef):  # fmt: skip
+def _fit_block(g_ptr, g_idx, g_dx, rows, shift, at_mirror, order, scale, radius, nmin, maxcond,
+               m, out_r, out_c, out_v, off, wall_coef):  # fmt: skip
     """The fits of `rows` (:func:`_fit_rows`); returns how many were polynomial."""
     d = g_dx.shape[1]
     n_lin = 0
@@ -336,14 +349,20 @@ def _fit_block(g_ptr, g_idx, g_dx, rows, shift, order, scale, radius, nmin, maxc
             Mo = M[:mo, :mo]
             if not well_conditioned(Mo, maxcond, work[: mo + 2, :mo]):
                 continue
-            # coef_j = w_j P_j . M^-1 P(0)
-            if not cholesky_solve(Mo, at[:mo], L[:mo, :mo], e[:mo]):
+            # coef_j = w_j P_j . M^-1 P(xi): xi = 0 (at x_b) or the mirror point
+            point = at
+            if at_mirror[i]:
+                for a in range(d):
+                    xi[a] = shift[i, a] / scale
+                _basis(xi, order, pf)
+                point = pf
+            if not cholesky_solve(Mo, point[:mo], L[:mo, :mo], e[:mo]):
                 continue
             fitted = mo
             constrained = False
             for a in range(d):
                 xi[a] = 0.5 * shift[i, a] / scale
-                constrained = constrained or shift[i, a] != 0.0
+                constrained = constrained or (shift[i, a] != 0.0 and not at_mirror[i])
             if constrained:  # P(x_f) . fit = u_wall (Lagrange multiplier)
                 _basis(xi, order, pf)
                 cholesky_solve(Mo, pf[:mo], L[:mo, :mo], zf[:mo])

@@ -50,7 +50,7 @@ from ...poisson.tolerance import AUTO, step_rtol
 from .. import energy
 from ..physics import Physics
 from ..scene import Scene
-from ..walls import ghost_velocities, keep_inside, mirror_offsets
+from ..walls import ghost_velocities, keep_inside, mirror_offsets, slip_reflections
 from .active import active_particles
 from .context import StepContext
 from .galerkin import Projection, build_projection, compact_laplacian, difference_gradient
@@ -209,6 +209,8 @@ def _advance(
     form = projection_form(scene, physics)
     p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
     u_hat = u_star - dt / rho * proj.gradient(p_old)
+    if space.slip is not None:
+        _free_slip_flux(geo, ctx, ub, u_hat)
     b = -(rho / dt) * proj.divergence(u_hat)
     source = physics.divergence_source(ctx, on="velocity")
     if source is not None:
@@ -275,6 +277,21 @@ def _advance(
         energy=books,
         spray=int(spray.sum()),
     )
+
+
+def _free_slip_flux(geo: StepOperators, ctx: StepContext, ub: np.ndarray, u_hat) -> None:
+    """c_B with the free-slip wall particles carrying the ghost velocities of the
+    predicted field u_hat (data of the projection, as the wall velocities are): their
+    tangential velocity is the fluid's, not the wall's (with the wall's, the plug flow
+    of a free-slip channel grew a velocity across it 40x larger: test_free_slip.py)."""
+    u = ub.copy()
+    u[geo.projection.fluid] = u_hat
+    data = ub.copy()
+    rows = geo.space.slip.rows
+    data[rows] = ctx.mirrored(u)[rows]
+    geo.projection.c_b = geo.projection.boundary_divergence(ctx.nl, geo.weights, data)
+    for group in geo.groups:
+        compatible_boundary_flux(geo.projection, ctx.nl, geo.weights, group)
 
 
 def _book_works(books, m, u_old, u_new, u_star, accels, accel, f_idx, dt) -> None:
@@ -363,9 +380,17 @@ def ghost_field(ps: ParticleSet, scene: Scene, physics: Physics, t: float = 0.0)
     and centrelines interpolate."""
     nl = _neighbours(ps, scene, _periodic(physics, scene))
     fluid, wall = ps.kind == FLUID, ps.kind == WALL
-    mirrors = mirror_offsets(ps, scene.walls, scene.dx, physics.place_solids(scene.solids, t))
-    space = pressure_space(nl, fluid, fluid, wall, h=scene.h, mirror_offsets=mirrors)
-    return ghost_velocities(ps.v, space.ghost, space.wall_weight, wall)
+    space = _pressure_space(nl, ps, scene, fluid, fluid, physics.place_solids(scene.solids, t))
+    return ghost_velocities(ps.v, space.ghost, space.wall_weight, wall, space.slip)
+
+
+def _pressure_space(nl, ps, scene: Scene, fluid, unknown, solids) -> PressureSpace:
+    """The step's pressure space, with the wall particles' mirror points and the
+    free-slip walls' reflections for the ghost velocities."""
+    mirrors = mirror_offsets(ps, scene.walls, scene.dx, solids)
+    slip = slip_reflections(ps, scene.walls, scene.free_slip, scene.dx, solids)
+    return pressure_space(nl, fluid, unknown, ps.kind == WALL, h=scene.h,
+                          mirror_offsets=mirrors, slip=slip)  # fmt: skip
 
 
 def _neighbours(ps: ParticleSet, scene: Scene, periodic) -> NeighbourList:
@@ -385,8 +410,7 @@ def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timin
     if state.zero_sums is None:
         state.zero_sums = ZeroSumSolver()
     weights = pair_weights(scene.projection.weights, nl, kgf, V, fluid, unknown, state.zero_sums)
-    mirrors = mirror_offsets(ps, scene.walls, scene.dx, ctx.solids)
-    space = pressure_space(nl, fluid, unknown, wall, h=scene.h, mirror_offsets=mirrors)
+    space = _pressure_space(nl, ps, scene, fluid, unknown, ctx.solids)
     t1 = time.perf_counter()
     eps = scene.projection.theta(ctx.surface_mask is not None)
     operator = scene.projection.operator
