@@ -117,10 +117,12 @@ def test_a_channel_between_free_slip_walls_accelerates_as_a_plug():
     """No shear at either wall: every particle's u = g t, v = 0 (the viscous term of a
     uniform field continued by the reflection is zero to 1e-14), where no-slip walls hold
     the fluid back beside them (the start of the Poiseuille profile).  Measured after 20
-    steps: u within 3.9e-4 of g t, |v| < 8.3e-6 g t (3.4e-4 with the wall's own
-    tangential velocity as the free-slip particles' data in c_B); the same scene without
-    viscosity, no-slip or free-slip alike, is 1.8e-4 off beside the walls: the fluid
-    sliding past the wall particles' lattice, not the slip model."""
+    steps: u within 3.9e-4 of g t, |v| < 3.4e-4 g t; the same scene without viscosity,
+    no-slip or free-slip alike, is 1.8e-4 off beside the walls: the fluid sliding past
+    the wall particles' lattice, not the slip model.  (The free-slip particles' ghost
+    velocities as the projection's tangential wall data took |v| to 8e-6 g t here, but
+    made the inviscid standing wave grow to 4x its amplitude in 10 periods at nx 40,
+    against 1.7x: not kept.)"""
     out = {}
     for free in (True, False):
         sim = Simulation(_channel(free))
@@ -130,7 +132,7 @@ def test_a_channel_between_free_slip_walls_accelerates_as_a_plug():
         out[free] = (v, sim.t)
     v, t = out[True]
     np.testing.assert_allclose(v[:, 0], t, rtol=1e-3)
-    assert np.abs(v[:, 1]).max() < 5e-5 * t
+    assert np.abs(v[:, 1]).max() < 1e-3 * t
     v0, t0 = out[False]
     assert v0[:, 0].min() < 0.8 * t0  # the no-slip walls slow the fluid beside them
 

@@ -82,6 +82,8 @@ def test_unnamed_terms_are_never_called(name: str, monkeypatch) -> None:
     # every named term's step hooks ran (dt_limit / periodic_axes run every step too)
     for cls in named:
         for hook in cls.HOOKS:
+            if hook == "surface_stress" and not sim.physics.free_surface:
+                continue  # a stress the free surface carries: asked only if there is one
             if callable(getattr(cls, hook, None)):
                 assert calls.get(f"{cls.__name__}.{hook}", 0) > 0, (
                     f"{cls.__name__}.{hook} never ran"

@@ -35,7 +35,11 @@ def test_the_viscous_decay_rate_is_the_dissipation_integrals_over_twice_the_ener
     floor = 0.5 * sw.RHO * s * np.sum((A * k * np.sin(k * x)) ** 2) * (L / 800)
     walls = 2 * 0.5 * sw.RHO * s * np.sum((A * k * np.sinh(k * y)) ** 2) * (H / 400)
     gamma = (interior + floor + walls) / (2 * sw.wave_energy())
-    assert sw.viscous_decay(nu) == pytest.approx(gamma, rel=1e-4)
+    assert sw.viscous_decay(nu, walls="no_slip") == pytest.approx(gamma, rel=1e-4)
+    # the scene's free-slip walls: no shear stress of the potential flow on them, so
+    # only the interior dissipates
+    assert np.abs(pxy[0]).max() < 1e-2 * np.abs(pxy).max()  # x -> 0 (first column)
+    assert sw.viscous_decay(nu) == pytest.approx(interior / (2 * sw.wave_energy()), rel=1e-4)
     assert interior / (2 * sw.wave_energy()) == pytest.approx(2 * nu * k**2, rel=1e-4)
 
 
@@ -92,3 +96,30 @@ def test_a_short_standing_wave_oscillates_at_the_linear_period():
     assert abs(v["amplitude_end"] - 1.0) < 0.06
     e0 = sim.records[0].energy["start"]
     assert max(log.energy) < 1e-3 * e0
+
+
+def test_the_free_surface_carries_the_viscous_normal_stress(monkeypatch):
+    """The stress-free surface asks p = 2 mu e_nn there (Viscosity.surface_stress).  Its
+    work on a standing wave is -2 mu <w dw/dy> over the surface, which with
+    phi = A cos kx cosh ky gives the amplitude decay nu k^2 at any depth: half of
+    Lamb's 2 nu k^2 (the other half is the tangential stress's, through the surface's
+    vortical layer, which the model does not resolve).  nx 20, free-slip walls, 3
+    periods at sqrt(g H) H / nu = 1000: the decay with the stress less the decay without
+    it is 0.0225 - 0.0029 = 0.64 nu k^2 (nx 40 over 5 periods: 0.0315 - 0.0098 = 0.70
+    nu k^2; nu k^2 = 0.0309 / s): the normal stress from a one-sided linear fit of the
+    surface particles' velocity gradient falls short of it, converging slowly."""
+    import isph.flow.physics.viscosity as viscosity
+
+    nu = 3.13e-3
+    rates = {}
+    for stress in (True, False):
+        if not stress:
+            monkeypatch.setattr(viscosity.Viscosity, "HOOKS", ("acceleration", "dt_limit"))
+        sim = Simulation(sw.make_scene(20, 3.0, nu))
+        log = sw.WaveLog()
+        sim.observers.append(log)
+        sim.run()
+        rates[stress] = sw.validate(sim, log)["decay_rate"]
+    target = nu * sw.K**2
+    assert 0.5 * target < rates[True] - rates[False] < 1.1 * target
+    assert rates[False] < 0.5 * target

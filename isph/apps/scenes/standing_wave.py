@@ -1,15 +1,16 @@
 """Standing wave: one wavelength of a small cosine wave sloshing in a tank 2H wide.
 
 A tank of depth H and width 2H; the surface starts at rest as
-eta = a cos(k x), k = pi / H (one wavelength 2H), a = 0.01 H; walls on the sides and
-the floor, gravity, a free surface.  Linear theory (Lamb 1932, Hydrodynamics, §227):
+eta = a cos(k x), k = pi / H (one wavelength 2H), a = 0.01 H; free-slip walls on the
+sides and the floor, gravity, a free surface.  Linear theory (Lamb 1932, Hydrodynamics, §227):
 
     eta(x, t) = a cos(k x) cos(omega t),    omega^2 = g k tanh(k H),
 
 and the wave's energy (per unit width, over the wavelength) E_w = rho g a^2 (2H) / 4.
-A viscous wave decays as a e^{-gamma t}; :func:`viscous_decay` gives gamma
-(2 nu k^2 from the interior, Lamb §348, plus the Stokes layers on the floor and on
-the side walls, which are no-slip: isph's walls have no free-slip form yet).
+A viscous wave decays as a e^{-gamma t}; :func:`viscous_decay` gives gamma: 2 nu k^2
+from the interior, Lamb §348, at any depth; the potential flow has no shear stress on
+the free-slip walls (phi_xy = 0 at x = 0, 2H and at y = 0), so they add nothing; with
+no-slip walls their Stokes layers would.
 
 The fluid starts displaced by the linear wave's own displacement field (divergence
 free, so the particles keep their volume), xi = (a / sinh kH) (-sin kx cosh ky,
@@ -62,8 +63,9 @@ OMEGA = float(np.sqrt(G * K * np.tanh(K * H)))
 PERIOD = 2 * np.pi / OMEGA
 
 
-def viscous_decay(nu: float) -> float:
-    """The linear decay rate gamma of the standing wave's amplitude (1/s), no-slip walls.
+def viscous_decay(nu: float, walls: str = "free_slip") -> float:
+    """The linear decay rate gamma of the standing wave's amplitude (1/s), with
+    free-slip (the scene's) or no-slip `walls`.
 
     gamma = D / (2 E_w), the mean dissipation D over the wave's energy
     E_w = rho g a^2 L / 4 (L = 2H).  With the potential phi = A cos kx cosh ky,
@@ -77,16 +79,20 @@ def viscous_decay(nu: float) -> float:
       (U = A k sinh ky) gamma = (s / L) (1 - 2kH / sinh 2kH), s = sqrt(nu omega / 2)
       (the bottom's share as Lamb §349 gives it for a progressive wave).
 
-    At kH = pi and sqrt(g H) H / nu = 1000: 0.0618 (interior) + 0.0011 (floor) +
-    0.0455 (walls) = 0.108 / s.  The free surface's own layer and the contact lines
-    are left out (a clean surface: higher order in nu).
+    On free-slip walls the potential flow's shear stress vanishes (phi_xy = 0 on
+    x = 0, 2H and y = 0) and there is no layer.  At kH = pi and sqrt(g H) H / nu = 1000:
+    0.0618 (interior) + 0.0011 (floor) + 0.0455 (walls, no-slip) = 0.108 / s.  The free
+    surface's own layer and the contact lines are left out (a clean surface: higher
+    order in nu).
     """
     kh = K * H
-    s = np.sqrt(nu * OMEGA / 2.0)
     interior = 2.0 * nu * K**2
+    if walls == "free_slip":
+        return float(interior)
+    s = np.sqrt(nu * OMEGA / 2.0)
     floor = K * s / np.sinh(2 * kh)
-    walls = s / (2.0 * H) * (1.0 - 2 * kh / np.sinh(2 * kh))
-    return float(interior + floor + walls)
+    layers = s / (2.0 * H) * (1.0 - 2 * kh / np.sinh(2 * kh))
+    return float(interior + floor + layers)
 
 
 def _displacement(x: np.ndarray) -> np.ndarray:
@@ -141,6 +147,7 @@ def make_scene(nx: int = 40, periods: float = 10.0, nu: float = 0.0) -> Scene:
         domain=((0.0, 0.0), (2 * H, 1.5 * H)),
         fluid=[FluidBlock((0.0, 0.0), (2 * H, H))],
         walls=("x-", "x+", "y-"),
+        free_slip=("x-", "x+", "y-"),
         effects=effects,
         time=TimeSettings(t_end=periods * PERIOD),
         output=OutputSettings(every=0.25 * PERIOD),

@@ -22,6 +22,7 @@ HOOKS = (
     "periodic_axes",  # -> which axes wrap (neighbour search, advection)
     "wall_velocity",  # (ctx) -> wall velocities and accelerations at t + dt
     "surface",  # (ctx) -> free-surface rows of the pressure equation
+    "surface_stress",  # (ctx) -> a normal stress the free surface carries (a pressure)
     "body_force",  # () -> a uniform body force (gravity), for the wall pressures
     "acceleration",  # (ctx) -> non-pressure accelerations of every particle (predictor)
     "divergence_source",  # (ctx) -> a divergence asked of the velocity or of a particle move
@@ -175,6 +176,15 @@ class Physics:
         for term in self._hooks["surface"]:
             found = term.surface(ctx)
         return found
+
+    def surface_stress(self, ctx: Any) -> np.ndarray | None:
+        """The sum of the terms' normal stresses at the free-surface particles (n,;
+        None without one): the pressure the stress-free surface condition
+        -p + sigma_nn = 0 asks there besides the level's."""
+        terms = self._hooks["surface_stress"]
+        if not terms or ctx.surface_mask is None:
+            return None
+        return sum(term.surface_stress(ctx) for term in terms)
 
     def body_force(self, dim: int) -> np.ndarray:
         """The uniform body force (zero without one)."""

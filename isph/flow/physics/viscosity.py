@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ...operators import apply_weights
+from ...operators import apply_weights, least_squares_weights
 from ...poisson.laplacian import ETA2
 from .base import Param, Term, register
 
@@ -71,7 +71,7 @@ class Viscosity(Term):
             "'auto' or one of " + ", ".join(map(repr, OPERATORS)),
         ),
     }
-    HOOKS = ("acceleration", "dt_limit")
+    HOOKS = ("acceleration", "dt_limit", "surface_stress")
 
     def __init__(self, scene, **params: object) -> None:
         super().__init__(scene, **params)
@@ -82,6 +82,27 @@ class Viscosity(Term):
     def acceleration(self, ctx) -> np.ndarray:
         u = ctx.mirrored(ctx.u)
         return OPERATORS[self.operator](ctx, u, float(self.params["nu"]))
+
+    def surface_stress(self, ctx) -> np.ndarray:
+        """2 mu n . grad u . n on the free-surface particles (0 elsewhere): the viscous
+        normal stress of the stress-free surface, -p + 2 mu e_nn = 0 (Lamb 1932, §348:
+        what damps a wave's irrotational motion, whose nu Lap u vanishes).  grad u
+        from the least-squares linear fit over each surface particle's neighbours,
+        wall particles carrying their ghost velocities."""
+        mask = ctx.surface_mask
+        out = np.zeros(ctx.particles.n)
+        if not mask.any():
+            return out
+        bad = np.zeros(ctx.particles.n, dtype=np.bool_)
+        w = least_squares_weights(ctx.nl, ctx.particles.volume, ctx.scene.kernel, order=1,
+                                  rows=mask, degenerate=bad)  # fmt: skip
+        d = ctx.dim
+        grad = apply_weights(ctx.nl, w[:, :d], ctx.mirrored(ctx.u))  # [i, a, b] = d_a u_b
+        n = ctx.surface_normals
+        e_nn = np.einsum("ia,iab,ib->i", n, grad, n)
+        mu = ctx.scene.rho0 * float(self.params["nu"])
+        out[mask & ~bad] = 2.0 * mu * e_nn[mask & ~bad]
+        return out
 
     def dt_limit(self, scene, ps) -> float:
         return scene.time.viscous * scene.h**2 / float(self.params["nu"])

@@ -209,8 +209,6 @@ def _advance(
     form = projection_form(scene, physics)
     p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
     u_hat = u_star - dt / rho * proj.gradient(p_old)
-    if space.slip is not None:
-        _free_slip_flux(geo, ctx, ub, u_hat)
     b = -(rho / dt) * proj.divergence(u_hat)
     source = physics.divergence_source(ctx, on="velocity")
     if source is not None:
@@ -277,21 +275,6 @@ def _advance(
         energy=books,
         spray=int(spray.sum()),
     )
-
-
-def _free_slip_flux(geo: StepOperators, ctx: StepContext, ub: np.ndarray, u_hat) -> None:
-    """c_B with the free-slip wall particles carrying the ghost velocities of the
-    predicted field u_hat (data of the projection, as the wall velocities are): their
-    tangential velocity is the fluid's, not the wall's (with the wall's, the plug flow
-    of a free-slip channel grew a velocity across it 40x larger: test_free_slip.py)."""
-    u = ub.copy()
-    u[geo.projection.fluid] = u_hat
-    data = ub.copy()
-    rows = geo.space.slip.rows
-    data[rows] = ctx.mirrored(u)[rows]
-    geo.projection.c_b = geo.projection.boundary_divergence(ctx.nl, geo.weights, data)
-    for group in geo.groups:
-        compatible_boundary_flux(geo.projection, ctx.nl, geo.weights, group)
 
 
 def _book_works(books, m, u_old, u_new, u_star, accels, accel, f_idx, dt) -> None:
@@ -365,6 +348,9 @@ def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
     if surface is not None:
         level = surface_pressure(surface.level_normals, surface.distance, scene.rho0, body)
         p_surface = np.where(surface.mask, level, 0.0)
+        stress = physics.surface_stress(ctx)
+        if stress is not None:
+            p_surface += stress
     r = geo.space.affine(acc_b, scene.rho0, p_surface)
     geo.projection.set_boundary_data(nl, geo.weights, ps.v, r, ctx.surface_mask)
     for group in geo.groups:
