@@ -117,8 +117,9 @@ def test_a_bad_scene_leaves_the_output_folder_alone(tmp_path_factory, spoil) -> 
     before = sorted((p.relative_to(out), p.read_bytes()) for p in out.rglob("*") if p.is_file())
     scene = _spoil(Scene.from_dict(valid()), *spoil)
     args = argparse.Namespace(out=str(out), quiet=True, case="box")
-    with pytest.raises(InputError):
+    with pytest.raises(SystemExit) as refused:  # one line naming the setting, status 2
         run_case(scene, args)
+    assert refused.value.code == 2
     after = sorted((p.relative_to(out), p.read_bytes()) for p in out.rglob("*") if p.is_file())
     assert after == before
 
