@@ -339,11 +339,7 @@ def _diagonal(c_ptr, c_idx, c_val, q_ptr, q_idx, q_val, w, s_ptr, s_idx, s_val, 
                 for t in range(nc):
                     j = cols[t]
                     q += acc[j] * acc[j] * w[j]
-            if theta != 0.0:
-                for p in range(s_ptr[i], s_ptr[i + 1]):
-                    if s_idx[p] == i:
-                        q += theta * s_val[p]
-            d[i] = q
+            d[i] = q + _stabilisation_diagonal(s_ptr, s_idx, s_val, theta, i)
     return d
 
 
@@ -363,13 +359,19 @@ def _diagonal_bound(c_ptr, c_idx, c_val, q_ptr, q_idx, q_val, w, s_ptr, s_idx, s
         b = 0.0
         for e in range(q_ptr[i], q_ptr[i + 1]):
             b += abs(q_val[e]) * norm[q_idx[e]]
-        q = b * b
-        if theta != 0.0:
-            for p in range(s_ptr[i], s_ptr[i + 1]):
-                if s_idx[p] == i:
-                    q += theta * s_val[p]
-        out[i] = q
+        out[i] = b * b + _stabilisation_diagonal(s_ptr, s_idx, s_val, theta, i)
     return out
+
+
+@njit(cache=True, inline="always")
+def _stabilisation_diagonal(s_ptr, s_idx, s_val, theta, i):
+    """theta S_ii (0 when theta is 0)."""
+    if theta == 0.0:
+        return 0.0
+    for p in range(s_ptr[i], s_ptr[i + 1]):
+        if s_idx[p] == i:
+            return theta * s_val[p]
+    return 0.0
 
 
 def _balanced_cuts(work_ptr: np.ndarray, chunks: int) -> np.ndarray:
