@@ -117,6 +117,9 @@ def slip_reflections(
     e_a e_a^T over those axes), and is free-slip only if every one of them is; a
     solid's particle in its surface normal n (H = I - 2 n n^T).
     """
+    slipping = [k for k, solid in enumerate(solids) if solid.slip == "free_slip"]
+    if not free_slip and not slipping:
+        return None  # every step of every walled scene asks: nothing built for no-slip
     n, d = ps.x.shape
     wall = ps.kind == WALL
     free = np.zeros(n, dtype=bool)
@@ -131,18 +134,21 @@ def slip_reflections(
         else:
             fixed |= beyond
     free &= ~fixed
-    H = np.zeros((n, d, d))
-    H[:] = np.eye(d)
-    for a in range(d):
-        H[axes[:, a], a, a] = -1.0
-    for k, solid in enumerate(solids):
-        on = np.flatnonzero(wall & (ps.wall == SOLID_BASE + k))
-        if on.size and solid.slip == "free_slip":
-            normal = solid.shape.query(ps.x[on]).normal
-            H[on] = np.eye(d) - 2.0 * normal[:, :, None] * normal[:, None, :]
-            free[on] = True
+    on_solid = [np.flatnonzero(wall & (ps.wall == SOLID_BASE + k)) for k in slipping]
+    for on in on_solid:
+        free[on] = True
     rows = np.flatnonzero(free)
-    return SlipReflections(rows, H[rows]) if rows.size else None
+    if rows.size == 0:
+        return None
+    H = np.tile(np.eye(d), (rows.size, 1, 1))
+    for a in range(d):
+        H[axes[rows, a], a, a] = -1.0
+    at = np.full(n, -1, dtype=np.int64)
+    at[rows] = np.arange(rows.size)
+    for k, on in zip(slipping, on_solid, strict=True):
+        normal = solids[k].shape.query(ps.x[on]).normal
+        H[at[on]] = np.eye(d) - 2.0 * normal[:, :, None] * normal[:, None, :]
+    return SlipReflections(rows, H)
 
 
 def keep_inside(
