@@ -239,11 +239,9 @@ def test_beside_no_slip_walls_the_least_squares_viscosity_converges(monkeypatch)
 
 
 def test_viscosity_auto_takes_morris_only_with_shifting() -> None:
-    from isph.flow.physics.viscosity import Viscosity
-
     tg, po = SCENES["taylor_green"], SCENES["poiseuille"]
-    assert Viscosity(tg, **tg.effects["viscosity"]).operator == "morris"
-    assert Viscosity(po, **po.effects["viscosity"]).operator == "consistent"
+    assert Physics(tg).get("viscosity").operator == "morris"
+    assert Physics(po).get("viscosity").operator == "consistent"
 
 
 def _lattice_shifted(factor: float, steps: int) -> float:
@@ -370,6 +368,36 @@ def test_a_scene_naming_body_force_runs_as_one_naming_gravity() -> None:
         b.step()
     np.testing.assert_array_equal(a.particles.x, b.particles.x)
     np.testing.assert_array_equal(a.particles.v, b.particles.v)
+
+
+def test_terms_ask_what_the_others_provide_not_their_names(monkeypatch) -> None:
+    """Viscosity's "auto" operator follows whatever term shifts, the density relaxation
+    refuses whatever term fixes the frame, and the viscosity the forces and the Eulerian
+    limit read is the terms' own: under other names (aliases registered for the test)
+    each answers as under its own.  Before, each of them tested a scene name."""
+    from isph.flow.physics.eulerian import Eulerian
+    from isph.flow.physics.shifting import Shifting
+
+    items = dict(PHYSICS._items)
+    monkeypatch.setattr(PHYSICS, "_items", {**items, "smoothing": Shifting, "fixed": Eulerian})
+    base = SCENES["lid_driven_cavity"]
+    viscous = {"viscosity": {"nu": 0.01}}
+    for shift in ("shifting", "smoothing"):
+        physics = Physics(dataclasses.replace(base, effects={**viscous, shift: {}}))
+        assert physics.get("viscosity").operator == "morris"
+        assert physics.viscosity == 0.01
+    assert Physics(dataclasses.replace(base, effects=viscous)).get("viscosity").operator == (
+        "consistent"
+    )
+    for frame in ("eulerian", "fixed"):
+        with pytest.raises(InputError, match=f"names '{frame}'"):
+            Physics(dataclasses.replace(base, effects={frame: {}, "density_relaxation": {}}))
+        physics = Physics(dataclasses.replace(base, effects={**viscous, frame: {}}))
+        eulerian = physics.get(frame)
+        ps = Simulation(dataclasses.replace(base, effects=viscous)).particles
+        ps.v[:] = 2.0
+        assert eulerian.dt_limit(base, ps) == pytest.approx(0.01 / 8.0)
+    assert Physics(dataclasses.replace(base, effects={})).viscosity == 0.0
 
 
 def test_xu_shifting_is_still_on_a_lattice_and_pushes_a_displaced_particle_back() -> None:

@@ -102,7 +102,7 @@ class Simulation:
         """The forces on the solids where they are now (moving ones moved with their
         surface cells, which carry the solid's velocity)."""
         sc = self.scene
-        mu = sc.rho0 * float(sc.effects.get("viscosity", {}).get("nu", 0.0))
+        mu = sc.rho0 * self.physics.viscosity
         placed = self.physics.place_solids(sc.solids, self.t)
         surfaces, rigid = [], []
         for k, (solid, q) in enumerate(zip(placed, self.surfaces, strict=True)):

@@ -239,7 +239,7 @@ def validate(sim: Simulation, log: WaveLog) -> dict[str, Any]:
         return {}
     period, gamma = fit_wave(t, a)
     last = t >= t[-1] - 0.5 * PERIOD
-    nu = float(sim.scene.effects.get("viscosity", {}).get("nu", 0.0))
+    nu = sim.physics.viscosity
     e = np.asarray(log.energy)
     return {
         "period": period,
@@ -260,7 +260,7 @@ def figures(sim: Simulation, out: Path, log: WaveLog) -> None:
                 records=sim.records)  # fmt: skip
     t, a = np.asarray(log.t), np.asarray(log.amplitude)
     write_csv(out / "wave.csv", {"t": t, "amplitude": a, "energy_change": np.asarray(log.energy)})
-    nu = float(sim.scene.effects.get("viscosity", {}).get("nu", 0.0))
+    nu = sim.physics.viscosity
     gamma = viscous_decay(nu) if nu > 0 else 0.0
     fine = np.linspace(0.0, t[-1] if t.size else PERIOD, 400)
     plot_comparison(

@@ -59,10 +59,17 @@ class Term:
     source_on: str = "velocity"
     #: the relative residual a "positions" source's solve needs (0: the pressure solve's)
     source_rtol: float = 0.0
+    #: the kinematic viscosity the term applies (forces and time-step limits read the
+    #: sum over the scene's terms, :attr:`Physics.viscosity`)
+    nu: float = 0.0
 
     def __init__(self, scene: Scene, **params: Any) -> None:
         self.scene = scene
         self.params = self.check(params, scene)
+
+    def bind(self, physics: Physics) -> None:
+        """What the term asks of the scene's other terms, once all are built (asked of
+        what they provide, never of their names, which have aliases)."""
 
     @classmethod
     def check(cls, params: dict[str, Any] | None, scene: Scene) -> dict[str, Any]:
@@ -117,6 +124,8 @@ class Physics:
         self._hooks: dict[str, list[Term]] = {
             hook: [t for t in self.terms.values() if hook in t.HOOKS] for hook in HOOKS
         }
+        for term in self.terms.values():
+            term.bind(self)
 
     def provides(self, hook: str) -> bool:
         """Whether some named term implements `hook` (a name in :data:`HOOKS`)."""
@@ -126,6 +135,11 @@ class Physics:
     def fixed_frame(self) -> bool:
         """The particles do not move (an Eulerian frame)."""
         return self.provides("fixed_frame")
+
+    @property
+    def viscosity(self) -> float:
+        """The kinematic viscosity the scene's terms apply (0 without one)."""
+        return float(sum(t.nu for t in self.terms.values()))
 
     @property
     def free_surface(self) -> bool:

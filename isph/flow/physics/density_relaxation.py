@@ -79,14 +79,17 @@ class DensityRelaxation(Term):
 
     def __init__(self, scene, **params) -> None:
         super().__init__(scene, **params)
-        if "eulerian" in scene.effects:
-            raise InputError(
-                "effect 'density_relaxation' needs moving particles; the scene names "
-                "'eulerian' (fixed particles, whose concentration cannot change)"
-            )
         self.c0 = lattice_concentration(scene.kernel, scene.dim, scene.h_factor)
         self.source_on = self.params["on"]
         self.source_rtol = float(self.params["rtol"])
+
+    def bind(self, physics) -> None:
+        if physics.fixed_frame:
+            names = ", ".join(repr(n) for n in physics.names_providing("fixed_frame"))
+            raise InputError(
+                "effect 'density_relaxation' needs moving particles; the scene names "
+                f"{names} (fixed particles, whose concentration cannot change)"
+            )
 
     def divergence_source(self, ctx) -> np.ndarray:
         """The target V_i div w_i of every particle (zero off the fluid)."""

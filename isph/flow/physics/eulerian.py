@@ -32,9 +32,12 @@ class Eulerian(Term):
         out[~ctx.fluid] = 0.0
         return out
 
+    def bind(self, physics) -> None:
+        self._nu = physics.viscosity  # the advection's stability needs the diffusion
+
     def dt_limit(self, scene, ps) -> float:
         """Forward Euler on central advection-diffusion: dt <= nu / |u|^2 (half of 2 nu/|u|^2)."""
-        nu = float(scene.effects.get("viscosity", {}).get("nu", 0.0))
+        nu = self._nu
         speed2 = float((ps.v**2).sum(axis=1).max())
         return nu / speed2 if nu > 0 and speed2 > 0 else math.inf
 

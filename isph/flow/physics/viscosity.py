@@ -76,12 +76,15 @@ class Viscosity(Term):
     def __init__(self, scene, **params: object) -> None:
         super().__init__(scene, **params)
         self.operator = self.params["operator"]
+        self.nu = float(self.params["nu"])
+
+    def bind(self, physics) -> None:
         if self.operator == "auto":
-            self.operator = "morris" if "shifting" in scene.effects else "consistent"
+            self.operator = "morris" if physics.shifting else "consistent"
 
     def acceleration(self, ctx) -> np.ndarray:
         u = ctx.mirrored(ctx.u)
-        return OPERATORS[self.operator](ctx, u, float(self.params["nu"]))
+        return OPERATORS[self.operator](ctx, u, self.nu)
 
     def surface_stress(self, ctx) -> np.ndarray:
         """2 mu n . grad u . n on the free-surface particles (0 elsewhere): the viscous
@@ -100,12 +103,12 @@ class Viscosity(Term):
         grad = apply_weights(ctx.nl, w[:, :d], ctx.mirrored(ctx.u))  # [i, a, b] = d_a u_b
         n = ctx.surface_normals
         e_nn = np.einsum("ia,iab,ib->i", n, grad, n)
-        mu = ctx.scene.rho0 * float(self.params["nu"])
+        mu = ctx.scene.rho0 * self.nu
         out[mask & ~bad] = 2.0 * mu * e_nn[mask & ~bad]
         return out
 
     def dt_limit(self, scene, ps) -> float:
-        return scene.time.viscous * scene.h**2 / float(self.params["nu"])
+        return scene.time.viscous * scene.h**2 / self.nu
 
 
 @njit(cache=True)
