@@ -176,3 +176,24 @@ def test_peers_without_pysph_says_how_to_install(capsys) -> None:
     assert bench_peers.run(p.parse_args([])) == 2
     err = capsys.readouterr().err
     assert "pip install --no-build-isolation pysph==1.0b2" in err and "mpi4py" in err
+
+
+def test_krylov_bench_solves_the_steps_system_both_ways() -> None:
+    """`isph bench krylov`: the captured pressure system is the step's (consistent: a
+    direct solve of K assembled meets it), and isph's and scipy's loops both reach the
+    tolerance on it with the same operator and preconditioner; the ratio is scipy's
+    median time over isph's.  (No timing is asserted.)"""
+    import scipy.sparse.linalg as spla
+
+    from isph.apps.bench import krylov
+    from tiny_scenes import oscillating_lid
+
+    K, b, M = krylov.pressure_system(oscillating_lid(), steps=2)
+    A = sp.csc_matrix(K.tocsr())
+    x = spla.spsolve(A, b)
+    assert np.linalg.norm(b - A @ x) <= 1e-10 * np.linalg.norm(b)
+    for method in krylov.METHODS:
+        r = krylov.compare(K, b, M, method, rtol=1e-6, repeat=1)
+        assert r["isph_residual"] <= 1e-6 and r["scipy_residual"] <= 1e-5
+        assert r["isph_iterations"] > 0 and r["scipy_iterations"] > 0
+        assert r["ratio"] == pytest.approx(r["scipy_ms"] / r["isph_ms"])

@@ -199,6 +199,8 @@ BENCHES = {
               "isph.apps.bench.peers"),
     "petsc": ("the scipy backend against PETSc's solvers on 1 and 2 MPI ranks",
               "isph.apps.bench.petsc"),
+    "krylov": ("isph's Krylov loops against scipy's on the step's pressure systems",
+               "isph.apps.bench.krylov"),
 }  # fmt: skip
 
 
