@@ -184,9 +184,9 @@ def test_krylov_bench_solves_the_steps_system_both_ways() -> None:
     tolerance on it with the same operator and preconditioner; the ratio is scipy's
     median time over isph's.  (No timing is asserted.)"""
     import scipy.sparse.linalg as spla
+    from tiny_scenes import oscillating_lid
 
     from isph.apps.bench import krylov
-    from tiny_scenes import oscillating_lid
 
     K, b, M = krylov.pressure_system(oscillating_lid(), steps=2)
     A = sp.csc_matrix(K.tocsr())
