@@ -36,6 +36,8 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -78,6 +80,22 @@ __all__ = [
 #: weights and wall fits; the projection operators, their boundary data and the solve's
 #: set-up (preconditioner); the Krylov iterations; everything else
 STAGES = ("neighbours", "operators", "assembly", "solve", "rest")
+
+
+class StageTimer:
+    """The wall time of a step's stages (:data:`STAGES` but "rest"), summed over every
+    ``with timer.stage(name):`` block of the step; ``times`` is the record's split."""
+
+    def __init__(self) -> None:
+        self.times = dict.fromkeys(STAGES[:-1], 0.0)
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.times[name] += time.perf_counter() - t0
 
 #: closest approach of a fluid particle to a wall face, in dx (the initial gap is 1/2)
 MIN_WALL_GAP = 0.25
@@ -178,7 +196,7 @@ def _timed(rec: StepRecord, t_start: float) -> StepRecord:
 def _advance(
     ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, state: StepState
 ) -> StepRecord:
-    timings = dict.fromkeys(STAGES[:-1], 0.0)
+    timer = StageTimer()
     bad = ps.check_finite()
     if bad is not None:
         raise SolverBreakdownError(f"non-finite {bad} before the step at t = {t:.6g}")
@@ -188,7 +206,7 @@ def _advance(
     lagrangian = not physics.fixed_frame
 
     u_old = ps.v.copy()
-    ctx, geo, r = _prepare(ps, scene, physics, t, dt, state, periodic, timings)
+    ctx, geo, r = _prepare(ps, scene, physics, t, dt, state, periodic, timer)
     proj, space = geo.projection, geo.space
     ub = ps.v.copy()  # wall velocities at t^{n+1}
 
@@ -214,7 +232,7 @@ def _advance(
     if source is not None:
         b += (rho / dt) * _compatible(source[space.unknowns], geo.groups)
     rtol = _rtol(scene, state, geo.nl, ps.p, space.unknowns)
-    res = _solve(proj, b, geo.groups, space, scene, state, rtol, timings,
+    res = _solve(proj, b, geo.groups, space, scene, state, rtol, timer,
                  _on_unknowns(state.increment, space))  # fmt: skip
     dp = res.x
     u_new = proj.correct(u_hat, dp, dt, rho)
@@ -240,7 +258,7 @@ def _advance(
     if source is not None:
         move_rtol = max(rtol, physics.source_rtol("positions"))
         moved = _displacement(proj, dt * source[space.unknowns], geo, space, scene, state,
-                              move_rtol, timings)  # fmt: skip
+                              move_rtol, timer)  # fmt: skip
         shift = moved if shift is None else shift + moved
     if shift is None:
         shift = np.zeros_like(ps.x)
@@ -269,7 +287,7 @@ def _advance(
         converged=res.converged,
         max_div=float(np.abs(div_after).max()) if div_after.size else 0.0,
         kinetic_energy=ps.kinetic_energy(),
-        timings=timings,
+        timings=timer.times,
         fallbacks=list(res.fallbacks),
         rtol=rtol,
         energy=books,
@@ -313,17 +331,15 @@ def step_operators(
     """The context, operators and affine pressure part of a step from (t, dt) at the
     present positions, as :func:`advance` builds them (sets the walls' velocities at
     t + dt and the free surface).  For diagnostics and tests of the projection."""
-    timings = dict.fromkeys(STAGES[:-1], 0.0)
-    return _prepare(ps, scene, physics, t, dt, state, _periodic(physics, scene), timings)
+    return _prepare(ps, scene, physics, t, dt, state, _periodic(physics, scene), StageTimer())
 
 
-def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
+def _prepare(ps, scene, physics, t, dt, state, periodic, timer: StageTimer):
     fluid, wall = ps.kind == FLUID, ps.kind == WALL
-    t0 = time.perf_counter()
     static = physics.fixed_frame and not physics.free_surface
     kept = state.geometry if static else None
-    nl = kept.nl if kept is not None else _neighbours(ps, scene, periodic)
-    timings["neighbours"] = time.perf_counter() - t0
+    with timer.stage("neighbours"):
+        nl = kept.nl if kept is not None else _neighbours(ps, scene, periodic)
     ctx = StepContext(scene, ps, t, dt, nl, np.zeros_like(ps.v), np.zeros_like(ps.v), ps.v.copy())
     ctx.solids = physics.place_solids(scene.solids, t)
     physics.wall_velocity(ctx)
@@ -332,16 +348,22 @@ def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
         ctx.surface_mask, ctx.surface_normals = surface.mask, surface.normals
         ps.extra["free_surface"] = surface.mask.astype(np.int8)
     unknown = fluid if ctx.surface_mask is None else fluid & ~ctx.surface_mask
-    t0 = time.perf_counter()
     if kept is None:
-        geo = _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timings)
+        geo = _build_geometry(ps, scene, ctx, fluid, unknown, state, timer)
         if static:
             state.geometry = geo
     else:
         geo = kept
-        timings["operators"] = time.perf_counter() - t0
     ctx.kgf, ctx.weights, ctx.space = geo.kgf, geo.weights, geo.space
-    t0 = time.perf_counter()
+    with timer.stage("assembly"):
+        r = _boundary_data(ps, scene, physics, ctx, geo, surface, wall)
+    return ctx, geo, r
+
+
+def _boundary_data(ps, scene, physics, ctx, geo: StepOperators, surface, wall) -> np.ndarray:
+    """The affine pressure part r (walls' accelerations, the surface's pressures and
+    stresses) and the projection's boundary data c_B, g_r of the step."""
+    nl = ctx.nl
     body = physics.body_force(ps.dim)
     acc_b = np.where(wall[:, None], body[None, :] - ctx.wall_acceleration, 0.0)
     p_surface = None
@@ -355,8 +377,7 @@ def _prepare(ps, scene, physics, t, dt, state, periodic, timings):
     geo.projection.set_boundary_data(nl, geo.weights, ps.v, r, ctx.surface_mask)
     for group in geo.groups:
         compatible_boundary_flux(geo.projection, nl, geo.weights, group)
-    timings["assembly"] += time.perf_counter() - t0
-    return ctx, geo, r
+    return r
 
 
 def ghost_field(ps: ParticleSet, scene: Scene, physics: Physics, t: float = 0.0) -> np.ndarray:
@@ -388,25 +409,24 @@ def _neighbours(ps: ParticleSet, scene: Scene, periodic) -> NeighbourList:
     )  # fmt: skip
 
 
-def _build_geometry(ps, scene, ctx, fluid, unknown, wall, periodic, state, timings):
-    t0 = time.perf_counter()
+def _build_geometry(ps, scene, ctx, fluid, unknown, state, timer: StageTimer):
     nl = ctx.nl
-    kgf = ctx.kernel_gradient()
     V = ps.volume
-    if state.zero_sums is None:
-        state.zero_sums = ZeroSumSolver()
-    weights = pair_weights(scene.projection.weights, nl, kgf, V, fluid, unknown, state.zero_sums)
-    space = _pressure_space(nl, ps, scene, fluid, unknown, ctx.solids)
-    t1 = time.perf_counter()
-    eps = scene.projection.theta(ctx.surface_mask is not None)
-    operator = scene.projection.operator
-    # the matrix-free K is preconditioned from S, whatever its share of K
-    need_s = eps > 0 or operator == "matrix_free"
-    S = compact_laplacian(nl, kgf, V, unknown, fluid) if need_s else None
-    proj = build_projection(nl, weights, space, fluid, V, eps, S, operator)
-    groups = floating_groups(proj.K)
-    timings["operators"] = t1 - t0
-    timings["assembly"] = time.perf_counter() - t1
+    with timer.stage("operators"):
+        kgf = ctx.kernel_gradient()
+        if state.zero_sums is None:
+            state.zero_sums = ZeroSumSolver()
+        weights = pair_weights(scene.projection.weights, nl, kgf, V, fluid, unknown,
+                               state.zero_sums)  # fmt: skip
+        space = _pressure_space(nl, ps, scene, fluid, unknown, ctx.solids)
+    with timer.stage("assembly"):
+        eps = scene.projection.theta(ctx.surface_mask is not None)
+        operator = scene.projection.operator
+        # the matrix-free K is preconditioned from S, whatever its share of K
+        need_s = eps > 0 or operator == "matrix_free"
+        S = compact_laplacian(nl, kgf, V, unknown, fluid) if need_s else None
+        proj = build_projection(nl, weights, space, fluid, V, eps, S, operator)
+        groups = floating_groups(proj.K)
     return StepOperators(nl, kgf, weights, space, proj, groups)
 
 
@@ -423,7 +443,8 @@ def _rtol(scene: Scene, state: StepState, nl: NeighbourList, p: np.ndarray, unkn
 
 
 def _solve(
-    proj: Projection, b, groups, space, scene, state: StepState, rtol: float, timings, x0=None
+    proj: Projection, b, groups, space, scene, state: StepState, rtol: float,
+    timer: StageTimer, x0=None,
 ) -> SolveResult:
     """K dp = b on the scene's backend, the closed groups pinned (one solve), through
     the scene's fallback chain.
@@ -445,32 +466,29 @@ def _solve(
             s.preconditioner,
             "no pressure unknowns: every fluid particle is on the free surface",
         )
-    t0 = time.perf_counter()
-    K, b = pin(proj.K, b, groups)
-    reuse = state.preconditioner
-    reuse.max_age = s.reuse_steps
-    M, _ = reuse.get(K.approximation(), s.preconditioner, state.particle_ids(space.unknowns),
-                     backend=s.backend)  # fmt: skip
-    t1 = time.perf_counter()
+    with timer.stage("assembly"):
+        K, b = pin(proj.K, b, groups)
+        reuse = state.preconditioner
+        reuse.max_age = s.reuse_steps
+        M, _ = reuse.get(K.approximation(), s.preconditioner,
+                         state.particle_ids(space.unknowns), backend=s.backend)  # fmt: skip
     chain = s.chain()
-    with warnings.catch_warnings():
+    with timer.stage("solve"), warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         run = solve if chain is None else chain.solve
         res = run(K, b, method=s.method, preconditioner=M, x0=x0, rtol=rtol,
                   maxiter=s.maxiter, backend=s.backend)  # fmt: skip
-    timings["assembly"] += t1 - t0
-    timings["solve"] += time.perf_counter() - t1
     return res
 
 
-def _displacement(proj: Projection, target, geo, space, scene, state, rtol, timings):
+def _displacement(proj: Projection, target, geo, space, scene, state, rtol, timer):
     """The particle displacement dx = V^-1 C^T psi, K psi = `target`, whose tested
     divergence C dx is the target's (exactly where K = Q): a move of the particles
     alone, not of their velocities.  Solved with the pressure solve's matrix and
     preconditioner to `rtol` from the last step's psi; returns (n, d), zero off
     the fluid."""
     res = _solve(proj, _compatible(target, geo.groups), geo.groups, space, scene, state, rtol,
-                 timings, _on_unknowns(state.relaxation, space))  # fmt: skip
+                 timer, _on_unknowns(state.relaxation, space))  # fmt: skip
     state.relaxation = _on_particles(res.x, space)
     out = np.zeros((space.n_particles, proj.dim))
     out[proj.fluid] = -proj.gradient(res.x, affine=False)
