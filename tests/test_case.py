@@ -11,7 +11,7 @@ from tiny_scenes import NU_TG, taylor_green
 
 import isph.flow.projection
 import isph.flow.simulation
-from isph.apps.case import apply_arguments, case_arguments, run_case
+from isph.apps.case import CaseOptions, apply_arguments, case_arguments, run_case
 from isph.errors import InputError, SolverBreakdownError, UnknownNameError
 from isph.flow.projection import STAGES
 from isph.io import read_pvd
@@ -124,6 +124,29 @@ def test_run_case_writes_the_summary(tmp_path, capsys):
     assert 0 <= err < 0.5
     printed = capsys.readouterr().out
     assert "energy_rel_error" in printed and "time split" in printed and "256 fluid" in printed
+
+
+def test_run_case_takes_typed_options(tmp_path):
+    """run_case reads a CaseOptions (the command line converts to one, the case's own
+    options in `extra`): a program building the options runs the same case, with the
+    same summary arguments, as the parsed command line."""
+    parser = case_arguments("tiny Taylor-Green", {"case": "tg"})
+    parser.add_argument("--re", type=float, default=100.0)
+    args = parser.parse_args(["--out", str(tmp_path / "a"), "--output-every", "0", "--quiet",
+                              "--re", "50"])  # fmt: skip
+    opts = CaseOptions.from_namespace(args)
+    assert opts.extra == {"re": 50.0} and opts.quiet and opts.output_every == 0.0
+    assert CaseOptions.from_namespace(opts) is opts
+    by_hand = CaseOptions(case="tg", out=str(tmp_path / "b"), output_every=0.0, quiet=True,
+                          extra={"re": 50.0})  # fmt: skip
+    a = run_case(taylor_green(0.05), args)
+    b = run_case(taylor_green(0.05), by_hand)
+    assert a["steps"] == b["steps"] and a["t"] == b["t"]
+    assert {k: v for k, v in a["arguments"].items() if k != "out"} == {
+        k: v for k, v in b["arguments"].items() if k != "out"
+    }
+    assert a["arguments"]["re"] == 50.0
+    assert apply_arguments(taylor_green(), CaseOptions(cfl=0.05)).time.cfl == 0.05
 
 
 def test_run_case_resumes_a_run(tmp_path, capsys):

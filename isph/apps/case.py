@@ -38,6 +38,7 @@ from ..poisson.tolerance import AUTO
 
 __all__ = [
     "OPTIONS",
+    "CaseOptions",
     "CaseParser",
     "apply_arguments",
     "case_arguments",
@@ -49,6 +50,48 @@ OPTIONS = (
     "case", "nx", "t_end", "cfl", "out", "backend", "method", "preconditioner", "rtol", "weights",
     "output_every", "checkpoint_every", "resume", "quiet", "check_invariants",
 )  # fmt: skip
+
+
+
+@dataclasses.dataclass
+class CaseOptions:
+    """The common options of a case run (None: the scene's own setting), and the case's
+    own options (``extra``, e.g. a Reynolds number).  The command line converts to it
+    (:meth:`from_namespace`); a program may build one directly."""
+
+    case: str = "case"
+    nx: int | None = None
+    t_end: float | None = None
+    cfl: float | None = None
+    out: str | None = None
+    backend: str | None = None
+    method: str | None = None
+    preconditioner: str | None = None
+    rtol: float | str | None = None
+    weights: str | None = None
+    output_every: float | None = None
+    checkpoint_every: float | None = None
+    resume: str | None = None
+    quiet: bool = False
+    check_invariants: bool = False
+    extra: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def from_namespace(cls, args: argparse.Namespace | CaseOptions) -> CaseOptions:
+        """The options of parsed arguments (the common ones by name, the rest extra)."""
+        if isinstance(args, CaseOptions):
+            return args
+        given = vars(args)
+        return cls(**{k: given[k] for k in OPTIONS if k in given},
+                   extra={k: v for k, v in given.items() if k not in OPTIONS})  # fmt: skip
+
+    def arguments(self) -> dict[str, Any]:
+        """Every option as a JSON-able value (anything else by its str), the case's own
+        beside the common ones."""
+        simple = (str, int, float, bool, type(None))
+        values = {**{k: getattr(self, k) for k in OPTIONS}, **self.extra}
+        return {k: v if isinstance(v, simple) else str(v) for k, v in values.items()}
+
 
 Validate = Callable[[Simulation], Mapping[str, Any]]
 Figures = Callable[[Simulation, Path], Any]
@@ -170,18 +213,17 @@ def _names(family: str) -> list[str]:
     return list(dict.fromkeys(n for group in names for n in group))
 
 
-def apply_arguments(scene: Scene, args: argparse.Namespace) -> Scene:
+def apply_arguments(scene: Scene, args: CaseOptions | argparse.Namespace) -> Scene:
     """A copy of `scene` with the options of `args` applied (None: keep the scene's)."""
+    opts = CaseOptions.from_namespace(args)
 
     def given(*names: str) -> dict[str, Any]:
-        return {k: getattr(args, k) for k in names if getattr(args, k, None) is not None}
+        return {k: getattr(opts, k) for k in names if getattr(opts, k) is not None}
 
-    directory = getattr(args, "resume", None) or getattr(args, "out", None)
     output = {
-        "directory": directory or f"output/{scene.name}",
-        **{k: v for k, v in (("every", getattr(args, "output_every", None)),
-                             ("checkpoint_every", getattr(args, "checkpoint_every", None)))
-           if v is not None},
+        "directory": opts.resume or opts.out or f"output/{scene.name}",
+        **{k: v for k, v in (("every", opts.output_every),
+                             ("checkpoint_every", opts.checkpoint_every)) if v is not None},
     }  # fmt: skip
     return dataclasses.replace(
         scene,
@@ -194,15 +236,9 @@ def apply_arguments(scene: Scene, args: argparse.Namespace) -> Scene:
     ).check()
 
 
-def _arguments(args: argparse.Namespace) -> dict[str, Any]:
-    """The options as JSON-able values (anything else by its str)."""
-    simple = (str, int, float, bool, type(None))
-    return {k: v if isinstance(v, simple) else str(v) for k, v in vars(args).items()}
-
-
 def run_case(
     scene: Scene,
-    args: argparse.Namespace,
+    args: CaseOptions | argparse.Namespace,
     validate: Validate | None = None,
     figures: Figures | None = None,
     *,
@@ -210,6 +246,8 @@ def run_case(
     stops: Iterable[float] = (),
 ) -> dict[str, Any]:
     """Run a case with output, progress, checkpoints and resume; return its summary.
+
+    `args` is a :class:`CaseOptions` (parsed arguments are converted to one).
 
     `observers` (``f(sim, record)``) are called after every accepted step; the
     run lands exactly on every time in `stops` (and on the frame and checkpoint
@@ -230,18 +268,18 @@ def run_case(
     the scene refuses (an :class:`~isph.errors.InputError` from the options) prints
     one line naming it and exits with status 2, as argparse's errors do.
     """
+    opts = CaseOptions.from_namespace(args)
     try:
-        scene = apply_arguments(scene, args)
+        scene = apply_arguments(scene, opts)
     except InputError as exc:  # a setting out of range: one line, as argparse's errors
         print(f"{scene.name}: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
-    quiet = bool(getattr(args, "quiet", False))
-    if getattr(args, "resume", None):
+    quiet = opts.quiet
+    if opts.resume:
         try:
             sim, output = resume(
-                args.resume, scene,
-                every=getattr(args, "output_every", None),
-                checkpoint_every=getattr(args, "checkpoint_every", None),
+                opts.resume, scene, every=opts.output_every,
+                checkpoint_every=opts.checkpoint_every,
             )  # fmt: skip
         except InputError as exc:
             raise SystemExit(f"{scene.name}: cannot resume: {exc}") from exc
@@ -249,12 +287,12 @@ def run_case(
         sim = Simulation(scene)
         settings = scene.output
         output = RunOutput(settings.directory, settings.every, settings.checkpoint_every)
-    if getattr(args, "check_invariants", False):
+    if opts.check_invariants:
         sim.observers.append(InvariantCheck(sim))
     output.add_observers(sim, observers)
     out_dir = output.directory
     driver = Driver(sim, output, progress=not quiet)
-    extra = {"arguments": _arguments(args), "command": list(sys.argv)}
+    extra = {"arguments": opts.arguments(), "command": list(sys.argv)}
     try:
         driver.run(scene.time.t_end, stops)
     except (SolverBreakdownError, KeyboardInterrupt) as exc:
