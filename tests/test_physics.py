@@ -71,6 +71,10 @@ def _spy_or_trap(monkeypatch, named: set[type]) -> dict:
     return calls
 
 
+def _name_of(scene, cls) -> str:
+    return next(n for n in scene.effects if PHYSICS.get(n) is cls)
+
+
 @pytest.mark.parametrize("name", SCENES)
 def test_unnamed_terms_are_never_called(name: str, monkeypatch) -> None:
     scene = SCENES[name]
@@ -82,8 +86,10 @@ def test_unnamed_terms_are_never_called(name: str, monkeypatch) -> None:
     # every named term's step hooks ran (dt_limit / periodic_axes run every step too)
     for cls in named:
         for hook in cls.HOOKS:
-            if hook == "surface_stress" and not sim.physics.free_surface:
-                continue  # a stress the free surface carries: asked only if there is one
+            if not sim.physics.asks(sim.physics.get(_name_of(scene, cls)), hook):
+                # the hook needs another that no term of the scene provides: never asked
+                assert calls.get(f"{cls.__name__}.{hook}", 0) == 0
+                continue
             if callable(getattr(cls, hook, None)):
                 assert calls.get(f"{cls.__name__}.{hook}", 0) > 0, (
                     f"{cls.__name__}.{hook} never ran"

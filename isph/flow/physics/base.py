@@ -55,6 +55,8 @@ class Term:
     NAME: ClassVar[str] = ""
     PARAMS: ClassVar[dict[str, Param]] = {}
     HOOKS: ClassVar[tuple[str, ...]] = ()
+    #: hooks asked only when some term of the scene provides another (hook -> hook)
+    NEEDS: ClassVar[dict[str, str]] = {}
     #: what a ``divergence_source`` term's divergence moves: "velocity" or "positions"
     source_on: str = "velocity"
     #: the relative residual a "positions" source's solve needs (0: the pressure solve's)
@@ -131,6 +133,12 @@ class Physics:
         """Whether some named term implements `hook` (a name in :data:`HOOKS`)."""
         return bool(self._hooks[hook])
 
+    def asks(self, term: Term, hook: str) -> bool:
+        """Whether the step asks `term` its `hook`: always, unless the term says the hook
+        needs another one (:attr:`Term.NEEDS`) that no term of the scene provides."""
+        need = term.NEEDS.get(hook)
+        return need is None or self.provides(need)
+
     @property
     def fixed_frame(self) -> bool:
         """The particles do not move (an Eulerian frame)."""
@@ -196,7 +204,7 @@ class Physics:
         None without one): the pressure the stress-free surface condition
         -p + sigma_nn = 0 asks there besides the level's."""
         terms = self._hooks["surface_stress"]
-        if not terms or ctx.surface_mask is None:
+        if not terms or not self.asks(terms[0], "surface_stress"):
             return None
         return sum(term.surface_stress(ctx) for term in terms)
 

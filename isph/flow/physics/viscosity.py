@@ -72,6 +72,7 @@ class Viscosity(Term):
         ),
     }
     HOOKS = ("acceleration", "dt_limit", "surface_stress")
+    NEEDS = {"surface_stress": "surface"}  # a stress the free surface carries
 
     def __init__(self, scene, **params: object) -> None:
         super().__init__(scene, **params)
