@@ -145,8 +145,8 @@ def find_neighbours(
     apart : array_like of bool, shape (n,), optional
         Particles whose pairs with one another are not listed (their self pairs
         are): a scene's wall particles, whose mutual pairs no operator of the step
-        reads (two thirds of a 3D tank's pairs), so neither their memory nor the
-        passes over them are paid.
+        reads (a quarter of the active pairs of a 3D tank: 7.2e6 -> 5.5e6 at 64,000
+        fluid particles), so neither their memory nor the passes over them are paid.
 
     Returns
     -------

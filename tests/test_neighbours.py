@@ -701,8 +701,9 @@ def _walled_scenes():
                                   "turning solid", "3D dam break"])  # fmt: skip
 def test_the_step_reads_no_wall_wall_pair(name, monkeypatch):
     """The step leaves the pairs between two wall particles out of its neighbour list
-    (two thirds of a 3D tank's pairs; the 2D dam break's step x1.5 faster): five steps
-    of every kind of walled scene are bitwise the steps with them listed."""
+    (a quarter of a 3D tank's active pairs; its peak memory 1324 -> 1214 MB at 64,000
+    fluid particles): five steps of every kind of walled scene are bitwise the steps
+    with them listed."""
     import warnings
 
     from isph.flow.simulation import Simulation
