@@ -182,13 +182,14 @@ class Physics:
 
     def moving_solids(self) -> set[int]:
         """The indices of the scene's solids that some term moves."""
-        return {k for term in self._hooks["place_solids"] for k in term.motions}
+        return {k for term in self._hooks["place_solids"] for k in term.moves()}
 
     def solid_velocity(self, k: int, x: np.ndarray, t: float) -> np.ndarray:
         """The velocity of solid k at points x (n, d) at time t (zero unless it moves)."""
         for term in self._hooks["place_solids"]:
-            if k in term.motions:
-                return term.motions[k].velocity(x, t)
+            v = term.rigid_velocity(k, x, t)
+            if v is not None:
+                return v
         return np.zeros_like(x)
 
     def surface(self, ctx: Any) -> Any:

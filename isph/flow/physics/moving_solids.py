@@ -169,6 +169,15 @@ class MovingSolids(Term):
             ctx.wall_acceleration[on] = (new - old) / dt
             ctx.wall_displacement[on] = x1 - x0
 
+    def moves(self) -> set[int]:
+        """The indices of the scene's solids this term moves."""
+        return set(self.motions)
+
+    def rigid_velocity(self, k: int, x: np.ndarray, t: float) -> np.ndarray | None:
+        """Solid k's rigid velocity at points x at time t (None: this term does not move
+        it)."""
+        return self.motions[k].velocity(x, t) if k in self.motions else None
+
     def place(self, solids: list, t: float) -> list:
         """`solids` with the moving ones where they are at time t."""
         out = list(solids)
