@@ -126,6 +126,9 @@ class Physics:
         self._hooks: dict[str, list[Term]] = {
             hook: [t for t in self.terms.values() if hook in t.HOOKS] for hook in HOOKS
         }
+        # a hook that needs another no term provides is never asked (Term.NEEDS)
+        self._hooks = {hook: [t for t in terms if self.asks(t, hook)]
+                       for hook, terms in self._hooks.items()}  # fmt: skip
         for term in self.terms.values():
             term.bind(self)
 
@@ -205,7 +208,7 @@ class Physics:
         None without one): the pressure the stress-free surface condition
         -p + sigma_nn = 0 asks there besides the level's."""
         terms = self._hooks["surface_stress"]
-        if not terms or not self.asks(terms[0], "surface_stress"):
+        if not terms:
             return None
         return sum(term.surface_stress(ctx) for term in terms)
 
