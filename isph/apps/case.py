@@ -45,11 +45,6 @@ __all__ = [
     "run_case",
 ]
 
-#: the common options (argparse dest names) whose defaults a case may set
-OPTIONS = (
-    "case", "nx", "t_end", "cfl", "out", "backend", "method", "preconditioner", "rtol", "weights",
-    "output_every", "checkpoint_every", "resume", "quiet", "check_invariants",
-)  # fmt: skip
 
 
 
@@ -91,6 +86,10 @@ class CaseOptions:
         simple = (str, int, float, bool, type(None))
         values = {**{k: getattr(self, k) for k in OPTIONS}, **self.extra}
         return {k: v if isinstance(v, simple) else str(v) for k, v in values.items()}
+
+
+#: the common options (argparse dest names) whose defaults a case may set: CaseOptions's fields
+OPTIONS = tuple(f.name for f in dataclasses.fields(CaseOptions) if f.name != "extra")
 
 
 Validate = Callable[[Simulation], Mapping[str, Any]]
