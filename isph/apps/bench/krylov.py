@@ -3,8 +3,9 @@
 For each scene (the Lagrangian cavity, Taylor-Green, the 2D dam break; ``--nx``) the
 pressure system of a step, K dp = b, is captured as the step solves it
 (:func:`isph.flow.projection.step_operators`: the matrix-free K with its closed groups
-pinned, a compatible right-hand side), with the step's preconditioner (the AMG of the
-compact S).  Every method both libraries have (cg, gmres, bicgstab, qmr) then solves it
+pinned; as right-hand side the tested divergence of the velocities, with 1e-3 of its
+size of seeded noise so that no solve starts converged, made compatible by the pin),
+with the step's preconditioner (the AMG of the compact S).  Every method both libraries have (cg, gmres, bicgstab, qmr) then solves it
 ``--repeat`` times with isph's loop (:func:`isph.poisson.solve`) and with scipy's
 (:mod:`scipy.sparse.linalg`), the two alternating and their order reversed every round,
 on the same operator and the same preconditioner object, to the same relative residual
