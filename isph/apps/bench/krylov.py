@@ -5,9 +5,10 @@ pressure system of a step, K dp = b, is captured as the step solves it
 (:func:`isph.flow.projection.step_operators`: the matrix-free K with its closed groups
 pinned; as right-hand side the tested divergence of the velocities, with 1e-3 of its
 size of seeded noise so that no solve starts converged, made compatible by the pin),
-with the step's preconditioner (the AMG of the compact S).  Every method both libraries have (cg, gmres, bicgstab, qmr) then solves it
-``--repeat`` times with isph's loop (:func:`isph.poisson.solve`) and with scipy's
-(:mod:`scipy.sparse.linalg`), the two alternating and their order reversed every round,
+with the step's preconditioner (the AMG of the compact S).  Every method both libraries
+have (cg, gmres, bicgstab, qmr) then solves it ``--repeat`` times with isph's loop
+(:func:`isph.poisson.solve`) and with scipy's (:mod:`scipy.sparse.linalg`), the two
+alternating and their order reversed every round,
 on the same operator and the same preconditioner object, to the same relative residual
 ``--rtol``.  Reported: median times, iterations, the true relative residual each
 reached, and scipy's time over isph's (above 1: isph's loop is faster).  GMRES restarts
