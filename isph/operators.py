@@ -39,7 +39,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .arguments import as_field
+from .arguments import as_field, as_indices
 from .config import threads_for
 from .errors import NeighbourError, particle_list
 from .kernels import Kernel, get_kernel, kernel_value
@@ -268,7 +268,8 @@ def _fit(nl, volume, kernel, order, rows, normals, degenerate=None):
     v = as_field(volume, nl.n, "volume", positive=True)
     threads_for(nl.nnz)
     kappa = get_kernel(kernel).support
-    out = np.empty((nl.nnz, nl.dim + 1))
+    # the rows outside `rows` keep these zeros (the kernel skips them)
+    out = np.zeros((nl.nnz, nl.dim + 1))
     gcoef = np.zeros(nl.n)
     status = np.zeros(nl.n, dtype=np.int8)
     todo = np.ones(nl.n, dtype=np.bool_) if rows is None else np.asarray(rows, dtype=np.bool_)
@@ -341,10 +342,7 @@ def _least_squares(indptr, indices, dx, r, h, v, kappa, order, todo, normals, ou
         omk = np.empty(longest)
         for i in range(ch * chunk, min(n, (ch + 1) * chunk)):
             if not todo[i]:
-                for p in range(indptr[i], indptr[i + 1]):
-                    for c in range(d + 1):
-                        out[p, c] = 0.0
-                continue
+                continue  # `out` comes zeroed
             hi = h[i]
             p0 = indptr[i]
             M[:] = 0.0
@@ -487,16 +485,25 @@ def _report_degenerate(
         )
 
 
-def apply_weights(nl: NeighbourList, weights: np.ndarray, u: np.ndarray) -> np.ndarray:
+def apply_weights(
+    nl: NeighbourList, weights: np.ndarray, u: np.ndarray, rows: np.ndarray | None = None
+) -> np.ndarray:
     """Contract pair weights with a field: out_i = sum_j w_ij u_j.
 
     `weights` (nnz,) or (nnz, k); `u` (n,) or (n, k') -> (n,), (n, k) or (n, k, k').
+    `rows` (bool mask (n,) or indices, optional): contract only these rows, the
+    others 0 (the cost of the rows, not of the whole list).
     """
-    threads_for(nl.nnz)
     w = np.ascontiguousarray(weights, dtype=np.float64).reshape(nl.nnz, -1)
     uu = np.ascontiguousarray(u, dtype=np.float64).reshape(nl.n, -1)
     out = np.zeros((nl.n, w.shape[1], uu.shape[1]))
-    _contract(nl.indptr, nl.indices, w, uu, out)
+    if rows is None:
+        threads_for(nl.nnz)
+        _contract(nl.indptr, nl.indices, w, uu, out)
+    else:
+        idx = as_indices(rows, nl.n, "rows")
+        threads_for(idx.size * max(1, nl.nnz // max(1, nl.n)))
+        _contract_rows(nl.indptr, nl.indices, w, uu, idx, out)
     shape = (nl.n, *weights.shape[1:], *np.shape(u)[1:])
     return out.reshape(shape)
 
@@ -515,6 +522,18 @@ def _contract(indptr, indices, w, u, out):
             out[i, 0, 0] += s
         return
     for i in prange(indptr.shape[0] - 1):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            for a in range(w.shape[1]):
+                for b in range(u.shape[1]):
+                    out[i, a, b] += w[p, a] * u[j, b]
+
+
+@njit(cache=True, parallel=True)
+def _contract_rows(indptr, indices, w, u, rows, out):
+    """out[i, a, b] += sum_p w[p, a] u[j_p, b] over the pairs p of each row i in `rows`."""
+    for q in prange(rows.shape[0]):
+        i = rows[q]
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             for a in range(w.shape[1]):

@@ -268,6 +268,11 @@ def test_apply_weights_gradient_divergence_match_a_csr_loop() -> None:
     np.testing.assert_allclose(
         divergence(nl, w3, vec), np.trace(ref, axis1=1, axis2=2), rtol=1e-12, atol=1e-12
     )
+    rows = rng.random(nl.n) < 0.3  # the listed rows as in the full contraction, the rest 0
+    part = apply_weights(nl, w3, vec, rows=rows)
+    np.testing.assert_allclose(part[rows], ref[rows], rtol=1e-12, atol=1e-13)
+    assert not part[~rows].any()
+    np.testing.assert_array_equal(apply_weights(nl, w3, vec, rows=np.flatnonzero(rows)), part)
 
 
 # --- degenerate neighbourhoods ----------------------------------------------------

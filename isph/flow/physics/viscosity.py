@@ -101,11 +101,11 @@ class Viscosity(Term):
         w = least_squares_weights(ctx.nl, ctx.particles.volume, ctx.scene.kernel, order=1,
                                   rows=mask, degenerate=bad)  # fmt: skip
         d = ctx.dim
-        grad = apply_weights(ctx.nl, w[:, :d], ctx.mirrored(ctx.u))  # [i, a, b] = d_a u_b
-        n = ctx.surface_normals
-        e_nn = np.einsum("ia,iab,ib->i", n, grad, n)
-        mu = ctx.scene.rho0 * self.nu
-        out[mask & ~bad] = 2.0 * mu * e_nn[mask & ~bad]
+        rows = mask & ~bad
+        grad = apply_weights(ctx.nl, w, ctx.mirrored(ctx.u), rows=rows)[rows, :d]
+        n = ctx.surface_normals[rows]
+        e_nn = np.einsum("ia,iab,ib->i", n, grad, n)  # grad [i, a, b] = d_a u_b
+        out[rows] = 2.0 * ctx.scene.rho0 * self.nu * e_nn
         return out
 
     def dt_limit(self, scene, ps) -> float:
