@@ -73,13 +73,31 @@ def test_the_wave_fit_reads_period_and_decay_of_a_damped_cosine():
     assert gamma == pytest.approx(0.07, rel=2e-2)
 
 
-def test_the_amplitude_is_read_from_the_column_tops():
-    dx = sw.H / 40
-    x = sw.displaced(lattice((0.0, 0.0), (2 * sw.H, sw.H), dx))
-    # the top particle sits dx/2 below the surface, where the displacement is
-    # sinh(k (H - dx/2)) / sinh(kH) of a
-    expect = sw.AMPLITUDE * np.sinh(sw.K * (sw.H - dx / 2)) / np.sinh(sw.K * sw.H)
-    assert sw.surface_mode(x, dx) == pytest.approx(expect, rel=1e-3)
+def test_the_amplitude_is_read_from_the_gauges_on_the_displaced_lattice():
+    """The start's surface is a cos(kx) exactly (the displacement at y = H); the gauges
+    read it within the lattice's error, converging with nx (0.983, 0.994 at nx 20, 40)."""
+    readings = []
+    for nx in (20, 40):
+        dx = sw.H / nx
+        x = sw.displaced(lattice((0.0, 0.0), (2 * sw.H, sw.H), dx))
+        readings.append(sw.surface_mode(x, dx) / sw.AMPLITUDE)
+    assert abs(readings[1] - 1.0) < 0.01
+    assert abs(readings[1] - 1.0) < 0.5 * abs(readings[0] - 1.0)
+
+
+def test_the_drift_is_split_from_the_oscillation():
+    """A damped cosine 5 % faster than theory on a linear drift, sampled unevenly: the
+    fit recovers period and decay, the split the drift."""
+    t = np.sort(np.random.default_rng(1).uniform(0.0, 10 * sw.PERIOD, 900))
+    drift = 0.04 * t
+    a = drift + np.exp(-0.02 * t) * np.cos(1.05 * sw.OMEGA * t)
+    period, _ = sw.fit_wave(*sw.split_drift(t, a, sw.PERIOD)[:2])
+    tt, osc, slow = sw.split_drift(t, a, period)
+    period, gamma = sw.fit_wave(tt, osc)
+    assert period == pytest.approx(sw.PERIOD / 1.05, rel=1e-3)
+    assert gamma == pytest.approx(0.02, rel=0.02)
+    inner = (tt > sw.PERIOD) & (tt < tt[-1] - sw.PERIOD)
+    assert np.abs(slow - 0.04 * tt)[inner].max() < 0.01
 
 
 def test_a_short_standing_wave_oscillates_at_the_linear_period():

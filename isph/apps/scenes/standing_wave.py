@@ -32,6 +32,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ...flow.build import fluid_points
+from ...flow.gauges import surface_elevation
 from ...flow.scene import FluidBlock, OutputSettings, Scene, TimeSettings
 from ...io import write_csv
 from ..figures import plot_comparison, run_figures
@@ -50,7 +52,10 @@ __all__ = [
     "K",
     "WaveLog",
     "figures",
+    "fit_wave",
     "make_scene",
+    "split_drift",
+    "surface_mode",
     "validate",
     "viscous_decay",
     "wave_energy",
@@ -159,9 +164,10 @@ def make_scene(nx: int = 40, periods: float = 10.0, nu: float = 0.0) -> Scene:
 class WaveLog:
     """Observer: the wave's amplitude and energy after every step.
 
-    The amplitude is the cos(k x) mode of the column tops (the highest fluid
-    particle in each dx-wide column, fitted by c + A cos kx in least squares); the
-    energy is E - E0, E = K + P of the fluid from the step's books.
+    The amplitude is the cos(k x) mode of the surface elevation read by wave
+    gauges (:func:`surface_mode`); the first entry is the start's reading, the
+    reference of ``amplitude_end``; the energy is E - E0, E = K + P of the fluid
+    from the step's books.
     """
 
     def __init__(self) -> None:
@@ -171,14 +177,16 @@ class WaveLog:
         self.start: float | None = None
 
     def __call__(self, sim: Simulation, record: StepRecord) -> None:
-        ps = sim.particles
-        if self.start is None:
+        sc, ps = sim.scene, sim.particles
+        if self.start is None:  # the start's reading: the scene's displaced lattice
             self.start = record.energy["start"]
             self.t.append(record.t - record.dt)
-            self.amplitude.append(AMPLITUDE)
+            x0 = sc.initial_position(fluid_points(sc))
+            self.amplitude.append(surface_mode(x0, sc.dx, sc.dx**2, sc.h, sc.kernel))
             self.energy.append(0.0)
         self.t.append(sim.t)
-        self.amplitude.append(surface_mode(ps.x[ps.fluid], sim.scene.dx))
+        f = ps.fluid
+        self.amplitude.append(surface_mode(ps.x[f], sc.dx, ps.volume[f], sc.h, sc.kernel))
         self.energy.append(record.energy["end"] - self.start)
 
 
@@ -187,15 +195,26 @@ def wave_energy() -> float:
     return RHO * G * AMPLITUDE**2 * (2 * H) / 4
 
 
-def surface_mode(x: np.ndarray, dx: float) -> float:
-    """A of c + A cos(k x) fitted to the highest particle of each dx-wide column."""
-    col = np.clip((x[:, 0] / dx).astype(int), 0, round(2 * H / dx) - 1)
-    top = np.full(col.max() + 1, -np.inf)
-    np.maximum.at(top, col, x[:, 1])
-    where = np.flatnonzero(np.isfinite(top))
-    centres = (where + 0.5) * dx
-    basis = np.column_stack([np.ones(where.size), np.cos(K * centres)])
-    coef, *_ = np.linalg.lstsq(basis, top[where], rcond=None)
+def surface_mode(
+    x: np.ndarray, dx: float, volume: float | np.ndarray | None = None,
+    h: float | None = None, kernel: str = "quartic",
+) -> float:  # fmt: skip
+    """A of c + A cos(k x) fitted to the surface elevation at one wave gauge per
+    spacing (:func:`isph.flow.gauges.surface_elevation`, C = C_lattice / 2), from
+    3 dx off each wall (where the kernel's support stays inside the fluid).
+
+    The gauges read a continuous function of the positions.  The highest particle of
+    each dx-wide column (the first reading) jumped by one spacing whenever a surface
+    particle drifted into the next column: at nx 20 it made the wave look 50-90 %
+    higher after 4 periods, while the surface particles' own cosine mode stayed
+    within 0.95-0.99 of the start (docs/simulator.md).
+    """
+    v = dx * dx if volume is None else volume
+    gauges = np.arange(3 * dx, 2 * H - 3 * dx + 0.5 * dx, dx)
+    eta = surface_elevation(x, v, gauges, 1.3 * dx if h is None else h, dx, kernel)
+    wet = np.isfinite(eta)
+    basis = np.column_stack([np.ones(wet.sum()), np.cos(K * gauges[wet])])
+    coef, *_ = np.linalg.lstsq(basis, eta[wet], rcond=None)
     return float(coef[1])
 
 
@@ -222,23 +241,48 @@ def fit_wave(t: np.ndarray, a: np.ndarray) -> tuple[float, float]:
     return period, float(-slope)
 
 
+def split_drift(t: np.ndarray, a: np.ndarray, period: float) -> tuple[np.ndarray, ...]:
+    """(t', oscillation, drift) of a(t) resampled on a uniform grid t': the drift is
+    the mean of a over one period centred on each time (held at its first and last
+    values within half a period of the ends), the oscillation what is left.
+
+    A standing wave's amplitude is its oscillation; a slow change of the same mode
+    (the surface settling into a static shape) is the drift, reported apart."""
+    tt = np.linspace(t[0], t[-1], max(2000, 200 * int(np.ceil((t[-1] - t[0]) / period))))
+    aa = np.interp(tt, t, a)
+    w = max(1, round(period / (tt[1] - tt[0])))
+    if w >= tt.size:
+        return tt, aa - aa.mean(), np.full_like(aa, aa.mean())
+    c = np.concatenate([[0.0], np.cumsum(aa)])
+    drift = np.interp(tt, tt[: tt.size - w + 1] + 0.5 * (tt[w - 1] - tt[0]),
+                      (c[w:] - c[:-w]) / w)  # fmt: skip
+    return tt, aa - drift, drift
+
+
 def validate(sim: Simulation, log: WaveLog) -> dict[str, Any]:
-    """The period, the decay and the energy against linear theory.
+    """The period, the decay and the energy against linear theory (period and decay
+    fitted to the oscillation, the drift taken off).
 
     Returns
     -------
     dict
         ``period``, ``period_theory``, ``period_error`` (relative); ``decay_rate``
         (1/s, fitted), ``decay_theory`` (:func:`viscous_decay`, 0 inviscid);
-        ``amplitude_end`` (the last half period's extremum over the start's);
+        ``amplitude_end`` (half the oscillation's range over the last period, over
+        the start's reading) and ``drift_end`` (the mode's slow part at the end,
+        the same units; :func:`split_drift`);
         ``energy_change`` and ``energy_max_rise``: E - E0 at the end and at its
         highest, over the wave's energy :func:`wave_energy`.
     """
     t, a = np.asarray(log.t), np.asarray(log.amplitude)
     if t.size < 3:
         return {}
-    period, gamma = fit_wave(t, a)
-    last = t >= t[-1] - 0.5 * PERIOD
+    tt, osc, drift = split_drift(t, a, PERIOD)
+    period, gamma = fit_wave(tt, osc)
+    if np.isfinite(period):  # again over the measured period: the mean of one whole cycle
+        tt, osc, drift = split_drift(t, a, period)
+        period, gamma = fit_wave(tt, osc)
+    last = tt >= tt[-1] - PERIOD
     nu = sim.physics.viscosity
     e = np.asarray(log.energy)
     return {
@@ -247,7 +291,8 @@ def validate(sim: Simulation, log: WaveLog) -> dict[str, Any]:
         "period_error": period / PERIOD - 1.0,
         "decay_rate": gamma,
         "decay_theory": viscous_decay(nu) if nu > 0 else 0.0,
-        "amplitude_end": float(np.abs(a[last]).max() / AMPLITUDE),
+        "amplitude_end": float(0.5 * np.ptp(osc[last]) / a[0]),
+        "drift_end": float(drift[-1] / a[0]),
         "energy_change": float(e[-1] / wave_energy()),
         "energy_max_rise": float(e.max() / wave_energy()),
     }
@@ -264,7 +309,7 @@ def figures(sim: Simulation, out: Path, log: WaveLog) -> None:
     gamma = viscous_decay(nu) if nu > 0 else 0.0
     fine = np.linspace(0.0, t[-1] if t.size else PERIOD, 400)
     plot_comparison(
-        out / "wave.png", {"isph": (t / PERIOD, a / AMPLITUDE)},
+        out / "wave.png", {"isph": (t / PERIOD, a / a[0])},
         {"linear theory": (fine / PERIOD, np.exp(-gamma * fine) * np.cos(OMEGA * fine))},
         xlabel="t / T", ylabel="a / a0", title="standing wave: amplitude", dpi=120,
     )  # fmt: skip
