@@ -25,6 +25,7 @@ from ..poisson.defaults import DEFAULT_METHOD, DEFAULT_PRECONDITIONER, SCENE_RTO
 from ..poisson.fallback import FallbackChain
 from ..poisson.tolerance import AUTO
 from ..shapes import Box, Shape, shape_from_dict
+from .integrators import SCHEMES
 from .solids import Solid
 
 __all__ = [
@@ -55,7 +56,8 @@ class TimeSettings:
     """End time and time-step limits.
 
     dt = min(cfl h / max|u|, viscous h^2 / nu, force sqrt(h / |a|), dt_max).
-    ``scheme``: "ab2" (Adams-Bashforth 2 on the explicit terms, default) or "euler".
+    ``scheme``: "ab2" (Adams-Bashforth 2 on the explicit terms, default) or "euler"
+    (:data:`isph.flow.integrators.SCHEMES`).
     """
 
     t_end: float = 1.0
@@ -312,8 +314,7 @@ class Scene:
             if not (0 < value <= top):
                 raise InputError(f"scene.time.{key} must be in (0, {top:g}]; got {value!r}")
         _positive("scene.time.dt_max", t.dt_max)
-        if t.scheme not in ("ab2", "euler"):
-            raise InputError(f"scene.time.scheme must be 'ab2' or 'euler'; got {t.scheme!r}")
+        SCHEMES.get(t.scheme)  # an unknown name lists the valid ones
         _positive("scene.time.dt_min", t.dt_min)
         s = self.solver
         get_backend(s.backend).check(s.method, s.preconditioner)

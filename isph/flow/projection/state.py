@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from ..integrators import SCHEMES, AdamsBashforth, TimeScheme
 from .caches import PreconditionerCache, ToleranceCache
 from .weights import ZeroSumSolver
 
@@ -20,7 +21,7 @@ __all__ = ["PreconditionerCache", "StepState", "ToleranceCache"]
 
 
 #: the per-particle arrays of the step state (sliced to a step's active part, saved)
-PER_PARTICLE = ("increment", "relaxation", "acceleration")
+PER_PARTICLE = ("increment", "relaxation")
 
 
 @dataclass
@@ -33,8 +34,9 @@ class StepState:
         The last pressure increment of every particle (warm start of the next solve).
     relaxation : ndarray (n,) or None
         The last potential of the density relaxation's move (its warm start).
-    acceleration, acceleration_dt
-        The last explicit accelerations (n, d) and their dt (Adams-Bashforth 2).
+    scheme : TimeScheme or None
+        The time scheme of the explicit accelerations with its own history
+        (:meth:`time_scheme`; None until the first step).
     preconditioner : PreconditionerCache
     tolerance : ToleranceCache
         The resolved ``rtol = "auto"`` of the pressure solve.
@@ -49,13 +51,19 @@ class StepState:
 
     increment: np.ndarray | None = None
     relaxation: np.ndarray | None = None
-    acceleration: np.ndarray | None = None
-    acceleration_dt: float | None = None
+    scheme: TimeScheme | None = None
     preconditioner: PreconditionerCache = field(default_factory=PreconditionerCache)
     tolerance: ToleranceCache = field(default_factory=ToleranceCache)
     zero_sums: ZeroSumSolver | None = None  # made by the step
     geometry: Any = None
     ids: np.ndarray | None = None
+
+    def time_scheme(self, name: str) -> TimeScheme:
+        """The scheme `name` (:data:`~isph.flow.integrators.SCHEMES`) with its history,
+        made fresh the first time or when the scene names another."""
+        if self.scheme is None or self.scheme.NAME != name:
+            self.scheme = SCHEMES.get(name)()
+        return self.scheme
 
     def particle_ids(self, local: np.ndarray) -> np.ndarray:
         """The run's particle indices of this state's particles `local`."""
@@ -72,7 +80,7 @@ class StepState:
             **{
                 k: None if getattr(self, k) is None else getattr(self, k)[idx] for k in PER_PARTICLE
             },
-            acceleration_dt=self.acceleration_dt,
+            scheme=None if self.scheme is None else self.scheme.restricted(idx),
             preconditioner=self.preconditioner,
             tolerance=self.tolerance,
             zero_sums=zs,
@@ -105,7 +113,9 @@ class StepState:
 
         for k in PER_PARTICLE:
             setattr(self, k, full(getattr(part, k)))
-        self.acceleration_dt, self.preconditioner = part.acceleration_dt, part.preconditioner
+        if part.scheme is not None:
+            self.time_scheme(part.scheme.NAME).absorb(part.scheme, idx, n)
+        self.preconditioner = part.preconditioner
         self.tolerance = part.tolerance
         self.zero_sums, self.geometry = part.zero_sums, part.geometry
         if self.zero_sums is not None:
@@ -121,9 +131,12 @@ class StepState:
                 arrays[name] = value.copy()
         pc_arrays, pc_meta = self.preconditioner.state_dict()
         arrays.update({f"preconditioner.{k}": v for k, v in pc_arrays.items()})
-        meta = {"acceleration_dt": self.acceleration_dt, "preconditioner": pc_meta,
-                "max_age": self.preconditioner.max_age,
+        meta = {"preconditioner": pc_meta, "max_age": self.preconditioner.max_age,
                 "tolerance": self.tolerance.state_dict()}  # fmt: skip
+        if self.scheme is not None:
+            scheme_arrays, scheme_meta = self.scheme.state_dict()
+            arrays.update(scheme_arrays)
+            meta.update(scheme_meta, scheme=self.scheme.NAME)
         if self.zero_sums is not None:
             zs_arrays, meta["zero_sums"] = self.zero_sums.state_dict()
             arrays.update({f"zero_sums.{k}": v for k, v in zs_arrays.items()})
@@ -132,7 +145,11 @@ class StepState:
     def load_state_dict(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         for name in PER_PARTICLE:
             setattr(self, name, _array(arrays.get(name)))
-        self.acceleration_dt = meta.get("acceleration_dt")
+        # a checkpoint from before the scheme was named holds AB2's history, if any
+        name = meta.get("scheme", AdamsBashforth.NAME if "acceleration" in arrays else None)
+        self.scheme = None
+        if name is not None:
+            self.time_scheme(name).load_state_dict(arrays, meta)
         pre = "preconditioner."
         self.preconditioner = PreconditionerCache(max_age=int(meta.get("max_age", 10)))
         self.preconditioner.load_state_dict(

@@ -218,9 +218,8 @@ def _advance(
     spray = spray_particles(ctx)
     accels = _ballistic(physics.accelerations(ctx), spray, physics.names_providing("body_force"), g)
     accel = sum(accels.values(), np.zeros_like(ps.v))
-    if scene.time.scheme == "ab2":
-        accel = _adams_bashforth(accel, fluid, dt, state)
-        accel[spray] = g  # no history
+    accel = state.time_scheme(scene.time.scheme).extrapolate(accel, fluid, dt)
+    accel[spray] = g  # no history
     u_star = u_old[f_idx] + dt * accel[f_idx]
 
     # --- projection ---------------------------------------------------------------------------
@@ -605,22 +604,6 @@ def _ballistic(
     out = {k: np.where(on, 0.0, a) for k, a in accels.items()}
     if body_forces:
         out[body_forces[0]] = np.where(on, g, accels[body_forces[0]])
-    return out
-
-
-def _adams_bashforth(accel, fluid, dt, state: StepState) -> np.ndarray:
-    """Second-order Adams-Bashforth extrapolation of the fluid accelerations.
-
-    a* = a^n + (dt / (2 dt_old)) (a^n - a^{n-1}) (variable-step AB2).  Forward
-    Euler on the explicit convective and viscous terms carries a numerical
-    viscosity -|u|^2 dt / 2; AB2 removes it to third order.  The first step is Euler.
-    """
-    old, dt_old = state.acceleration, state.acceleration_dt
-    state.acceleration, state.acceleration_dt = accel.copy(), dt
-    if old is None or old.shape != accel.shape:
-        return accel
-    out = accel.copy()
-    out[fluid] += dt / (2.0 * dt_old) * (accel[fluid] - old[fluid])
     return out
 
 
