@@ -47,6 +47,18 @@ class StepContext:
     _ls: tuple[np.ndarray, np.ndarray] | None = None
     _surface_count: np.ndarray | None = None
 
+    @classmethod
+    def start(
+        cls, scene: Scene, particles: ParticleSet, t: float, dt: float,
+        nl: NeighbourList | None, u: np.ndarray | None = None,
+    ) -> StepContext:  # fmt: skip
+        """The context at the start of a step: no wall acceleration or displacement
+        yet (the wall terms set them), u the particles' velocities (a copy) unless
+        given."""
+        zero = np.zeros_like(particles.v)
+        return cls(scene, particles, t, dt, nl, zero, zero.copy(),
+                   particles.v.copy() if u is None else u)  # fmt: skip
+
     @property
     def dim(self) -> int:
         return self.particles.dim

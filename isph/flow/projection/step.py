@@ -180,7 +180,7 @@ def advance(
     ps.put(idx, part)
     state.absorb(part_state, idx, ps.n)
     idle = ~active
-    walls = StepContext(scene, ps, t, dt, None, np.zeros_like(ps.v), np.zeros_like(ps.v), ps.v)
+    walls = StepContext.start(scene, ps, t, dt, None, u=ps.v)
     physics.wall_velocity(walls)  # idle walls move with their wall
     ps.x[idle] += walls.wall_displacement[idle]
     return _timed(rec, t_start)
@@ -193,49 +193,119 @@ def _timed(rec: StepRecord, t_start: float) -> StepRecord:
     return rec
 
 
+@dataclass
+class _Step:
+    """What every stage of one step reads: the particles (changed in place by the
+    last stage only), the scene, its physics, the time, the run's step memory, the
+    stage timer and the periodic axes."""
+
+    ps: ParticleSet
+    scene: Scene
+    physics: Physics
+    t: float
+    dt: float
+    state: StepState
+    timer: StageTimer
+    periodic: np.ndarray | None
+
+    @classmethod
+    def of(cls, ps, scene, physics, t, dt, state) -> _Step:
+        return cls(ps, scene, physics, t, dt, state, StageTimer(), _periodic(physics, scene))
+
+
+@dataclass
+class _Prediction:
+    """The predictor's output: u^n and u* on the fluid (f_idx order), the terms'
+    accelerations and their scheme's sum, the spray, and the books so far."""
+
+    u_old: np.ndarray
+    u_star: np.ndarray
+    accels: dict[str, np.ndarray]
+    accel: np.ndarray
+    spray: np.ndarray
+    books: dict[str, float]
+
+
+@dataclass
+class _Correction:
+    """The projection's output: u^{n+1} on the fluid, the pressure of every particle,
+    the solve's result and tolerance, and the divergence left on the unknowns."""
+
+    u_new: np.ndarray
+    p_all: np.ndarray
+    result: SolveResult
+    rtol: float
+    divergence: np.ndarray
+
+
 def _advance(
     ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, state: StepState
 ) -> StepRecord:
-    timer = StageTimer()
+    """The algorithm of the module docstring, one named stage each."""
     bad = ps.check_finite()
     if bad is not None:
         raise SolverBreakdownError(f"non-finite {bad} before the step at t = {t:.6g}")
-    periodic = _periodic(physics, scene)
-    fluid = ps.kind == FLUID
-    rho = scene.rho0
-    lagrangian = not physics.fixed_frame
-
+    step = _Step.of(ps, scene, physics, t, dt, state)
     u_old = ps.v.copy()
-    ctx, geo, r = _prepare(ps, scene, physics, t, dt, state, periodic, timer)
-    proj, space = geo.projection, geo.space
+    ctx, geo, r = _prepare(step)  # 1-2: neighbours, surface, operators, boundary data
     ub = ps.v.copy()  # wall velocities at t^{n+1}
+    pred = _predict(step, ctx, geo, u_old)  # 3
+    corr = _project(step, ctx, geo, pred, r)  # 4
+    _shift_and_advect(step, ctx, geo, pred, corr, ub)  # 5-6
+    return StepRecord(
+        t=t + dt,
+        dt=dt,
+        iterations=corr.result.iterations,
+        residual=corr.result.residual_norm,
+        converged=corr.result.converged,
+        max_div=float(np.abs(corr.divergence).max()) if corr.divergence.size else 0.0,
+        kinetic_energy=ps.kinetic_energy(),
+        timings=step.timer.times,
+        fallbacks=list(corr.result.fallbacks),
+        rtol=corr.rtol,
+        energy=pred.books,
+        spray=int(pred.spray.sum()),
+    )
 
-    # --- predictor -----------------------------------------------------------------------
-    f_idx = proj.fluid
+
+def _predict(step: _Step, ctx: StepContext, geo: StepOperators, u_old: np.ndarray) -> _Prediction:
+    """u* = u^n + dt a*, a* the time scheme's sum of the named terms' accelerations
+    (the spray's the body force alone); opens the step's energy books."""
+    ps, physics, dt = step.ps, step.physics, step.dt
+    f_idx = geo.projection.fluid
     m, g = ps.m[f_idx], physics.body_force(ps.dim)
-    x_old = ps.x[f_idx].copy()
-    books = {"start": energy.kinetic(m, u_old[f_idx]) + energy.potential(m, x_old, g)}
+    books = {"start": energy.kinetic(m, u_old[f_idx]) + energy.potential(m, ps.x[f_idx], g)}
     spray = spray_particles(ctx)
     accels = _ballistic(physics.accelerations(ctx), spray, physics.names_providing("body_force"), g)
     accel = sum(accels.values(), np.zeros_like(ps.v))
-    accel = state.time_scheme(scene.time.scheme).extrapolate(accel, fluid, dt)
+    accel = step.state.time_scheme(step.scene.time.scheme).extrapolate(accel, ps.kind == FLUID, dt)
     accel[spray] = g  # no history
     u_star = u_old[f_idx] + dt * accel[f_idx]
+    return _Prediction(u_old, u_star, accels, accel, spray, books)
 
-    # --- projection ---------------------------------------------------------------------------
-    form = projection_form(scene, physics)
+
+def _project(
+    step: _Step, ctx: StepContext, geo: StepOperators, pred: _Prediction, r: np.ndarray
+) -> _Correction:
+    """The pressure right-hand side from u_hat, the solve of K dp, the correction of
+    the fluid's velocity and the pressure of every particle (set on the particles)."""
+    ps, scene, dt, state = step.ps, step.scene, step.dt, step.state
+    proj, space = geo.projection, geo.space
+    f_idx = proj.fluid
+    rho = scene.rho0
+    form = projection_form(scene, step.physics)
     p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
-    u_hat = u_star - dt / rho * proj.gradient(p_old)
+    u_hat = pred.u_star - dt / rho * proj.gradient(p_old)
     b = -(rho / dt) * proj.divergence(u_hat)
-    source = physics.divergence_source(ctx, on="velocity")
+    source = step.physics.divergence_source(ctx, on="velocity")
     if source is not None:
         b += (rho / dt) * _compatible(source[space.unknowns], geo.groups)
     rtol = _rtol(scene, state, geo.nl, ps.p, space.unknowns)
-    res = _solve(proj, b, geo.groups, space, scene, state, rtol, timer,
-                 _on_unknowns(state.increment, space))  # fmt: skip
+    res = _solve(step, geo, b, rtol, _on_unknowns(state.increment, space))
     dp = res.x
     u_new = proj.correct(u_hat, dp, dt, rho)
-    u_new[spray[f_idx]] = u_star[spray[f_idx]]  # the pressure does not reach a droplet
+    drops = pred.spray[f_idx]
+    u_new[drops] = pred.u_star[drops]  # the pressure does not reach a droplet
     p_unknown = p_old + dp
     for group in geo.groups:  # a closed domain's pressure has zero mean
         v = space.volume_of(group, ps.volume)
@@ -246,52 +316,52 @@ def _advance(
     ps.extra["divergence"] = np.zeros(ps.n)
     ps.extra["divergence"][space.unknowns] = div_after
     if ctx.surface_mask is not None:
-        ps.extra["spray"] = spray.astype(np.int8)
+        ps.extra["spray"] = pred.spray.astype(np.int8)
     ps.p[:] = p_all
     ps.v[f_idx] = u_new
-    _book_works(books, m, u_old[f_idx], u_new, u_star, accels, accel[f_idx], f_idx, dt)
+    _book_works(pred.books, ps.m[f_idx], pred.u_old[f_idx], u_new, pred.u_star, pred.accels,
+                pred.accel[f_idx], f_idx, dt)  # fmt: skip
+    return _Correction(u_new, p_all, res, rtol, div_after)
 
-    # --- shifting, advection -------------------------------------------------------------
+
+def _shift_and_advect(
+    step: _Step, ctx: StepContext, geo: StepOperators, pred: _Prediction, corr: _Correction,
+    ub: np.ndarray,
+) -> None:
+    """The shift (with the fields carried along it) and the divergence source's move,
+    x^{n+1} = x^n + dt u^{n+1} + shift, the walls' motion, the clamp and the periodic
+    wrap; closes the energy books."""
+    ps, scene, physics, dt = step.ps, step.scene, step.physics, step.dt
+    space, f_idx = geo.space, geo.projection.fluid
+    fluid = ps.kind == FLUID
+    m, g, books = ps.m[f_idx], physics.body_force(ps.dim), pred.books
+    x_old = ps.x[f_idx].copy()
     shift = physics.shift(ctx)
     source = physics.divergence_source(ctx, on="positions")
     if source is not None:
-        move_rtol = max(rtol, physics.source_rtol("positions"))
-        moved = _displacement(proj, dt * source[space.unknowns], geo, space, scene, state,
-                              move_rtol, timer)  # fmt: skip
+        move_rtol = max(corr.rtol, physics.source_rtol("positions"))
+        moved = _displacement(step, geo, dt * source[space.unknowns], move_rtol)
         shift = moved if shift is None else shift + moved
     if shift is None:
         shift = np.zeros_like(ps.x)
     else:
-        shift[spray] = 0.0
-        _carry_fields(ps, scene, ctx, shift, np.where(fluid[:, None], ps.v, ub), p_all)
+        shift[pred.spray] = 0.0
+        _carry_fields(ps, scene, ctx, shift, np.where(fluid[:, None], ps.v, ub), corr.p_all)
     k_carried = energy.kinetic(m, ps.v[f_idx])
-    books["carry"] = k_carried - energy.kinetic(m, u_new)
+    books["carry"] = k_carried - energy.kinetic(m, corr.u_new)
     moves = dt * ps.v[f_idx] + shift[f_idx]
+    lagrangian = not physics.fixed_frame
     if lagrangian:
         ps.x[f_idx] += moves
         books["potential.moves"] = energy.potential(m, dt * ps.v[f_idx], g)
         books["potential.shift"] = energy.potential(m, shift[f_idx], g)
     ps.x += ctx.wall_displacement
-    solids = physics.place_solids(scene.solids, t + dt)
+    solids = physics.place_solids(scene.solids, step.t + dt)
     keep_inside(ps, scene.walls, scene.dx, MIN_WALL_GAP * scene.dx, solids)
-    if periodic is not None:
-        wrap(ps.x, scene, periodic)
+    if step.periodic is not None:
+        wrap(ps.x, scene, step.periodic)
     _close_books(books, m, ps.v[f_idx], ps.x[f_idx], x_old, g, k_carried)
-    _check_step(ps, scene, t, moves if lagrangian else np.zeros((0, ps.dim)))
-    return StepRecord(
-        t=t + dt,
-        dt=dt,
-        iterations=res.iterations,
-        residual=res.residual_norm,
-        converged=res.converged,
-        max_div=float(np.abs(div_after).max()) if div_after.size else 0.0,
-        kinetic_energy=ps.kinetic_energy(),
-        timings=timer.times,
-        fallbacks=list(res.fallbacks),
-        rtol=rtol,
-        energy=books,
-        spray=int(spray.sum()),
-    )
+    _check_step(ps, scene, step.t, moves if lagrangian else np.zeros((0, ps.dim)))
 
 
 def _book_works(books, m, u_old, u_new, u_star, accels, accel, f_idx, dt) -> None:
@@ -330,17 +400,21 @@ def step_operators(
     """The context, operators and affine pressure part of a step from (t, dt) at the
     present positions, as :func:`advance` builds them (sets the walls' velocities at
     t + dt and the free surface).  For diagnostics and tests of the projection."""
-    return _prepare(ps, scene, physics, t, dt, state, _periodic(physics, scene), StageTimer())
+    return _prepare(_Step.of(ps, scene, physics, t, dt, state))
 
 
-def _prepare(ps, scene, physics, t, dt, state, periodic, timer: StageTimer):
+def _prepare(step: _Step) -> tuple[StepContext, StepOperators, np.ndarray]:
+    """The step's context (neighbours, wall velocities, free surface), its operators
+    (kept between steps by a fixed frame without a free surface) and the affine
+    pressure part r with the projection's boundary data."""
+    ps, scene, physics, state = step.ps, step.scene, step.physics, step.state
     fluid, wall = ps.kind == FLUID, ps.kind == WALL
     static = physics.fixed_frame and not physics.free_surface
     kept = state.geometry if static else None
-    with timer.stage("neighbours"):
-        nl = kept.nl if kept is not None else _neighbours(ps, scene, periodic)
-    ctx = StepContext(scene, ps, t, dt, nl, np.zeros_like(ps.v), np.zeros_like(ps.v), ps.v.copy())
-    ctx.solids = physics.place_solids(scene.solids, t)
+    with step.timer.stage("neighbours"):
+        nl = kept.nl if kept is not None else _neighbours(ps, scene, step.periodic)
+    ctx = StepContext.start(scene, ps, step.t, step.dt, nl)
+    ctx.solids = physics.place_solids(scene.solids, step.t)
     physics.wall_velocity(ctx)
     surface = physics.surface(ctx)
     if surface is not None:
@@ -348,21 +422,21 @@ def _prepare(ps, scene, physics, t, dt, state, periodic, timer: StageTimer):
         ps.extra["free_surface"] = surface.mask.astype(np.int8)
     unknown = fluid if ctx.surface_mask is None else fluid & ~ctx.surface_mask
     if kept is None:
-        geo = _build_geometry(ps, scene, ctx, fluid, unknown, state, timer)
+        geo = _build_geometry(step, ctx, fluid, unknown)
         if static:
             state.geometry = geo
     else:
         geo = kept
     ctx.kgf, ctx.weights, ctx.space = geo.kgf, geo.weights, geo.space
-    with timer.stage("assembly"):
-        r = _boundary_data(ps, scene, physics, ctx, geo, surface, wall)
+    with step.timer.stage("assembly"):
+        r = _boundary_data(step, ctx, geo, surface, wall)
     return ctx, geo, r
 
 
-def _boundary_data(ps, scene, physics, ctx, geo: StepOperators, surface, wall) -> np.ndarray:
+def _boundary_data(step: _Step, ctx: StepContext, geo: StepOperators, surface, wall) -> np.ndarray:
     """The affine pressure part r (walls' accelerations, the surface's pressures and
     stresses) and the projection's boundary data c_B, g_r of the step."""
-    nl = ctx.nl
+    ps, scene, physics, nl = step.ps, step.scene, step.physics, ctx.nl
     body = physics.body_force(ps.dim)
     acc_b = np.where(wall[:, None], body[None, :] - ctx.wall_acceleration, 0.0)
     p_surface = None
@@ -408,8 +482,9 @@ def _neighbours(ps: ParticleSet, scene: Scene, periodic) -> NeighbourList:
     )  # fmt: skip
 
 
-def _build_geometry(ps, scene, ctx, fluid, unknown, state, timer: StageTimer):
-    nl = ctx.nl
+def _build_geometry(step: _Step, ctx: StepContext, fluid, unknown) -> StepOperators:
+    """Pair weights, pressure space, projection (K) and closed groups at x^n."""
+    ps, scene, state, timer, nl = step.ps, step.scene, step.state, step.timer, ctx.nl
     V = ps.volume
     with timer.stage("operators"):
         kgf = ctx.kernel_gradient()
@@ -442,8 +517,7 @@ def _rtol(scene: Scene, state: StepState, nl: NeighbourList, p: np.ndarray, unkn
 
 
 def _solve(
-    proj: Projection, b, groups, space, scene, state: StepState, rtol: float,
-    timer: StageTimer, x0=None,
+    step: _Step, geo: StepOperators, b: np.ndarray, rtol: float, x0: np.ndarray | None = None
 ) -> SolveResult:
     """K dp = b on the scene's backend, the closed groups pinned (one solve), through
     the scene's fallback chain.
@@ -453,6 +527,7 @@ def _solve(
     cache hands the name back).  An unconverged result (every link failed) is
     returned as it is: the driver's retry is the last resort.
     """
+    scene, state, timer, space = step.scene, step.state, step.timer, geo.space
     s = scene.solver
     if b.size == 0:  # every fluid particle on the free surface (spray): nothing to solve
         return SolveResult(
@@ -466,7 +541,7 @@ def _solve(
             "no pressure unknowns: every fluid particle is on the free surface",
         )
     with timer.stage("assembly"):
-        K, b = pin(proj.K, b, groups)
+        K, b = pin(geo.projection.K, b, geo.groups)
         reuse = state.preconditioner
         reuse.max_age = s.reuse_steps
         M, _ = reuse.get(K.approximation(), s.preconditioner,
@@ -480,14 +555,15 @@ def _solve(
     return res
 
 
-def _displacement(proj: Projection, target, geo, space, scene, state, rtol, timer):
+def _displacement(step: _Step, geo: StepOperators, target: np.ndarray, rtol: float) -> np.ndarray:
     """The particle displacement dx = V^-1 C^T psi, K psi = `target`, whose tested
     divergence C dx is the target's (exactly where K = Q): a move of the particles
     alone, not of their velocities.  Solved with the pressure solve's matrix and
     preconditioner to `rtol` from the last step's psi; returns (n, d), zero off
     the fluid."""
-    res = _solve(proj, _compatible(target, geo.groups), geo.groups, space, scene, state, rtol,
-                 timer, _on_unknowns(state.relaxation, space))  # fmt: skip
+    proj, space, state = geo.projection, geo.space, step.state
+    res = _solve(step, geo, _compatible(target, geo.groups), rtol,
+                 _on_unknowns(state.relaxation, space))  # fmt: skip
     state.relaxation = _on_particles(res.x, space)
     out = np.zeros((space.n_particles, proj.dim))
     out[proj.fluid] = -proj.gradient(res.x, affine=False)
