@@ -1,6 +1,7 @@
 """The simulator under stress: tanks at rest, dam breaks onto a dry and a wet
 floor, a nearly inviscid vortex at the default cfl and at the largest accepted,
-the lid-driven cavity at Re 3200, and time steps forced past their limits.
+the lid-driven cavity at Re 3200, time steps forced past their limits, and an
+inviscid standing wave against linear theory (full size only).
 
 Each row runs :class:`isph.flow.simulation.Simulation` on a scene built here (tanks
 with or without a floor layer, a vortex started from the exact Taylor-Green
@@ -28,7 +29,7 @@ from ...flow.run_output import CHECKPOINTS, RunOutput, resume
 from ...flow.scene import MAX_CFL, FluidBlock, Scene, TimeSettings
 from ...flow.simulation import Simulation
 from ...io import latest_checkpoint, load_meta
-from ..scenes import cavity, taylor_green
+from ..scenes import cavity, standing_wave, taylor_green
 from .base import Measurement, hard_case
 
 G, RHO = 9.81, 1000.0
@@ -313,3 +314,24 @@ def dt_refused(quick: bool) -> Measurement:
         else:
             seen.append(False)
     return Measurement(f"refused naming the setting: {seen}", all(seen))
+
+
+@hard_case("standing wave, inviscid", "simulator",
+           "the standing wave (cases/standing_wave.py) at nx 40 for 10 periods, inviscid: "
+           "period within 1 % of linear theory, amplitude within 2 % of its start, energy "
+           "within 0.1 % of E0 (issue 26)", full_only=True)  # fmt: skip
+def wave_inviscid(quick: bool) -> Measurement:
+    sim = Simulation(standing_wave.make_scene(40, 10.0))
+    log = standing_wave.WaveLog()
+    sim.observers.append(log)
+    sim.run()
+    v = standing_wave.validate(sim, log)
+    e0 = sim.records[0].energy["start"]
+    rise = v["energy_max_rise"] * standing_wave.wave_energy() / e0
+    ok = abs(v["period_error"]) < 0.01 and abs(v["amplitude_end"] - 1) < 0.02 and rise < 1e-3
+    return Measurement(
+        f"nx 40, 10 periods, {sim.steps} steps: period {100 * v['period_error']:+.2f} %, "
+        f"amplitude {v['amplitude_end']:.3f} of the start (drift {v['drift_end']:+.3f}), "
+        f"energy rise {100 * rise:.3f} % of E0",
+        bool(ok),
+    )
