@@ -13,6 +13,7 @@ importing one submodule does not import the others::
 
     import isph
     res = isph.solve_poisson(x, h, f, ...)        # isph.poisson.solve_poisson
+    system = isph.poisson_system(x, ...)          # set up once, system.solve(f) many times
     sim = isph.Simulation(isph.Scene(...))
 """
 
@@ -30,7 +31,10 @@ except PackageNotFoundError:  # run from a checkout without an install
 #: public name -> the module that defines it
 _EXPORTS = {
     "solve_poisson": "isph.poisson.problem",
-    "PoissonResult": "isph.poisson.problem",
+    "poisson_system": "isph.poisson.problem",
+    "PoissonSystem": "isph.poisson.system",
+    "SolverOptions": "isph.poisson.system",
+    "PoissonResult": "isph.poisson.result",
     "Scene": "isph.flow.scene",
     "Simulation": "isph.flow.simulation",
     "run_case": "isph.apps.case",

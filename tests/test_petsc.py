@@ -34,7 +34,7 @@ from isph.poisson.fallback import DEFAULT_CHAIN, DirectLink, FallbackChain, Kryl
 from isph.poisson.gallery import box_problem
 from isph.poisson.petsc import KSP_TYPES, PC_TYPES, missing
 from isph.poisson.preconditioners import PRECONDITIONERS
-from isph.poisson.problem import solve_on_neighbours
+from isph.poisson.system import PoissonSystem, SolverOptions
 
 MISSING = missing() or ("" if shutil.which("mpiexec") else "mpiexec is not on PATH")
 if MISSING and os.environ.get("CI"):
@@ -378,28 +378,26 @@ def test_solve_poisson_falls_back_in_the_petsc_pipeline(two_ranks: dict) -> None
 
 
 @pytest.mark.parametrize("boundary", ["mixed", "neumann"])
-def test_solve_on_neighbours_hands_the_assembled_system_to_petsc(boundary: str) -> None:
-    """The one-piece system of solve_on_neighbours, solved by PETSc (a floating problem
-    through its pinned solves too), with a reuse dict that builds nothing for PETSc
+def test_a_poisson_system_hands_its_assembled_matrix_to_petsc(boundary: str) -> None:
+    """The one-piece system of a PoissonSystem, solved by PETSc (a floating problem
+    through its pinned solves too), building no preconditioner of its own for PETSc,
     and the fallback chain taking over a capped solve: the scipy solution."""
     p = box_problem(2, 14, disorder="jittered", boundary=boundary)
     kw = p.arguments()
-    settings = dict(laplacian="consistent", method="gmres", preconditioner="ilu", rtol=RTOL)
-    scipy = solve_poisson(**kw, **settings)
+    settings = dict(method="gmres", preconditioner="ilu", rtol=RTOL)
+    scipy = solve_poisson(**kw, laplacian="consistent", **settings)
     nl = find_neighbours(p.points, p.h, support=KERNELS.get("quartic").support)
     bc = parse_boundary(p.n, 2, kw["dirichlet"], kw["neumann"], None)
     volume = np.broadcast_to(p.volume, (p.n,)).astype(float)
-    reuse: dict = {}
-    petsc = solve_on_neighbours(nl, p.f, volume=volume, bc=bc, **settings, backend="petsc",
-                                reuse=reuse)  # fmt: skip
+    system = PoissonSystem(nl, volume=volume, bc=bc, laplacian="consistent")
+    petsc = system.solve(p.f, options=SolverOptions(**settings, backend="petsc"))
     assert petsc.converged and _relative(petsc.u, scipy.u) < AGREE
-    assert "preconditioner" not in reuse  # PETSc built its own
+    assert system.built == ()  # PETSc built its own
+    capped = SolverOptions(**dict(settings, method="bicgstab"), maxiter=1, backend="petsc",
+                           fallback=DEFAULT_CHAIN)  # fmt: skip
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        chained = solve_on_neighbours(
-            nl, p.f, volume=volume, bc=bc, **dict(settings, method="bicgstab"), maxiter=1,
-            backend="petsc", fallback=DEFAULT_CHAIN,
-        )  # fmt: skip
+        chained = system.solve(p.f, options=capped)
     assert chained.converged and chained.fallbacks == ["gmres+ilu"]
     assert _relative(chained.u, scipy.u) < AGREE
 

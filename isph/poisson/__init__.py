@@ -1,7 +1,8 @@
 """The SPH pressure Poisson solver: the central component of isph.
 
-``solve_poisson`` is the entry point; ``assemble_laplacian`` and ``solve`` are
-the lower-level stages it strings together.
+``solve_poisson`` is the entry point; ``poisson_system`` sets a problem up once
+for many right-hand sides (``PoissonSystem.solve``, ``SolverOptions``);
+``assemble_laplacian`` and ``solve`` are the lower-level stages.
 """
 
 from . import (
@@ -11,8 +12,10 @@ from . import (
 from .backends import BACKENDS
 from .laplacian import LAPLACIANS, assemble_laplacian
 from .preconditioners import PRECONDITIONERS
-from .problem import PoissonResult, solve_poisson
+from .problem import poisson_system, solve_poisson
+from .result import PoissonResult
 from .solvers import SOLVERS, ConvergenceWarning, SolveResult, solve
+from .system import PoissonSystem, SolverOptions
 
 __all__ = [
     "BACKENDS",
@@ -21,8 +24,11 @@ __all__ = [
     "SOLVERS",
     "ConvergenceWarning",
     "PoissonResult",
+    "PoissonSystem",
     "SolveResult",
+    "SolverOptions",
     "assemble_laplacian",
+    "poisson_system",
     "solve",
     "solve_poisson",
 ]

@@ -69,15 +69,10 @@ from .petsc import (
     row_signs,
     solve_petsc,
 )
-from .problem import (
-    PoissonResult,
-    PoissonSetup,
-    check_rows,
-    lonely_error,
-    lonely_particles,
-    with_dirichlet_values,
-)
+from .problem import PoissonSetup, lonely_error, lonely_particles
+from .result import PoissonResult
 from .solvers import SolveResult, rhs_scale, unscaled, warn_unconverged
+from .system import check_rows, with_dirichlet_values
 
 __all__ = ["LocalSystem", "PetscPinned", "distributed_gauge", "solve_distributed"]
 
