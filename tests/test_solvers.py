@@ -22,7 +22,7 @@ from pyamg.gallery import poisson
 
 from isph.errors import InputError, UnknownNameError
 from isph.poisson import krylov
-from isph.poisson.operator import Operator
+from isph.poisson.operator import CSROperator, Operator
 from isph.poisson.preconditioners import PRECONDITIONERS
 from isph.poisson.solvers import (
     MAX_RESTARTS,
@@ -206,6 +206,48 @@ def test_history_is_the_residual_of_each_iterate(method: str) -> None:
     # recurrence and true residual part by round-off, growing with the largest residual seen
     gap = 1e-12 * max(1.0, res.residuals.max())
     np.testing.assert_allclose(res.residuals[1:], true, rtol=1e-6, atol=gap)
+
+
+class _Counting(CSROperator):
+    """A CSR operator that counts its products with A."""
+
+    def __init__(self, A, symmetric: bool) -> None:
+        super().__init__(A, symmetric)
+        self.products = 0
+
+    def matvec_into(self, x, out):
+        self.products += 1
+        return super().matvec_into(x, out)
+
+    def __call__(self, x, out, beta=0.0):
+        self.products += 1
+        return super().__call__(x, out, beta)
+
+    def matvec_dot(self, x, out):
+        self.products += 1
+        return super().matvec_dot(x, out)
+
+    def signed_dot(self, x, out, signs):
+        self.products += 1
+        return super().signed_dot(x, out, signs)
+
+
+@pytest.mark.parametrize("method", SOLVERS.names())
+def test_a_zero_start_spends_no_product_and_the_residual_is_not_recomputed(method: str) -> None:
+    """From x0 = None the first residual is b itself (one product fewer than from an
+    explicit zero start, the same iterates), and the reported residual is the
+    driver's last true residual ||b - A x|| / ||b|| (no product after the solve)."""
+    case = CASES[3] if method != "cg" else CASES[1]
+    runs = {}
+    for start in (None, np.zeros(case.b.size)):
+        op = _Counting(sp.csr_matrix(case.A), symmetric=method == "cg")
+        runs[start is None] = (solve(op, case.b, method=method, preconditioner="jacobi",
+                                     x0=start), op.products)  # fmt: skip
+    (res, n0), (ref, n1) = runs[True], runs[False]
+    assert n0 == n1 - 1 and res.iterations == ref.iterations
+    np.testing.assert_array_equal(res.x, ref.x)
+    true = np.linalg.norm(case.b - case.A @ res.x) / np.linalg.norm(case.b)
+    assert res.residual_norm == pytest.approx(true, rel=1e-10, abs=1e-15)
 
 
 @pytest.mark.parametrize("method", SOLVERS.names())

@@ -56,7 +56,7 @@ def test_the_system_as_a_preconditioner_for_scipys_solvers():
     counts = {}
     for name, M in (("none", None), ("amg", system.aspreconditioner("amg"))):
         seen = []
-        x, info = spla.cg(A, b, rtol=1e-10, M=M, callback=lambda xk: seen.append(1),
+        x, info = spla.cg(A, b, rtol=1e-10, M=M, callback=lambda xk, seen=seen: seen.append(1),
                           maxiter=2000)  # fmt: skip
         assert info == 0
         np.testing.assert_allclose(x, exact, atol=1e-7 * np.abs(exact).max())

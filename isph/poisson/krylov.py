@@ -266,8 +266,10 @@ def run(
     tol = max(rtol * bnorm, atol)
     mon = _Monitor(x, bnorm if bnorm > 0 else 1.0, tol, maxiter, callback, stagnation)
     status, runs, best, best_rnorm = None, 0, None, math.inf
+    zero_start = x0 is None  # r = b: no product for it
     while True:
-        r = b - A @ x
+        r = b.copy() if zero_start else b - A @ x
+        zero_start = False
         rnorm = norm(r)
         if rnorm <= tol:
             mon.start(rnorm)

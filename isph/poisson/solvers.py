@@ -481,7 +481,6 @@ def solve_scipy(
         if build is not None
         else getattr(preconditioner, "name", type(preconditioner).__name__)
     )
-    bnorm = norm(b)
     kwargs = {} if restart is None else {"restart": int(restart)}
     with one_blas_thread():
         t0 = time.perf_counter()
@@ -493,18 +492,19 @@ def solve_scipy(
             stagnation=stagnation, **kwargs,
         )  # fmt: skip
         t2 = time.perf_counter()
-    rnorm = norm(b - A @ x)
-    converged = bool(rnorm <= max(rtol * bnorm, atol))
+    # the driver ends on the true residual of the x it returns (history[-1] = ||b - A x||
+    # / ||b||) and reports convergence on it (info 0): no product to recompute it
+    converged = info == 0
     iterations = len(history) - 1
     return SolveResult(
         x,
         converged,
         iterations,
-        rnorm / bnorm,
+        float(history[-1]),
         np.asarray(history),
         method,
         pc_name,
-        convergence_message(info, iterations, rnorm / bnorm, converged),
+        convergence_message(info, iterations, float(history[-1]), converged),
         {"preconditioner": t1 - t0, "solve": t2 - t1},
     )
 
