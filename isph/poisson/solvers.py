@@ -484,8 +484,9 @@ def solve_scipy(
     kwargs = {} if restart is None else {"restart": int(restart)}
     with one_blas_thread():
         t0 = time.perf_counter()
-        source = A.approximation() if isinstance(A, Operator) else A
-        M = build(source) if build is not None else preconditioner
+        M = preconditioner
+        if build is not None:  # a name: built from A (an operator's approximation of it)
+            M = build(A.approximation() if isinstance(A, Operator) else A)
         t1 = time.perf_counter()
         x, info, history = func(
             A, b, x0, rtol=rtol, atol=atol, maxiter=maxiter, M=M, callback=callback,
