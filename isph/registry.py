@@ -33,6 +33,7 @@ class Registry(Generic[T]):
         self.kind = kind
         self.argument = argument or kind
         self._items: dict[str, T] = {}
+        self._aliases: dict[str, str] = {}
 
     def register(self, name: str) -> Callable[[T], T]:
         """Decorator: ``@REGISTRY.register("name")`` adds the decorated object."""
@@ -49,6 +50,14 @@ class Registry(Generic[T]):
             raise ValueError(f"{self.kind} {name!r} is already registered")
         self._items[name] = obj
 
+    def alias(self, name: str, target: str) -> None:
+        """Accept `name` for the registered `target` (an older name kept for files and
+        calls that still use it; not listed by :meth:`names`)."""
+        if name in self._items or name in self._aliases:
+            raise ValueError(f"{self.kind} {name!r} is already registered")
+        self.get(target)
+        self._aliases[name] = target
+
     def get(self, name: str) -> T:
         """Return the implementation registered as `name`.
 
@@ -57,6 +66,8 @@ class Registry(Generic[T]):
         UnknownNameError
             If `name` is not registered; the message lists the valid names.
         """
+        if isinstance(name, str) and name in self._aliases:
+            name = self._aliases[name]
         if not isinstance(name, str) or name not in self._items:
             raise UnknownNameError(
                 f"unknown {self.argument} {name!r}; valid {self.kind} names are: "
@@ -73,7 +84,7 @@ class Registry(Generic[T]):
     keys = names
 
     def __contains__(self, name: object) -> bool:
-        return name in self._items
+        return name in self._items or name in self._aliases
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._items)

@@ -19,20 +19,21 @@ from isph.poisson.solvers import SOLVERS
 
 
 def test_registry_lists_both_backends_and_their_names() -> None:
-    assert BACKENDS.names() == ("scipy", "petsc")
-    scipy, petsc = BACKENDS.get("scipy"), BACKENDS.get("petsc")
+    assert BACKENDS.names() == ("isph", "petsc")
+    scipy, petsc = BACKENDS.get("isph"), BACKENDS.get("petsc")
+    assert BACKENDS.get("scipy") is scipy and "scipy" in BACKENDS  # its older name
     assert scipy.methods is SOLVERS and scipy.preconditioners is PRECONDITIONERS
     # the petsc backend knows every isph method and preconditioner, and BoomerAMG
     assert petsc.methods.names() == SOLVERS.names()
     assert petsc.preconditioners.names() == (*PRECONDITIONERS.names(), "hypre")
     assert scipy.prebuilt_preconditioners and not petsc.prebuilt_preconditioners
     with pytest.raises(UnknownNameError, match="unknown backend 'cuda'; valid backend names are: "
-                       "scipy, petsc"):  # fmt: skip
+                       "isph, petsc"):  # fmt: skip
         solve(np.eye(2), np.ones(2), backend="cuda")
 
 
 def test_scipy_backend_takes_no_petsc_options() -> None:
-    with pytest.raises(InputError, match="options are PETSc options; backend='scipy' takes none"):
+    with pytest.raises(InputError, match="options are PETSc options; backend='isph' takes none"):
         solve(np.eye(2), np.ones(2), options={"pc_type": "lu"})
     res = solve(np.diag([2.0, 4.0]), np.ones(2), options={})  # empty: nothing to refuse
     np.testing.assert_allclose(res.x, [0.5, 0.25])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -92,8 +93,10 @@ def test_apply_arguments_overrides_only_what_is_given():
 
 def test_backend_option_and_names_checked_against_it():
     scene = taylor_green()
-    new = apply_arguments(scene, parse("--backend scipy --preconditioner ilu".split()))
-    assert (new.solver.backend, new.solver.preconditioner) == ("scipy", "ilu")
+    new = apply_arguments(scene, parse("--backend isph --preconditioner ilu".split()))
+    assert (new.solver.backend, new.solver.preconditioner) == ("isph", "ilu")
+    older = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, backend="scipy"))
+    assert older.check().solver.backend == "scipy"  # a scene file's older name still runs
     # BoomerAMG is offered (a petsc name) but the scipy backend refuses it, naming its own
     with pytest.raises(UnknownNameError, match="valid preconditioner names are: none, jacobi"):
         apply_arguments(scene, parse(["--preconditioner", "hypre"]))

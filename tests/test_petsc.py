@@ -209,7 +209,7 @@ def test_options_reach_petsc() -> None:
         solve(A, b, backend="petsc", options={"-ksp_rtol": 1e-3})
     with pytest.raises(InputError, match=r"options\['pc_type'\] must be"):
         solve(A, b, backend="petsc", options={"pc_type": ["lu"]})
-    with pytest.raises(InputError, match="backend='scipy' takes none"):
+    with pytest.raises(InputError, match="backend='isph' takes none"):
         solve(A, b, options={"pc_type": "lu"})
 
 
@@ -259,7 +259,7 @@ def test_scene_names_the_backend() -> None:
     assert Scene.from_dict(s.to_dict()).solver.backend == "petsc"
     with pytest.raises(UnknownNameError, match="valid preconditioner names are"):
         scene(preconditioner="hypre")
-    with pytest.raises(UnknownNameError, match="valid backend names are: scipy, petsc"):
+    with pytest.raises(UnknownNameError, match="valid backend names are: isph, petsc"):
         scene(backend="trilinos")
 
 
@@ -346,7 +346,7 @@ def test_stagnation_is_the_same_test_in_both_backends() -> None:
     A = sp.csr_array(sp.kron(sp.eye(n // 2), np.array([[0.0, 1.0], [-1.0, 0.0]])))
     b = np.ones(n)
     window = 10
-    for backend in ("scipy", "petsc"):
+    for backend in ("isph", "petsc"):
         with pytest.warns(ConvergenceWarning, match="stagnated after 11 iterations"):
             res = solve(A, b, method="gmres", preconditioner="none", restart=1,
                         stagnation=window, maxiter=1000, backend=backend)  # fmt: skip
@@ -432,12 +432,13 @@ def test_bench_petsc_rows_solve_the_same_problem(capsys) -> None:
     bench_petsc.add_arguments(parser)
     args = parser.parse_args(["--sizes", "2e3", "--ranks", "2", "--repeat", "1"])
     p = bench_petsc._problem(2e3)
-    base = bench_petsc.measure(p, "scipy", "qmr", "amg", args.rtol, 1)
+    base = bench_petsc.measure(p, "isph", "qmr", "amg", args.rtol, 1)
     ours = bench_petsc.measure(p, "petsc", "bicgstab", "hypre", args.rtol, 1)
     assert ours["converged"] and ours["error"] == pytest.approx(base["error"], rel=1e-5)
     assert bench_petsc.run(args) == 0
     out = capsys.readouterr().out
-    rows = [line.split() for line in out.splitlines() if line.startswith(("scipy ", "petsc "))]
+    lines = [line for line in out.splitlines() if not line.startswith("isph bench")]
+    rows = [line.split() for line in lines if line.startswith(("isph ", "petsc "))]
     configs, probes = bench_petsc._pairs(args.configs), bench_petsc._pairs(args.probe)
     assert len(rows) == 1 + len(configs) + len(probes) + len(configs)
     assert [r[1] for r in rows].count("2") == len(configs)  # the mpiexec -n 2 rows

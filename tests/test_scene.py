@@ -97,7 +97,7 @@ def test_solver_backend_and_fallback_chain_are_validated() -> None:
     assert Scene.from_dict(base(solver=s.to_dict()["solver"])).solver == s.solver
     assert Scene.from_dict(base(solver={"fallback_chain": []})).solver.chain() is None
     assert Scene.from_dict(base()).solver.chain().names == ("gmres+ilu", "direct")
-    with pytest.raises(UnknownNameError, match="valid backend names are: scipy, petsc"):
+    with pytest.raises(UnknownNameError, match="valid backend names are: isph, petsc"):
         Scene.from_dict(base(solver={"backend": "trilinos"}))
     with pytest.raises(UnknownNameError, match="unknown preconditioner 'ilut'"):
         Scene.from_dict(base(solver={"fallback_chain": ["gmres+ilut"]}))

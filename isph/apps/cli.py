@@ -197,7 +197,7 @@ BENCHES = {
              "isph.apps.bench.step"),
     "peers": ("the Taylor-Green step side by side with PySPH's ISPH (when installed)",
               "isph.apps.bench.peers"),
-    "petsc": ("the scipy backend against PETSc's solvers on 1 and 2 MPI ranks",
+    "petsc": ("the isph backend against PETSc's solvers on 1 and 2 MPI ranks",
               "isph.apps.bench.petsc"),
     "krylov": ("isph's Krylov loops against scipy's on the step's pressure systems",
                "isph.apps.bench.krylov"),

@@ -74,7 +74,8 @@ class SolverSettings:
     """The linear solve of the pressure system K dp = b.
 
     ``backend`` names who solves it (a name in :data:`isph.poisson.BACKENDS`:
-    ``"scipy"``, isph's own methods in this process, or ``"petsc"``, PETSc's
+    ``"isph"``, isph's own methods in this process (``"scipy"``, its older name, is
+    accepted), or ``"petsc"``, PETSc's
     KSP through petsc4py); `method` and `preconditioner` are names that
     backend knows.  With scipy the preconditioner is built by the step and
     reused: rebuilt every `reuse_steps` steps, or when the pressure unknowns
@@ -95,7 +96,7 @@ class SolverSettings:
     rtol: float | str = SCENE_RTOL
     maxiter: int | None = None
     reuse_steps: int = 10
-    backend: str = "scipy"
+    backend: str = "isph"
     fallback_chain: tuple[str, ...] = ("gmres+ilu", "direct")
 
     def __post_init__(self) -> None:

@@ -1,15 +1,17 @@
-"""Linear-algebra backends of the Poisson solver: ``scipy`` (default) and ``petsc``.
+"""Linear-algebra backends of the Poisson solver: ``isph`` (default) and ``petsc``.
 
 A backend answers the two questions the solver asks: how to solve a given
 sparse system (:func:`isph.poisson.solve`, one :class:`~isph.poisson.SolveResult`)
 and how to run the particle pipeline of :func:`isph.poisson.solve_poisson`
-(neighbours, assembly, gauge, solve).  ``scipy`` runs both in this process
-with isph's own Krylov methods; ``petsc`` hands them to PETSc through petsc4py,
+(neighbours, assembly, gauge, solve).  ``isph`` runs both in this process with
+isph's own Krylov methods on scipy's sparse matrices (``"scipy"``, its name until
+2026-12-25, is still accepted; scipy's own Krylov loops are not faster, see
+docs/benchmarks.md); ``petsc`` hands them to PETSc through petsc4py,
 in one process or across the ranks of ``mpiexec -n P``
 (:mod:`isph.poisson.petsc`, :mod:`isph.poisson.distributed`).
 
 Each backend is registered by the module that implements its particle
-pipeline (``problem`` for scipy, ``distributed`` for petsc), so this module
+pipeline (``problem`` for isph, ``distributed`` for petsc), so this module
 imports no implementation and every layer can look a backend up by name.
 """
 
@@ -24,7 +26,7 @@ from ..registry import Registry
 
 __all__ = ["BACKENDS", "DEFAULT_BACKEND", "Backend", "get_backend"]
 
-DEFAULT_BACKEND = "scipy"
+DEFAULT_BACKEND = "isph"
 
 
 @dataclass(frozen=True)

@@ -323,10 +323,10 @@ class FallbackChain:
         ----------
         A, b, method, preconditioner, x0, rtol, atol, maxiter, callback, backend
             As in :func:`~isph.poisson.solvers.solve` (`preconditioner` may be a
-            prebuilt object, named after its ``name``; scipy backend only).
+            prebuilt object, named after its ``name``; isph backend only).
             The Krylov links run on `backend`, the direct link with SuperLU here.
         build : callable, optional
-            Builds the requested preconditioner (a caller's cache; scipy backend
+            Builds the requested preconditioner (a caller's cache; isph backend
             only); its errors make the requested solve fail like any link's.
         start : str, optional
             Begin at the link of this name (e.g. the one that solved the

@@ -235,7 +235,7 @@ class _ShellProduct:
 
     Every rank holds the whole operator (the ranks pass the same A), so a product
     gathers x, applies A to it and keeps this rank's rows: the method is the
-    scipy backend's, its products are not spread over the ranks.
+    isph backend's, its products are not spread over the ranks.
     """
 
     def __init__(self, op: Operator, signs: np.ndarray, lo: int, hi: int) -> None:
@@ -265,7 +265,7 @@ def shell_matrix(op: Operator, signs: np.ndarray, lo: int, hi: int, comm: Any) -
     """A PETSc shell matrix applying rows lo:hi of diag(signs) `op` (matrix-free).
 
     PETSc builds the preconditioner from the matrix passed beside it (the
-    operator's ``approximation()``), as isph's scipy backend does.
+    operator's ``approximation()``), as the isph backend does.
     """
     PETSc = petsc()
     n = op.shape[0]
@@ -538,7 +538,7 @@ def solve_petsc(
     :class:`~isph.poisson.operator.Operator` A is applied without a matrix (a
     shell, :func:`shell_matrix`) and PETSc builds the preconditioner from its
     ``approximation()`` (the projection's compact Laplacian S), the method of the
-    scipy backend.
+    isph backend.
     """
     PETSc = petsc()
     comm = PETSc.COMM_WORLD

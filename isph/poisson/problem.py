@@ -166,7 +166,8 @@ def solve_poisson(
         Krylov links run on `backend`; the petsc pipeline skips the direct link
         (see :mod:`isph.poisson.fallback`).
     backend : str
-        ``"scipy"`` (default: this process, isph's Krylov methods) or
+        ``"isph"`` (default: this process, isph's Krylov methods; ``"scipy"`` is
+        its older name) or
         ``"petsc"``: the particles are split over the MPI ranks (one rank
         without ``mpiexec``), each rank assembles its own rows and PETSc
         solves; every rank passes all particles and gets the whole solution
@@ -223,7 +224,7 @@ def solve_poisson(
 
 
 def _solve_here(setup: PoissonSetup) -> PoissonResult:
-    """The scipy backend's pipeline: global neighbour list, then :func:`solve_on_neighbours`."""
+    """The isph backend's pipeline: global neighbour list, then :func:`solve_on_neighbours`."""
     t0 = time.perf_counter()
     s = setup
     nl = _neighbours(s.points, s.h, s.support, s.bc, s.periodic, s.box)
@@ -329,9 +330,10 @@ def solve_on_neighbours(
 
 
 BACKENDS.add(
-    "scipy",
+    "isph",
     Backend(
-        "scipy", solve=solve_scipy, poisson=_solve_here, methods=SOLVERS,
+        "isph", solve=solve_scipy, poisson=_solve_here, methods=SOLVERS,
         preconditioners=PRECONDITIONERS, prebuilt_preconditioners=True, takes_operators=True,
     ),
 )  # fmt: skip
+BACKENDS.alias("scipy", "isph")  # the backend's name until 2026-12-25 (scene files keep it)

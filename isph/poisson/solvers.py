@@ -324,7 +324,7 @@ def solve(
         cg, gmres, bicg, cgs, bicgstab.
     preconditioner : str or Preconditioner
         A name in the backend's preconditioners (``PRECONDITIONERS`` for scipy;
-        built here, timed) or a prebuilt one (scipy backend only).
+        built here, timed) or a prebuilt one (isph backend only).
     x0 : array_like, shape (n,), optional
     rtol, atol : float
         Converged when ``||b - A x|| <= max(rtol ||b||, atol)``.  ``rtol="auto"``
@@ -344,7 +344,7 @@ def solve(
         unless asked (the fallback chain asks, since it has a remedy).  Both
         backends apply the same test (:class:`~isph.poisson.krylov.StagnationTest`).
     backend : str
-        A name in :data:`isph.poisson.backends.BACKENDS`: ``"scipy"`` (isph's
+        A name in :data:`isph.poisson.backends.BACKENDS`: ``"isph"`` (isph's
         own methods, the default) or ``"petsc"`` (PETSc's KSP, see
         :mod:`isph.poisson.petsc`; under ``mpiexec`` the rows are spread over
         the ranks and every rank gets the whole solution).
@@ -472,7 +472,7 @@ def solve_scipy(
     stagnation: int | None = None,
     options: Mapping[str, object] | None = None,
 ) -> SolveResult:
-    """The scipy backend of :func:`solve` (arguments checked and scaled there, b != 0;
+    """The isph backend of :func:`solve` (arguments checked and scaled there, b != 0;
     `options` is for backends that take them and is empty here)."""
     func = SOLVERS.get(method)
     build = PRECONDITIONERS.get(preconditioner) if isinstance(preconditioner, str) else None

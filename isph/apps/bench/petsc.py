@@ -1,9 +1,9 @@
-"""``isph bench petsc``: the scipy backend against PETSc, on 1 and on P MPI ranks.
+"""``isph bench petsc``: the isph backend against PETSc, on 1 and on P MPI ranks.
 
 For each 2D problem size (the manufactured Dirichlet problem on jittered
 particles, the default Laplacian of :func:`isph.poisson.solve_poisson`):
 
-* the baseline: ``solve_poisson`` with the scipy backend, QMR and its best
+* the baseline: ``solve_poisson`` with the isph backend, QMR and its best
   preconditioner (``--baseline``, AMG: the fastest at these sizes, see the
   README's study);
 * PETSc's solvers x preconditioners (``--configs``: TFQMR and BiCGStab with
@@ -54,7 +54,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ranks", default="2", help="MPI rank counts besides 1 (default 2; '' none)")
     p.add_argument("--repeat", type=int, default=3, help="rounds (each configuration's median)")
     p.add_argument("--rtol", type=float, default=1e-8)
-    p.add_argument("--baseline", default="qmr:amg", help="scipy method:preconditioner")
+    p.add_argument("--baseline", default="qmr:amg", help="isph method:preconditioner")
     p.add_argument("--configs", default=CONFIGS, help="PETSc method:preconditioner pairs "
                    "(isph's names: qmr = tfqmr, bicgstab = bcgs, amg = gamg)")  # fmt: skip
     p.add_argument("--probe", default="qmr:jacobi,bicgstab:jacobi", help="extra small-size pairs")
@@ -185,7 +185,7 @@ def _round(args, problems: dict, configs, probes) -> list[dict]:
     method, pc = args.baseline.split(":")
     with one_blas_thread():
         for n, p in problems.items():
-            rows.append(_label(measure(p, "scipy", method, pc, args.rtol, 1), 1))
+            rows.append(_label(measure(p, "isph", method, pc, args.rtol, 1), 1))
             extra = probes if n <= args.probe_max else []
             rows += [_label(measure(p, "petsc", m, q, args.rtol, 1), 1) for m, q in configs + extra]
     return rows
@@ -215,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
           f"(times in s, medians; x = baseline time / this time); {_load()}")  # fmt: skip
     problems = {float(n): _problem(n) for n in sizes}
     with one_blas_thread():
-        _warm_up([tuple(args.baseline.split(":"))], "scipy")
+        _warm_up([tuple(args.baseline.split(":"))], "isph")
         _warm_up(configs + probes, "petsc")
     # rounds interleave the baseline and the candidates, so the load of a shared
     # machine falls on both alike
@@ -223,7 +223,7 @@ def run(args: argparse.Namespace) -> int:
     rows = _medians(rounds)
     for p in problems.values():
         here = [r for r in rows if r["n"] == p.n]
-        base = next(r for r in here if r["backend"] == "scipy")
+        base = next(r for r in here if r["backend"] == "isph")
         others = sorted((r for r in here if r is not base), key=lambda r: r["ranks"])
         _print(others, {**base, "rtol": args.rtol})
     print(f"\n{_load()}")
