@@ -29,6 +29,7 @@ Registered kernels (``KERNELS``):
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -40,7 +41,15 @@ from numpy.polynomial import polynomial as npoly
 from .errors import InputError
 from .registry import Registry
 
-__all__ = ["DEFAULT_KERNEL", "KERNELS", "Kernel", "get_kernel", "kernel_value", "lattice_offsets"]
+__all__ = [
+    "DEFAULT_KERNEL",
+    "KERNELS",
+    "Kernel",
+    "get_kernel",
+    "kernel_value",
+    "lattice_concentration",
+    "lattice_offsets",
+]
 
 DEFAULT_KERNEL = "quartic"
 
@@ -186,3 +195,13 @@ def lattice_offsets(kernel: str | Kernel, dim: int, h_over_dx: float) -> np.ndar
     n = int(np.ceil(reach)) + 1
     pts = np.array([p for p in itertools.product(range(-n, n + 1), repeat=dim) if any(p)], float)
     return pts[np.linalg.norm(pts, axis=1) < reach]
+
+
+@functools.lru_cache(maxsize=32)
+def lattice_concentration(kernel: str, dim: int, h_over_dx: float) -> float:
+    """C = sum_j V_j W_ij on an unbounded lattice (V = dx^d): the concentration of
+    evenly spread particles, 1 up to the kernel's lattice error."""
+    k = get_kernel(kernel)
+    h = float(h_over_dx)  # dx = 1
+    r = np.linalg.norm(lattice_offsets(k, dim, h), axis=1)
+    return float(k.W(np.zeros(1), h, dim)[0] + k.W(r, h, dim).sum())

@@ -9,10 +9,9 @@ import pytest
 from isph.errors import InputError
 from isph.flow.build import build_particles
 from isph.flow.physics import Physics
-from isph.flow.physics.density_relaxation import lattice_concentration
 from isph.flow.scene import FluidBlock, Scene, TimeSettings
 from isph.flow.simulation import Simulation
-from isph.kernels import get_kernel
+from isph.kernels import get_kernel, lattice_concentration
 from isph.neighbours import find_neighbours
 from isph.operators import shepard_sum
 

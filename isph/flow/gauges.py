@@ -6,7 +6,7 @@ concentration
     C(q) = sum_j V_j W(|q - x_j|, h)
 
 falls through half its value in the bulk (``level`` times the lattice's
-concentration, :func:`~isph.flow.physics.density_relaxation.lattice_concentration`),
+concentration, :func:`~isph.kernels.lattice_concentration`),
 the highest such crossing on the line.  This is how SPH codes measure a surface
 elevation (DualSPHysics' ``MeasureTool`` wave gauges read the height where the
 kernel-interpolated mass falls below half the reference, Crespo et al. 2015,
@@ -24,9 +24,8 @@ import numpy as np
 
 from ..arguments import as_points
 from ..errors import InputError
-from ..kernels import get_kernel
+from ..kernels import get_kernel, lattice_concentration
 from ..neighbours import find_neighbours
-from .physics.density_relaxation import lattice_concentration
 
 __all__ = ["surface_elevation"]
 

@@ -3,29 +3,17 @@ concentration."""
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
 from ...errors import InputError
-from ...kernels import get_kernel, lattice_offsets
+from ...kernels import lattice_concentration
 from ...operators import shepard_sum
 from .base import Param, Term, register
 
-__all__ = ["SOURCE_ON", "DensityRelaxation", "lattice_concentration"]
+__all__ = ["SOURCE_ON", "DensityRelaxation"]
 
 #: what a divergence source moves: the particles alone, or the fluid's velocity
 SOURCE_ON = ("positions", "velocity")
-
-
-@functools.lru_cache(maxsize=32)
-def lattice_concentration(kernel: str, dim: int, h_over_dx: float) -> float:
-    """C = sum_j V_j W_ij on an unbounded lattice (V = dx^d): the concentration of
-    evenly spread particles, 1 up to the kernel's lattice error."""
-    k = get_kernel(kernel)
-    h = float(h_over_dx)  # dx = 1
-    r = np.linalg.norm(lattice_offsets(k, dim, h), axis=1)
-    return float(k.W(np.zeros(1), h, dim)[0] + k.W(r, h, dim).sum())
 
 
 class DensityRelaxation(Term):
@@ -40,7 +28,7 @@ class DensityRelaxation(Term):
         V_i div w_i = V_i (C_i / C_0 - 1) / max(T, dt),   T = tau h / U,
 
     C_i = sum_j V_j W_ij (:func:`isph.operators.shepard_sum`), C_0 the lattice's
-    (:func:`lattice_concentration`), U = max |u| over the fluid and the walls:
+    (:func:`isph.kernels.lattice_concentration`), U = max |u| over the fluid and the walls:
     the mixed source of the pressure equation (divergence-free plus
     density-invariant) of Asai et al. (2012), J. Appl. Mech. 15:263, and Khayyer &
     Gotoh (2011), J. Comput. Phys. 230:3093, with the relaxation expressed in
