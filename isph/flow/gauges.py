@@ -71,9 +71,40 @@ def surface_elevation(
     reach = k.support * h
     v = np.broadcast_to(np.asarray(volume, dtype=np.float64), (pts.shape[0],))
     step = dx / samples_per_dx
-    heights = np.arange(pts[:, -1].min() - reach, pts[:, -1].max() + reach + step, step)
-    q = np.concatenate([np.repeat(g, heights.size, axis=0),
-                        np.tile(heights, g.shape[0])[:, None]], axis=1)  # fmt: skip
+    c_ref = level * lattice_concentration(k.name, d, h / dx)
+    # each line sampled from one support above its highest particle within a support
+    # down to two below it (where the crossing is unless the top is spray); a line
+    # without a wet sample there is sampled over the whole depth
+    near = np.linalg.norm(pts[None, :, :-1] - g[:, None, :], axis=2) < reach
+    top = np.where(near, pts[None, :, -1], -np.inf).max(axis=1)
+    out = np.full(g.shape[0], np.nan)
+    lines = np.flatnonzero(np.isfinite(top))
+    window = np.arange(0.0, 3.0 * reach + step, step)[::-1] - 2.0 * reach  # descending
+    for full in (False, True):
+        if lines.size == 0:
+            break
+        offsets = (np.arange(pts[:, -1].min() - reach, pts[:, -1].max() + reach + step, step)
+                   if full else window)  # fmt: skip
+        heights = offsets[None, :] if full else top[lines, None] + offsets[None, :]
+        heights = np.broadcast_to(heights, (lines.size, offsets.size))
+        c = _concentration(pts, v, g[lines], heights, h, k) / c_ref
+        wet = c >= 1.0
+        found = wet.any(axis=1)
+        for i in np.flatnonzero(found):  # the gauges are few
+            hts = heights[i] if not full else heights[0]
+            order = np.argsort(hts)
+            ci, hi = c[i, order], hts[order]
+            j = np.flatnonzero(ci >= 1.0)[-1]  # wet below, dry above (the range ends dry)
+            out[lines[i]] = hi[j] + (hi[j + 1] - hi[j]) * (ci[j] - 1.0) / (ci[j] - ci[j + 1])
+        lines = lines[~found]
+    return out
+
+
+def _concentration(pts, v, gauges, heights, h, k) -> np.ndarray:
+    """C = sum_j V_j W(|q - x_j|, h) at the samples q = (gauge, height), (m, s)."""
+    m, s = heights.shape
+    d = pts.shape[1]
+    q = np.concatenate([np.repeat(gauges, s, axis=0), heights.reshape(-1, 1)], axis=1)
     nq = q.shape[0]
     apart = np.arange(nq + pts.shape[0]) < nq  # no sample-sample pairs
     nl = find_neighbours(np.concatenate([q, pts]), h, support=k.support, apart=apart)
@@ -81,11 +112,4 @@ def surface_elevation(
     take = (rows < nq) & (nl.indices >= nq)
     j = nl.indices[take] - nq
     c = np.bincount(rows[take], v[j] * k.W(nl.r[take], h, d), minlength=nq)
-    c = c.reshape(g.shape[0], heights.size) / lattice_concentration(k.name, d, h / dx)
-    out = np.full(g.shape[0], np.nan)
-    wet = c >= level
-    for i in np.flatnonzero(wet.any(axis=1)):  # the gauges are few
-        top = np.flatnonzero(wet[i])[-1]  # wet below, dry above (the range ends dry)
-        c0, c1 = c[i, top], c[i, top + 1]
-        out[i] = heights[top] + step * (c0 - level) / (c0 - c1)
-    return out
+    return c.reshape(m, s)
