@@ -56,3 +56,13 @@ def test_bad_gauge_arguments_are_refused_by_name():
         surface_elevation(x, 0.01, [0.5], 0.13, 0.1, level=1.5)
     with pytest.raises(InputError, match="x must"):
         surface_elevation(x[:, :1], 0.01, [0.5], 0.13, 0.1)
+
+
+def test_a_droplet_above_the_surface_does_not_move_the_reading():
+    """A lone particle 5 dx above the surface (spray) carries no half concentration:
+    the gauge still reads the bulk's surface (the line sampled over the whole depth)."""
+    dx = 0.05
+    x = lattice((0.0, 0.0), (1.0, 1.0), dx)
+    drop = np.vstack([x, [[0.5, 1.25]]])
+    eta = surface_elevation(drop, dx * dx, [0.5], 1.3 * dx, dx)
+    np.testing.assert_allclose(eta, 1.0, atol=0.01 * dx)
