@@ -215,13 +215,15 @@ class _Step:
 
 @dataclass
 class _Prediction:
-    """The predictor's output: u^n and u* on the fluid (f_idx order), the terms'
-    accelerations and their scheme's sum, the spray, and the books so far."""
+    """The predictor's output: u^n (every particle) and u* (the fluid, f_idx order), the
+    terms' accelerations and their scheme's sum, the body force g, the spray, and the
+    energy books (opened here, added to by the later stages)."""
 
     u_old: np.ndarray
     u_star: np.ndarray
     accels: dict[str, np.ndarray]
     accel: np.ndarray
+    g: np.ndarray
     spray: np.ndarray
     books: dict[str, float]
 
@@ -281,7 +283,7 @@ def _predict(step: _Step, ctx: StepContext, geo: StepOperators, u_old: np.ndarra
     accel = step.state.time_scheme(step.scene.time.scheme).extrapolate(accel, ps.kind == FLUID, dt)
     accel[spray] = g  # no history
     u_star = u_old[f_idx] + dt * accel[f_idx]
-    return _Prediction(u_old, u_star, accels, accel, spray, books)
+    return _Prediction(u_old, u_star, accels, accel, g, spray, books)
 
 
 def _project(
@@ -334,7 +336,7 @@ def _shift_and_advect(
     ps, scene, physics, dt = step.ps, step.scene, step.physics, step.dt
     space, f_idx = geo.space, geo.projection.fluid
     fluid = ps.kind == FLUID
-    m, g, books = ps.m[f_idx], physics.body_force(ps.dim), pred.books
+    m, g, books = ps.m[f_idx], pred.g, pred.books
     x_old = ps.x[f_idx].copy()
     shift = physics.shift(ctx)
     source = physics.divergence_source(ctx, on="positions")
