@@ -166,3 +166,19 @@ def test_a_given_particle_set_takes_the_scenes_initial_fields_and_is_checked_for
     heavy.m[heavy.fluid] *= 10.0
     with pytest.raises(InputError, match=r"m / rho: fluid particles .* not within a factor 2"):
         Simulation(scene, heavy)
+
+
+def test_the_scene_solver_settings_are_the_poisson_apis_options():
+    """SolverSettings.options(rtol): one SolverOptions with the scene's names, its
+    fallback chain built, checked as the Poisson API checks it."""
+    from isph.flow.scene import SolverSettings
+    from isph.poisson import SolverOptions
+
+    s = SolverSettings(method="gmres", preconditioner="ilu", maxiter=7,
+                       fallback_chain=("direct",))  # fmt: skip
+    opts = s.options(1e-6)
+    assert isinstance(opts, SolverOptions) and opts.check() is opts
+    assert (opts.method, opts.preconditioner, opts.rtol, opts.maxiter, opts.backend) == (
+        "gmres", "ilu", 1e-6, 7, "isph")
+    assert [link.name for link in opts.fallback.links] == ["direct"]
+    assert SolverSettings(fallback_chain=()).options(1e-8).fallback is None

@@ -23,6 +23,7 @@ from ..kernels import KERNELS
 from ..poisson.backends import get_backend
 from ..poisson.defaults import DEFAULT_METHOD, DEFAULT_PRECONDITIONER, SCENE_RTOL
 from ..poisson.fallback import FallbackChain
+from ..poisson.system import SolverOptions
 from ..poisson.tolerance import AUTO
 from ..shapes import Box, Shape, shape_from_dict
 from .integrators import SCHEMES
@@ -106,6 +107,13 @@ class SolverSettings:
     def chain(self) -> FallbackChain | None:
         """The fallback chain of `fallback_chain` (None when it is empty)."""
         return FallbackChain.from_names(self.fallback_chain) if self.fallback_chain else None
+
+    def options(self, rtol: float) -> SolverOptions:
+        """The solve's :class:`~isph.poisson.system.SolverOptions` at the resolved `rtol`
+        (the Poisson API's one options object; ``reuse_steps`` stays the step's)."""
+        return SolverOptions(method=self.method, preconditioner=self.preconditioner,
+                             rtol=float(rtol), maxiter=self.maxiter, backend=self.backend,
+                             fallback=self.chain())  # fmt: skip
 
 
 @dataclass

@@ -548,12 +548,11 @@ def _solve(
         reuse.max_age = s.reuse_steps
         M, _ = reuse.get(K.approximation(), s.preconditioner,
                          state.particle_ids(space.unknowns), backend=s.backend)  # fmt: skip
-    chain = s.chain()
+    opts = s.options(rtol)
     with timer.stage("solve"), warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        run = solve if chain is None else chain.solve
-        res = run(K, b, method=s.method, preconditioner=M, x0=x0, rtol=rtol,
-                  maxiter=s.maxiter, backend=s.backend)  # fmt: skip
+        run = solve if opts.fallback is None else opts.fallback.solve
+        res = run(K, b, preconditioner=M, x0=x0, **opts.krylov())
     return res
 
 
