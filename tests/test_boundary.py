@@ -24,6 +24,7 @@ from isph.poisson.boundary import (
     ROW_DIRICHLET,
     ROW_LAPLACIAN,
     ROW_NEUMANN,
+    assemble_rhs,
     assemble_system,
     floating_gauge,
     parse_boundary,
@@ -164,6 +165,7 @@ def test_dirichlet_elimination_gives_the_unreduced_solution(name: str) -> None:
     scheme = LAPLACIANS.get(name)
     ops = scheme.build(nl, V, rho if scheme.needs_density else None, QUARTIC, bc)
     A, b = assemble_system(nl, ops, bc, p.f)
+    np.testing.assert_array_equal(assemble_rhs(nl, ops, bc, p.f), b)  # the same pass
     # Dirichlet columns are gone (except the diagonal) and those rows are identity rows
     D = A[:, dmask].toarray()
     np.testing.assert_array_equal(D[~dmask], 0.0)

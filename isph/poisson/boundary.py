@@ -53,6 +53,7 @@ from .laplacian import LaplacianOperators, NeumannRows
 __all__ = [
     "BoundaryConditions",
     "Gauge",
+    "assemble_rhs",
     "assemble_system",
     "compatibility_defect",
     "component_sums",
@@ -174,6 +175,23 @@ def assemble_system(
 
     Robin rows read ``ops.gradient``: u_i + delta_i sum_j n_i . G_ij u_j = value.
     """
+    data, b = _assemble(nl, ops, bc, f)
+    A = sp.csr_matrix((data, nl.indices.copy(), nl.indptr.copy()), shape=(nl.n, nl.n))
+    A.has_sorted_indices = True
+    A.eliminate_zeros()  # eliminated Dirichlet columns and off-diagonals of Dirichlet rows
+    return A, b
+
+
+def assemble_rhs(
+    nl: NeighbourList, ops: LaplacianOperators, bc: BoundaryConditions, f: np.ndarray
+) -> np.ndarray:
+    """The right-hand side b of :func:`assemble_system` alone (the same pass, the same
+    values; no matrix built), for a system set up once and solved for many f."""
+    return _assemble(nl, ops, bc, f)[1]
+
+
+def _assemble(nl, ops, bc, f) -> tuple[np.ndarray, np.ndarray]:
+    """(the matrix's values in the neighbour list's pattern, b)."""
     neu = ops.neumann
     if neu is None:
         if bc.neumann.any():
@@ -191,10 +209,7 @@ def assemble_system(
         nl.indptr, nl.indices, ops.data, neu.data, neu.f_coef, neu.g_coef, grad,
         bc.kind, bc.values, bc.normals, bc.distance, f, data, b,
     )  # fmt: skip
-    A = sp.csr_matrix((data, nl.indices.copy(), nl.indptr.copy()), shape=(nl.n, nl.n))
-    A.has_sorted_indices = True
-    A.eliminate_zeros()  # eliminated Dirichlet columns and off-diagonals of Dirichlet rows
-    return A, b
+    return data, b
 
 
 @njit(cache=True, parallel=True)

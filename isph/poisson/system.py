@@ -26,6 +26,7 @@ from .backends import BACKENDS, DEFAULT_BACKEND, get_backend
 from .boundary import (
     ROW_DIRICHLET,
     BoundaryConditions,
+    assemble_rhs,
     assemble_system,
     floating_gauge,
     pinned,
@@ -179,7 +180,7 @@ class PoissonSystem:
         t_start = time.perf_counter()
         opts = (options or SolverOptions()).check()
         bc, nl = self.bc, self.nl
-        _, b = assemble_system(nl, self.ops, bc, f)
+        b = assemble_rhs(nl, self.ops, bc, f)
         timings = {"assembly": time.perf_counter() - t_start}
         dirichlet = bc.dirichlet
         u0 = np.zeros(nl.n) if x0 is None else np.array(x0, dtype=np.float64)
