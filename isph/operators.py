@@ -497,11 +497,11 @@ def apply_weights(
     w = np.ascontiguousarray(weights, dtype=np.float64).reshape(nl.nnz, -1)
     uu = np.ascontiguousarray(u, dtype=np.float64).reshape(nl.n, -1)
     out = np.zeros((nl.n, w.shape[1], uu.shape[1]))
-    if rows is None:
+    if rows is None and w.shape[1] == 1 and uu.shape[1] == 1:
         threads_for(nl.nnz)
-        _contract(nl.indptr, nl.indices, w, uu, out)
+        _contract_scalar(nl.indptr, nl.indices, w[:, 0], uu[:, 0], out)
     else:
-        idx = as_indices(rows, nl.n, "rows")
+        idx = np.arange(nl.n) if rows is None else as_indices(rows, nl.n, "rows")
         threads_for(idx.size * max(1, nl.nnz // max(1, nl.n)))
         _contract_rows(nl.indptr, nl.indices, w, uu, idx, out)
     shape = (nl.n, *weights.shape[1:], *np.shape(u)[1:])
@@ -509,24 +509,15 @@ def apply_weights(
 
 
 @njit(cache=True, parallel=True)
-def _contract(indptr, indices, w, u, out):
-    """out[i, a, b] += sum_p w[p, a] u[j_p, b] over the pairs p of row i."""
-    if w.shape[1] == 1 and u.shape[1] == 1:
-        # scalar weights and field: the sum stays in a register, and unsigned indices
-        # spare numba's negative-index test (2.5x faster at n = 2,500 and 1e5)
-        w1, u1 = w[:, 0], u[:, 0]
-        for i in prange(indptr.shape[0] - 1):
-            s = 0.0
-            for p in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
-                s += w1[p] * u1[np.uint64(indices[p])]
-            out[i, 0, 0] += s
-        return
+def _contract_scalar(indptr, indices, w1, u1, out):
+    """out[i, 0, 0] += sum_p w1[p] u1[j_p]: scalar weights and field, the sum kept in a
+    register, and unsigned indices spare numba's negative-index test (2.5x faster than
+    the general loop at n = 2,500 and 1e5)."""
     for i in prange(indptr.shape[0] - 1):
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            for a in range(w.shape[1]):
-                for b in range(u.shape[1]):
-                    out[i, a, b] += w[p, a] * u[j, b]
+        s = 0.0
+        for p in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
+            s += w1[p] * u1[np.uint64(indices[p])]
+        out[i, 0, 0] += s
 
 
 @njit(cache=True, parallel=True)
