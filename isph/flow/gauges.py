@@ -79,7 +79,7 @@ def surface_elevation(
     top = np.where(near, pts[None, :, -1], -np.inf).max(axis=1)
     out = np.full(g.shape[0], np.nan)
     lines = np.flatnonzero(np.isfinite(top))
-    window = np.arange(0.0, 3.0 * reach + step, step)[::-1] - 2.0 * reach  # descending
+    window = np.arange(-2.0 * reach, reach + step, step)
     for full in (False, True):
         if lines.size == 0:
             break
@@ -90,10 +90,8 @@ def surface_elevation(
         c = _concentration(pts, v, g[lines], heights, h, k) / c_ref
         wet = c >= 1.0
         found = wet.any(axis=1)
-        for i in np.flatnonzero(found):  # the gauges are few
-            hts = heights[i] if not full else heights[0]
-            order = np.argsort(hts)
-            ci, hi = c[i, order], hts[order]
+        for i in np.flatnonzero(found):  # the gauges are few; heights ascend
+            ci, hi = c[i], heights[i]
             j = np.flatnonzero(ci >= 1.0)[-1]  # wet below, dry above (the range ends dry)
             out[lines[i]] = hi[j] + (hi[j + 1] - hi[j]) * (ci[j] - 1.0) / (ci[j] - ci[j + 1])
         lines = lines[~found]
