@@ -20,9 +20,10 @@ import contextlib
 import functools
 
 import numba
+import numpy as np
 from threadpoolctl import ThreadpoolController
 
-__all__ = ["PARALLEL_THRESHOLD", "one_blas_thread", "threads_for"]
+__all__ = ["PARALLEL_THRESHOLD", "balanced_cuts", "max_threads", "one_blas_thread", "threads_for"]
 
 PARALLEL_THRESHOLD = 200_000
 _MAX_THREADS = numba.config.NUMBA_NUM_THREADS
@@ -34,6 +35,20 @@ def threads_for(n: int) -> int:
     if numba.get_num_threads() != k:
         numba.set_num_threads(k)
     return k
+
+
+def max_threads() -> int:
+    """The threads a parallel numba loop runs on above the threshold."""
+    return _MAX_THREADS
+
+
+def balanced_cuts(work_ptr: np.ndarray, chunks: int) -> np.ndarray:
+    """Row bounds (chunks + 1,) splitting the rows into `chunks` runs of about equal
+    work, `work_ptr` the cumulative work per row (a CSR indptr or a sum of them)."""
+    total = work_ptr[-1]
+    cuts = np.searchsorted(work_ptr, total * np.arange(chunks + 1) / chunks, side="left")
+    cuts[0], cuts[-1] = 0, work_ptr.size - 1
+    return np.maximum.accumulate(cuts).astype(np.int64)
 
 
 @functools.cache

@@ -159,6 +159,48 @@ def test_amg_is_a_strong_preconditioner_for_cg() -> None:
     assert amg.iterations <= 20 < 100 <= jac.iterations
 
 
+def _hybrid_vcycle(levels, coarse: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The block V-cycle from dense matrices: forward Gauss-Seidel on D + L_B (the
+    lower part inside the diagonal blocks) from zero, P^T of the residual, the
+    coarse correction, then Gauss-Seidel on D + L_B^T from the corrected x."""
+    lvl, rest = levels[0], levels[1:]
+    A, P = lvl.A.toarray(), lvl.P.toarray()
+    block = np.repeat(np.arange(lvl.cuts.size - 1), np.diff(lvl.cuts))
+    M = np.tril(A) * (block[:, None] == block[None, :])
+    x = np.linalg.solve(M, b)
+    bc = P.T @ (b - A @ x)
+    xc = _hybrid_vcycle(rest, coarse, bc) if rest else coarse @ bc
+    x = x + P @ xc
+    return x + np.linalg.solve(M.T, b - A @ x)
+
+
+@pytest.mark.parametrize("blocks", [1, 2, 3])
+def test_amg_block_sweeps_are_the_hybrid_gauss_seidel_cycle(blocks: int) -> None:
+    """Every level cut into row blocks swept at once is, entry for entry, the V-cycle
+    of Gauss-Seidel on each block's own rows; it stays symmetric (CG's need), and the
+    couplings it drops across the blocks cost no CG iterations on a 2D Laplacian."""
+    A = sp.csr_array(poisson((14, 14), format="csr"))
+    M = PRECONDITIONERS.get("amg")(A, max_coarse=10, blocks=blocks, block_nnz=1)
+    assert len(M.levels) >= 2 and all(lvl.cuts.size == blocks + 1 for lvl in M.levels)
+    dense = np.column_stack([M.matvec(e) for e in np.eye(A.shape[0])])
+    ref = np.column_stack([_hybrid_vcycle(M.levels, M.coarse, e) for e in np.eye(A.shape[0])])
+    np.testing.assert_allclose(dense, ref, rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(dense, dense.T, rtol=1e-11, atol=1e-13)
+    big = sp.csr_array(poisson((64, 64), format="csr"))
+    b = np.random.default_rng(4).standard_normal(big.shape[0])
+    its = [
+        solve(big, b, method="cg", rtol=1e-8,
+              preconditioner=PRECONDITIONERS.get("amg")(big, blocks=k, block_nnz=1)).iterations
+        for k in (1, blocks)
+    ]  # fmt: skip
+    assert its[1] <= its[0] + 1
+
+
+def test_amg_blocks_must_be_positive() -> None:
+    with pytest.raises(ValueError, match="blocks"):
+        PRECONDITIONERS.get("amg")(MATRICES["spd"], blocks=0)
+
+
 def test_amg_nonsymmetric_transpose_is_the_transposed_cycle() -> None:
     """rmatvec of the non-symmetric cycle equals the dense transpose of matvec."""
     A = _convection(8, 1.5)
@@ -289,13 +331,13 @@ def test_a_kept_amg_holds_one_copy_of_its_matrix() -> None:
     A = poisson((20, 20), format="csr")
     cache = PreconditionerCache()
     M, built = cache.get(A, "amg", np.arange(A.shape[0]))
-    finest = M.levels[0][0]
+    finest = M.levels[0].A
     assert built and np.shares_memory(finest.data, cache.matrix.data)
     assert not np.shares_memory(cache.matrix.data, A.data)
     negative = sp.csr_array(-A)
     data = negative.data.copy()
     M = PRECONDITIONERS.get("amg")(negative)
-    assert not np.shares_memory(M.levels[0][0].data, negative.data)
+    assert not np.shares_memory(M.levels[0].A.data, negative.data)
     np.testing.assert_array_equal(negative.data, data)
     r = np.random.default_rng(0).standard_normal(A.shape[0])
     np.testing.assert_allclose(M.matvec(r), -PRECONDITIONERS.get("amg")(A).matvec(r), rtol=1e-12)

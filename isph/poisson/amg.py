@@ -16,8 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
-from numba import njit
+from numba import njit, prange
 
+from ..config import PARALLEL_THRESHOLD, balanced_cuts, max_threads, threads_for
 from .preconditioners import PRECONDITIONERS, Preconditioner, as_square_csr, diagonal_signs
 from .symmetry import is_symmetric, row_scaled, sign_scaled
 
@@ -103,60 +104,119 @@ def _bandwidth(indptr, indices):  # pragma: no cover - numba
     return w
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _smooth_and_restrict(
-    indptr, indices, data, diag, dinv, b, x, Pp, Pi, Pd, bc, lag
+    indptr, indices, data, diag, dinv, b, x, Pp, Pi, Pd, bc, parts, lag, cuts
 ):  # pragma: no cover - numba
-    """x = one forward Gauss-Seidel sweep from x = 0; bc = P^T (b - A x).
+    """x = one forward Gauss-Seidel sweep from x = 0 in each row block; bc = P^T (b - A x).
 
-    From a zero guess the sweep reads only the strictly lower part of each row,
-    x_i = (b_i - sum_{j<i} a_ij x_j) / a_ii, and leaves the residual
-    b_i - sum_j a_ij x_j = -sum_{j>i} a_ij x_j (the rest cancels by construction).
-    The residual of row k needs x up to k + bandwidth, so it is formed `lag`
-    (>= the bandwidth) rows behind the sweep, while row k is still in cache: A is
-    read from memory once.  The residual is restricted as it is formed (row k
-    of P scattered), never stored.  Unsigned indices spare numba's
-    negative-index test.
+    The rows are cut into blocks (`cuts`), one a thread; each block sweeps its rows
+    with the couplings to the other blocks left out (hybrid Gauss-Seidel: from a
+    zero guess those partners are zero anyway), so a sweep reads only the strictly
+    lower part of a row inside its block, x_i = (b_i - sum_{s<=j<i} a_ij x_j) / a_ii.
+    A row whose partners all lie in its block then has the residual
+    b_i - sum_j a_ij x_j = -sum_{j>i} a_ij x_j (the rest cancels by construction);
+    it needs x up to i + bandwidth, so it is formed `lag` (>= the bandwidth) rows
+    behind the sweep, while row i is still in cache: A is read from memory once.
+    The few rows coupled to another block get their full residual once every block
+    has swept.  Each residual is restricted as it is formed (row i of P scattered
+    into the block's own coarse vector, `parts`), never stored; the blocks' coarse
+    vectors are summed in a fixed order, so the result does not depend on the
+    threads' timing.  One block is the classic sweep.  Unsigned indices spare
+    numba's negative-index test.
     """
-    n = indptr.size - 1
-    bc[:] = 0.0
-    for i in range(n + lag):
-        if i < n:
-            s = b[i]
-            for p in range(np.uint64(indptr[i]), np.uint64(diag[i])):
-                s -= data[p] * x[np.uint64(indices[p])]
-            x[i] = s * dinv[i]
-        k = i - lag
-        if k >= 0:
-            r = 0.0
-            for p in range(np.uint64(diag[k] + 1), np.uint64(indptr[k + 1])):
-                r -= data[p] * x[np.uint64(indices[p])]
-            for q in range(np.uint64(Pp[k]), np.uint64(Pp[k + 1])):
-                bc[np.uint64(Pi[q])] += Pd[q] * r
+    nb = cuts.size - 1
+    for t in prange(nb):
+        lo, hi = cuts[t], cuts[t + 1]
+        part = parts[t]
+        part[:] = 0.0
+        for i in range(lo, hi + lag):
+            if i < hi:
+                s = b[i]
+                for p in range(np.uint64(indptr[i]), np.uint64(diag[i])):
+                    j = indices[p]
+                    if j >= lo:
+                        s -= data[p] * x[np.uint64(j)]
+                x[i] = s * dinv[i]
+            k = i - lag
+            if k >= lo and indptr[k + 1] > indptr[k]:
+                if indices[indptr[k]] >= lo and indices[indptr[k + 1] - 1] < hi:
+                    r = 0.0
+                    for p in range(np.uint64(diag[k] + 1), np.uint64(indptr[k + 1])):
+                        r -= data[p] * x[np.uint64(indices[p])]
+                    for q in range(np.uint64(Pp[k]), np.uint64(Pp[k + 1])):
+                        part[np.uint64(Pi[q])] += Pd[q] * r
+    if nb > 1:
+        for t in prange(nb):
+            lo, hi = cuts[t], cuts[t + 1]
+            part = parts[t]
+            for k in range(lo, hi):
+                if indptr[k + 1] > indptr[k] and (
+                    indices[indptr[k]] < lo or indices[indptr[k + 1] - 1] >= hi
+                ):
+                    r = b[k]
+                    for p in range(np.uint64(indptr[k]), np.uint64(indptr[k + 1])):
+                        r -= data[p] * x[np.uint64(indices[p])]
+                    for q in range(np.uint64(Pp[k]), np.uint64(Pp[k + 1])):
+                        part[np.uint64(Pi[q])] += Pd[q] * r
+    m = bc.size
+    chunk = (m + nb - 1) // nb
+    for t in prange(nb):
+        for c in range(t * chunk, min(m, (t + 1) * chunk)):
+            v = parts[0, c]
+            for u in range(1, nb):
+                v += parts[u, c]
+            bc[c] = v
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _correct_and_smooth(
-    indptr, indices, data, dinv, b, x, Pp, Pi, Pd, xc, lag
+    indptr, indices, data, dinv, b, x, Pp, Pi, Pd, xc, held, lag, cuts
 ):  # pragma: no cover - numba
-    """x += P xc, then one backward Gauss-Seidel sweep (the adjoint of the forward one).
+    """x += P xc, then one backward Gauss-Seidel sweep in each row block (the adjoint
+    of :func:`_smooth_and_restrict`'s forward one).
 
-    The sweep of row i reads x down to i - bandwidth, so the correction runs
-    `lag` rows ahead of it, in one pass.
+    With one block the sweep of row i reads x down to i - bandwidth, so the
+    correction runs `lag` rows ahead of it, in one pass.  With several, every row
+    is corrected first and its corrected value `held`: a block's sweep reads its
+    partners in other blocks from there (the values before any sweep, as the
+    adjoint of the forward block sweep needs, and not another thread's work in
+    progress).
     """
-    n = indptr.size - 1
-    for step in range(n + lag):
-        c = n - 1 - step
-        if c >= 0:
+    nb = cuts.size - 1
+    if nb == 1:
+        n = indptr.size - 1
+        for step in range(n + lag):
+            c = n - 1 - step
+            if c >= 0:
+                s = 0.0
+                for q in range(np.uint64(Pp[c]), np.uint64(Pp[c + 1])):
+                    s += Pd[q] * xc[np.uint64(Pi[q])]
+                x[c] += s
+            i = c + lag
+            if i < n:
+                s = b[i]
+                for p in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
+                    s -= data[p] * x[np.uint64(indices[p])]
+                x[i] += s * dinv[i]
+        return
+    for t in prange(nb):
+        for c in range(cuts[t], cuts[t + 1]):
             s = 0.0
             for q in range(np.uint64(Pp[c]), np.uint64(Pp[c + 1])):
                 s += Pd[q] * xc[np.uint64(Pi[q])]
             x[c] += s
-        i = c + lag
-        if i < n:
+            held[c] = x[c]
+    for t in prange(nb):
+        lo, hi = cuts[t], cuts[t + 1]
+        for i in range(hi - 1, lo - 1, -1):
             s = b[i]
             for p in range(np.uint64(indptr[i]), np.uint64(indptr[i + 1])):
-                s -= data[p] * x[np.uint64(indices[p])]
+                j = indices[p]
+                if j >= lo and j < hi:
+                    s -= data[p] * x[np.uint64(j)]
+                else:
+                    s -= data[p] * held[np.uint64(j)]
             x[i] += s * dinv[i]
 
 
@@ -173,9 +233,9 @@ class _SymmetricAMG(Preconditioner):
     """
 
     def __init__(self, levels, coarse, sign) -> None:
-        super().__init__("amg", levels[0][0].shape[0], bool(np.all(sign == sign[0])))
+        super().__init__("amg", levels[0].A.shape[0], bool(np.all(sign == sign[0])))
         self.levels, self.coarse, self.sign = levels, coarse, sign
-        n = [lvl[0].shape[0] for lvl in levels] + [coarse.shape[0]]
+        n = [lvl.A.shape[0] for lvl in levels] + [coarse.shape[0]]
         self._x = [np.empty(k) for k in n]
         self._b = [np.empty(k) for k in n]
 
@@ -184,17 +244,21 @@ class _SymmetricAMG(Preconditioner):
 
     def _cycle(self, b0: np.ndarray, out: np.ndarray) -> np.ndarray:
         xs, bs = [out, *self._x[1:]], [b0, *self._b[1:]]
-        for k, (A, diag, dinv, P, lag) in enumerate(self.levels):
+        for k, lvl in enumerate(self.levels):
+            A, P = lvl.A, lvl.P
+            threads_for(lvl.work)
             _smooth_and_restrict(
-                A.indptr, A.indices, A.data, diag, dinv, bs[k], xs[k],
-                P.indptr, P.indices, P.data, bs[k + 1], lag,
+                A.indptr, A.indices, A.data, lvl.diag, lvl.dinv, bs[k], xs[k],
+                P.indptr, P.indices, P.data, bs[k + 1], lvl.parts, lvl.lag, lvl.cuts,
             )  # fmt: skip
         np.dot(self.coarse, bs[-1], out=xs[-1])
         for k in range(len(self.levels) - 1, -1, -1):
-            A, _, dinv, P, lag = self.levels[k]
+            lvl = self.levels[k]
+            A, P = lvl.A, lvl.P
+            threads_for(lvl.work)
             _correct_and_smooth(
-                A.indptr, A.indices, A.data, dinv, bs[k], xs[k], P.indptr, P.indices, P.data,
-                xs[k + 1], lag,
+                A.indptr, A.indices, A.data, lvl.dinv, bs[k], xs[k], P.indptr, P.indices,
+                P.data, xs[k + 1], lvl.held, lvl.lag, lvl.cuts,
             )  # fmt: skip
         return out
 
@@ -208,9 +272,28 @@ class _SymmetricAMG(Preconditioner):
         return out
 
 
-def _symmetric_levels(ml) -> list | None:
-    """(A, diagonal positions, 1/diagonal, P, bandwidth) per level, sorted CSR; None if a
-    diagonal entry is missing or not positive (then PyAMG's own cycle is used)."""
+@dataclass
+class _BlockLevel:
+    """One level of :class:`_SymmetricAMG`: sorted CSR A, the positions of its diagonal
+    and its inverse, P, the bandwidth (the fused sweeps' lag), the row blocks swept
+    in parallel (`cuts`) with their work vectors, and the work for the thread count."""
+
+    A: sp.csr_array
+    diag: np.ndarray
+    dinv: np.ndarray
+    P: sp.csr_array
+    lag: int
+    cuts: np.ndarray
+    parts: np.ndarray  # (blocks, n coarse): each block's restricted residual
+    held: np.ndarray  # (n,): the corrected x a block reads of the others'
+    work: int
+
+
+def _symmetric_levels(ml, blocks: int, block_nnz: int) -> list[_BlockLevel] | None:
+    """The levels of `ml` for :class:`_SymmetricAMG`, each with at least `block_nnz`
+    stored entries cut into `blocks` row blocks of about equal entries (the others one
+    block); None if a diagonal entry is missing or not positive (then PyAMG's own
+    cycle is used)."""
     levels = []
     for lvl in ml.levels[:-1]:
         A = sp.csr_array(lvl.A)
@@ -222,7 +305,13 @@ def _symmetric_levels(ml) -> list | None:
         d = A.data[diag]
         if not (d > 0).all():
             return None
-        levels.append((A, diag, 1.0 / d, P, int(_bandwidth(A.indptr, A.indices))))
+        nb = blocks if A.nnz >= block_nnz else 1
+        cuts = balanced_cuts(A.indptr, nb)
+        levels.append(_BlockLevel(
+            A, diag, 1.0 / d, P, int(_bandwidth(A.indptr, A.indices)), cuts,
+            np.empty((nb, P.shape[1])), np.empty(A.shape[0] if nb > 1 else 0),
+            A.nnz if nb > 1 else 0,
+        ))  # fmt: skip
     return levels
 
 
@@ -246,12 +335,28 @@ def _seeded_global_generator(seed: int = 0) -> Iterator[None]:
 
 
 @PRECONDITIONERS.register("amg")
-def build_amg(A: object, *, max_coarse: int = 100, sweeps: int = 1) -> Preconditioner:
+def build_amg(
+    A: object,
+    *,
+    max_coarse: int = 100,
+    sweeps: int = 1,
+    blocks: int | None = None,
+    block_nnz: int = PARALLEL_THRESHOLD,
+) -> Preconditioner:
     """Smoothed-aggregation AMG (PyAMG [3]_), one V-cycle from a zero guess.
 
     Symmetric :math:`B`: one forward Gauss-Seidel sweep before and one backward
     sweep after each coarse correction, :math:`R = P^T` (a symmetric operator,
-    so :math:`M_B^{-T} = M_B^{-1}`), run by :class:`_SymmetricAMG`.  The set-up
+    so :math:`M_B^{-T} = M_B^{-1}`), run by :class:`_SymmetricAMG`.  The sweeps of
+    a level with at least `block_nnz` stored entries run in `blocks` row blocks at
+    once (default: the numba thread count), hybrid Gauss-Seidel [4]_: each block
+    sweeps its own rows, its couplings to the other blocks taken from the values
+    before the sweep.  The forward block sweep is Gauss-Seidel on
+    :math:`D + L_B` (:math:`L_B` the strictly lower part inside the diagonal
+    blocks), the backward one on :math:`D + L_B^T`, so the cycle stays symmetric;
+    it loses only the couplings across the blocks' few boundary rows (particles
+    are in space-filling-curve order).  The blocks are fixed at the set-up: the
+    result does not depend on the threads' timing.  The set-up
     takes the pattern of B as strength of connection (what PyAMG's default
     'symmetric' test with theta = 0 keeps), no candidate improvement, and the
     local (Gershgorin) Jacobi weight for the prolongator, which needs no
@@ -266,12 +371,23 @@ def build_amg(A: object, *, max_coarse: int = 100, sweeps: int = 1) -> Precondit
     the same :math:`\\omega_l` and pre/post sweep counts swapped.
     Deterministic: the set-up runs with NumPy's global generator seeded
     (:func:`_seeded_global_generator`).
+
+    References
+    ----------
+    .. [4] A. H. Baker, R. D. Falgout, T. V. Kolev, U. M. Yang, "Multigrid
+       smoothers for ultraparallel computing", SIAM J. Sci. Comput. 33 (2011)
+       2864-2887 (hybrid Gauss-Seidel, its symmetric form).
     """
+    nb = max_threads() if blocks is None else int(blocks)
+    if nb < 1:
+        raise ValueError(f"blocks: must be at least 1, got {blocks}")
     with _seeded_global_generator():
-        return _build_amg(A, max_coarse, sweeps)
+        return _build_amg(A, max_coarse, sweeps, nb, int(block_nnz))
 
 
-def _build_amg(A: object, max_coarse: int, sweeps: int) -> Preconditioner:
+def _build_amg(
+    A: object, max_coarse: int, sweeps: int, blocks: int, block_nnz: int
+) -> Preconditioner:
     """The set-up of :func:`build_amg`."""
     import pyamg
     from pyamg.util.linalg import approximate_spectral_radius
@@ -290,7 +406,7 @@ def _build_amg(A: object, max_coarse: int, sweeps: int) -> Preconditioner:
             presmoother=("gauss_seidel", {"sweep": "symmetric"}),
             postsmoother=("gauss_seidel", {"sweep": "symmetric"}),
         )
-        levels = _symmetric_levels(ml)
+        levels = _symmetric_levels(ml, blocks, block_nnz)
         Ac = ml.levels[-1].A.toarray()
         coarse = scipy.linalg.pinv(Ac)
         coarse = 0.5 * (coarse + coarse.T)  # pinv of a symmetric matrix, symmetric to round-off

@@ -27,7 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit, prange
 
-from ...config import threads_for
+from ...config import balanced_cuts, threads_for
 from ...poisson.operator import CSROperator, Operator
 from ...registry import Registry
 from .sparse import (
@@ -97,8 +97,8 @@ class PressureOperator(Operator):
         self._C: sp.csr_matrix | None = None
         self._s = _csr_arrays(S) if S is not None else _csr_arrays(sp.csr_matrix((n, n)))
         # the blocks cut at equal work (rows of walls out of the fluid's reach have none)
-        self._cuts = (_balanced_cuts(C0.indptr + R.indptr, self._threads),
-                      _balanced_cuts(self.RT.indptr + self._s[0], self._threads))  # fmt: skip
+        self._cuts = (balanced_cuts(C0.indptr + R.indptr, self._threads),
+                      balanced_cuts(self.RT.indptr + self._s[0], self._threads))  # fmt: skip
         self._assemble()
 
     def _assemble(self) -> None:
@@ -372,12 +372,3 @@ def _stabilisation_diagonal(s_ptr, s_idx, s_val, theta, i):
         if s_idx[p] == i:
             return theta * s_val[p]
     return 0.0
-
-
-def _balanced_cuts(work_ptr: np.ndarray, chunks: int) -> np.ndarray:
-    """Row bounds (chunks + 1,) splitting the rows into `chunks` runs of about equal
-    work, `work_ptr` the cumulative work per row (a CSR indptr or a sum of them)."""
-    total = work_ptr[-1]
-    cuts = np.searchsorted(work_ptr, total * np.arange(chunks + 1) / chunks, side="left")
-    cuts[0], cuts[-1] = 0, work_ptr.size - 1
-    return np.maximum.accumulate(cuts).astype(np.int64)
