@@ -494,8 +494,10 @@ def apply_weights(
     `rows` (bool mask (n,) or indices, optional): contract only these rows, the
     others 0 (the cost of the rows, not of the whole list).
     """
-    w = np.ascontiguousarray(weights, dtype=np.float64).reshape(nl.nnz, -1)
-    uu = np.ascontiguousarray(u, dtype=np.float64).reshape(nl.n, -1)
+    # a column slice of a fit's weights is contracted where it lies (its copy cost
+    # as much as the contraction)
+    w = _as_rows(weights, nl.nnz)
+    uu = _as_rows(u, nl.n)
     out = np.zeros((nl.n, w.shape[1], uu.shape[1]))
     if rows is None and w.shape[1] == 1 and uu.shape[1] == 1:
         threads_for(nl.nnz)
@@ -506,6 +508,12 @@ def apply_weights(
         _contract_rows(nl.indptr, nl.indices, w, uu, idx, out)
     shape = (nl.n, *weights.shape[1:], *np.shape(u)[1:])
     return out.reshape(shape)
+
+
+def _as_rows(a: np.ndarray, n: int) -> np.ndarray:
+    """`a` as float64 (n, k), a view where it can be (a strided 2D array stays strided)."""
+    a = np.asarray(a, dtype=np.float64)
+    return a if a.ndim == 2 and a.shape[0] == n else a.reshape(n, -1)
 
 
 @njit(cache=True, parallel=True)

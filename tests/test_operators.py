@@ -169,6 +169,27 @@ def test_least_squares_order2_exact_for_quadratics(d: int) -> None:
     assert near_boundary(x, dx).any()
 
 
+def test_apply_weights_reads_column_slices_in_place() -> None:
+    """A slice of a fit's columns (the gradient part of a quadratic fit) and a strided
+    field are contracted where they lie, to the same numbers as their copies; a
+    field with the wrong row count is refused."""
+    x, dx = cloud(2, "jittered", 12, seed=3)
+    nl = find_neighbours(x, 1.4 * dx)
+    w = least_squares_weights(nl, volumes(x.shape[0], dx, 2, seed=1), order=2)
+    field = np.random.default_rng(0).standard_normal((x.shape[0], 4))
+    grad = w[:, :2]
+    assert not grad.flags.c_contiguous and not field[:, ::2].flags.c_contiguous
+    expected = apply_weights(nl, grad.copy(), field[:, ::2].copy())
+    np.testing.assert_array_equal(apply_weights(nl, grad, field[:, ::2]), expected)
+    rows = np.arange(0, x.shape[0], 3)
+    np.testing.assert_array_equal(
+        apply_weights(nl, grad, field[:, 1], rows=rows),
+        apply_weights(nl, grad.copy(), field[:, 1].copy(), rows=rows),
+    )
+    with pytest.raises(ValueError):
+        apply_weights(nl, grad, field[:-1])
+
+
 @pytest.mark.parametrize("d", [1, 2, 3])
 def test_least_squares_order1_exact_for_linear_fields(d: int) -> None:
     x, dx = cloud(d, "random", {1: 40, 2: 20, 3: 8}[d], seed=20 + d)

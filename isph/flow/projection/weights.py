@@ -49,6 +49,7 @@ from ...poisson import solve
 from ...poisson.operator import CSROperator
 from ...registry import Registry
 from .caches import PreconditionerCache
+from .sparse import row_components
 
 __all__ = [
     "MIN_EIGENVALUE",
@@ -255,12 +256,16 @@ class ZeroSumSolver:
     the same, rebuilt every `max_age` steps) to a relative residual `rtol`,
     started from the last step's l of the same particles.  The residual left (the
     row sums left) is settled exactly afterwards (:func:`zero_row_sums`), so `rtol`
-    decides only how near the change is to the smallest one: at 1e-6 within 4e-5 of
-    it, relative, in a jittered cavity, box and tank (1e-10 took about twice the
-    iterations; ``docs/benchmarks.md``).
+    decides only how near the change is to the smallest one.  The last step's l is
+    a poor start (the row sums are the particles' disorder, which moves faster than
+    its own size: the start's relative residual is 0.2-2), so every decade of `rtol`
+    costs about 1.5 iterations: at nx 316, 10-12 a component at 1e-6, 4-6 at 1e-4.
+    What the settling moves then stays small: at 1e-4 at most 1.4e-5 (Lagrangian
+    cavity) and 1.8e-3 (Taylor-Green, one closed group settled through one root) of
+    max |F|, against 1e-7 and 1.6e-5 at 1e-6 (``docs/benchmarks.md``).
     """
 
-    rtol: float = 1e-6
+    rtol: float = 1e-4
     preconditioner: PreconditionerCache = field(
         default_factory=lambda: PreconditionerCache(max_age=20)
     )
@@ -303,8 +308,8 @@ class ZeroSumSolver:
 def _pin_closed_groups(L: sp.csr_matrix, inner: np.ndarray, rhs: np.ndarray) -> None:
     """Pin l = 0 at one node of every connected group whose nodes are all `inner`
     (in place: its row and column become those of the identity)."""
-    ncomp, labels = sp.csgraph.connected_components(L, directed=False)
-    closed = np.ones(ncomp, dtype=bool)
+    labels = row_components(L.indptr, L.indices, L.shape[0], square=True)  # union-find
+    closed = np.ones(labels.max() + 1, dtype=bool)
     np.logical_and.at(closed, labels, inner)
     if not closed.any():
         return
