@@ -632,13 +632,14 @@ def neighbour_range(nl: NeighbourList, u: np.ndarray) -> tuple[np.ndarray, np.nd
     included: each (n,) for `u` (n,), (n, k) componentwise for `u` (n, k)."""
     uu = np.ascontiguousarray(u, dtype=np.float64).reshape(nl.n, -1)
     lo, hi = uu.copy(), uu.copy()
+    threads_for(nl.nnz)
     _neighbour_range(nl.indptr, nl.indices, uu, lo, hi)
     return lo.reshape(np.shape(u)), hi.reshape(np.shape(u))
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _neighbour_range(indptr, indices, u, lo, hi):
-    for i in range(indptr.shape[0] - 1):
+    for i in prange(indptr.shape[0] - 1):
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             for c in range(u.shape[1]):

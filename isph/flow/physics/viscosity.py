@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
+from ...config import threads_for
 from ...operators import apply_weights, least_squares_weights
 from ...poisson.laplacian import ETA2
 from .base import Param, Term, register
@@ -23,6 +24,7 @@ def _morris(ctx, u: np.ndarray, nu: float) -> np.ndarray:
     nl = ctx.nl
     out = np.zeros_like(u)
     h2 = ETA2 * ctx.scene.h**2
+    threads_for(nl.nnz)
     _morris_sum(nl.indptr, nl.indices, nl.r, ctx.kernel_gradient(), ctx.particles.volume,
                 ctx.fluid, u, 2.0 * nu, h2, out)  # fmt: skip
     return out
@@ -112,10 +114,10 @@ class Viscosity(Term):
         return scene.time.viscous * scene.h**2 / self.nu
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _morris_sum(indptr, indices, r, kgf, vol, fluid, u, scale, h2, out):
     d = u.shape[1]
-    for i in range(indptr.shape[0] - 1):
+    for i in prange(indptr.shape[0] - 1):
         if not fluid[i]:
             continue
         for p in range(indptr[i], indptr[i + 1]):

@@ -241,30 +241,35 @@ def compact_laplacian(
     idx = np.flatnonzero(unknown)
     col = np.full(nl.n, -1, dtype=np.int64)
     col[idx] = np.arange(idx.size)
+    threads_for(nl.nnz)
     ptr, ind, val = _compact_rows(
         nl.indptr, nl.indices, nl.r, nl.h, kgf, volume, np.asarray(fluid, np.bool_), col, ETA2
     )
     return sp.csr_matrix((val, ind, ptr), shape=(idx.size,) * 2)
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _compact_rows(indptr, indices, r, h, kgf, vol, fluid, col, eta2):
-    """The rows of S (see :func:`compact_laplacian`) in CSR, in the list's column order."""
-    n_rows = 0
-    nnz = 0
-    for i in range(indptr.shape[0] - 1):
+    """The rows of S (see :func:`compact_laplacian`) in CSR, in the list's column order:
+    each row's length counted, then every row filled, both row by row in parallel."""
+    n = indptr.shape[0] - 1
+    counts = np.zeros(n, dtype=np.int64)
+    for i in prange(n):
         if col[i] >= 0:
-            n_rows += 1
+            m = 0
             for p in range(indptr[i], indptr[i + 1]):
-                nnz += col[indices[p]] >= 0
-    ptr = np.zeros(n_rows + 1, dtype=np.int64)
-    ind = np.empty(nnz, dtype=np.int32)
-    val = np.empty(nnz)
-    k = 0
-    for i in range(indptr.shape[0] - 1):
+                j = indices[p]
+                m += j == i or (fluid[j] and col[j] >= 0)
+            counts[i] = m
+    rows = np.flatnonzero(col >= 0)
+    ptr = np.zeros(rows.size + 1, dtype=np.int64)
+    ptr[1:] = np.cumsum(counts[rows])
+    ind = np.empty(ptr[-1], dtype=np.int32)
+    val = np.empty(ptr[-1])
+    for q in prange(rows.size):
+        i = rows[q]
         row = col[i]
-        if row < 0:
-            continue
+        k = ptr[row]
         diag = -1
         s = 0.0
         for p in range(indptr[i], indptr[i + 1]):
@@ -284,7 +289,6 @@ def _compact_rows(indptr, indices, r, h, kgf, vol, fluid, col, eta2):
                 k += 1
         if diag >= 0:
             val[diag] = s
-        ptr[row + 1] = k
     return ptr, ind, val
 
 

@@ -108,40 +108,49 @@ def bonet_lok_matrices(
     d = nl.dim
     B = np.empty((nl.n, d, d))
     flag = np.zeros(nl.n, dtype=np.bool_)
-    _moments(
-        nl.indptr, nl.indices, nl.dx, kgf, volume, fluid, MIN_NEIGHBOURS[d], MIN_EIGENVALUE, B, flag
-    )
+    chunks = threads_for(nl.nnz)
+    _moments(nl.indptr, nl.indices, nl.dx, kgf, volume, fluid, MIN_NEIGHBOURS[d], MIN_EIGENVALUE,
+             B, flag, chunks)  # fmt: skip
     return B, flag
 
 
-@njit(cache=True)
-def _moments(indptr, indices, dx, kgf, vol, fluid, nmin, smin, B, flag):
+@njit(cache=True, parallel=True)
+def _moments(indptr, indices, dx, kgf, vol, fluid, nmin, smin, B, flag, chunks):
     d = dx.shape[1]
-    M = np.empty((d, d))
-    for i in range(indptr.shape[0] - 1):
-        B[i] = 0.0
+    n = indptr.shape[0] - 1
+    for c in prange(chunks):  # a block of rows a thread, its own moment matrix
+        M = np.empty((d, d))
+        for i in range(c * n // chunks, (c + 1) * n // chunks):
+            _moment_row(indptr, indices, dx, kgf, vol, fluid, nmin, smin, B, flag, M, i)
+
+
+@njit(cache=True)
+def _moment_row(indptr, indices, dx, kgf, vol, fluid, nmin, smin, B, flag, M, i):
+    """B_i (and its flag) of row i, `M` the work matrix."""
+    d = dx.shape[1]
+    B[i] = 0.0
+    for a in range(d):
+        B[i, a, a] = 1.0
+    if not fluid[i] or indptr[i + 1] - indptr[i] - 1 < nmin:
+        flag[i] = fluid[i]
+        return
+    M[:] = 0.0
+    for p in range(indptr[i], indptr[i + 1]):
+        w = -vol[indices[p]] * kgf[p]  # V_j grad_i W_ij (x) (x_j - x_i), x_j - x_i = -dx
         for a in range(d):
-            B[i, a, a] = 1.0
-        if not fluid[i] or indptr[i + 1] - indptr[i] - 1 < nmin:
-            flag[i] = fluid[i]
-            continue
-        M[:] = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            w = -vol[indices[p]] * kgf[p]  # V_j grad_i W_ij (x) (x_j - x_i), x_j - x_i = -dx
-            for a in range(d):
-                for b in range(d):
-                    M[a, b] += w * dx[p, a] * dx[p, b]
-        if _smallest_eigenvalue(M) >= smin:
-            _inverse(M, B[i])
-        else:
-            lam, vec = np.linalg.eigh(M)
-            for a in range(d):
-                for b in range(d):
-                    s = 0.0
-                    for k in range(d):
-                        s += vec[a, k] * vec[b, k] / max(lam[k], smin)
-                    B[i, a, b] = s
-            flag[i] = True
+            for b in range(d):
+                M[a, b] += w * dx[p, a] * dx[p, b]
+    if _smallest_eigenvalue(M) >= smin:
+        _inverse(M, B[i])
+        return
+    lam, vec = np.linalg.eigh(M)
+    for a in range(d):
+        for b in range(d):
+            s = 0.0
+            for k in range(d):
+                s += vec[a, k] * vec[b, k] / max(lam[k], smin)
+            B[i, a, b] = s
+    flag[i] = True
 
 
 @njit(cache=True)
