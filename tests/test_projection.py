@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from isph.flow.projection import StepState, step_operators
 from isph.flow.projection.gauge import pin
@@ -263,6 +264,30 @@ def test_zero_row_sums_iterative_matches_direct_and_pins_closed_groups(make):
         back = np.lexsort((pairs, nl.indices))
         np.testing.assert_allclose(F2[order], -F2[back], atol=1e-15 * np.abs(F0).max())
     assert np.abs(row_sums(nl, F1)[rows]).max() < 1e-13 * before
+
+
+@pytest.mark.parametrize("make", [periodic_box, tank], ids=["closed", "open"])
+def test_the_zero_sum_graph_laplacian_is_the_subset_lists(make):
+    """L_g built from the list's pattern in one pass: degree (every partner) on the
+    diagonal, -1 between two rows, and the rows without an outside partner, as read
+    from the neighbour list restricted to the rows (the reference)."""
+    from isph.flow.projection.weights import graph_laplacian
+
+    sim = shaken(Simulation(make(8)), 0.25)
+    _, ops, _ = operators(sim)
+    nl = ops.nl
+    rows = np.zeros(nl.n, dtype=bool)
+    rows[ops.space.unknowns] = True
+    idx = np.flatnonzero(rows)
+    L, inner = graph_laplacian(nl, idx)
+    sub, kept = nl.subset(rows)
+    assert np.array_equal(kept, idx)
+    degree = nl.counts()[idx]
+    ref = -sp.csr_matrix((np.ones(sub.nnz), sub.indices, sub.indptr), shape=(idx.size,) * 2)
+    ref = ref + sp.diags_array(degree + 1.0)  # the self pair's -1 cancelled
+    np.testing.assert_array_equal(L.toarray(), ref.toarray())
+    np.testing.assert_array_equal(inner, sub.counts() == degree)
+    assert inner.all() == (make is periodic_box)  # the box: one closed group
 
 
 def test_wall_data_is_made_compatible_in_a_closed_cavity():

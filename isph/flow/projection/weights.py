@@ -238,13 +238,8 @@ def zero_row_sums(
     lam = np.zeros((nl.n, nl.dim))
     if idx.size == 0:
         return lam
-    sub, _ = nl.subset(rows)
-    degree = nl.counts()[idx].astype(np.float64)
-    data = -np.ones(sub.nnz)
-    data[sub.indices == sub.rows()] = degree
-    L = sp.csr_matrix((data, sub.indices, sub.indptr), shape=(sub.n, sub.n))
+    L, inner = graph_laplacian(nl, idx)
     rhs = -row_sums(nl, F)[idx]
-    inner = sub.counts() == degree  # no partner outside the rows
     if inner.any():
         _pin_closed_groups(L, inner, rhs)
     if solver is None:
@@ -324,12 +319,67 @@ def _pin_closed_groups(L: sp.csr_matrix, inner: np.ndarray, rhs: np.ndarray) -> 
         return
     first = np.unique(labels, return_index=True)[1]
     pins = first[closed]
-    is_pin = np.zeros(L.shape[0], dtype=bool)
-    is_pin[pins] = True
-    row = np.repeat(np.arange(L.shape[0]), np.diff(L.indptr))
-    touch = is_pin[row] | is_pin[L.indices]
-    L.data[touch] = np.where(row[touch] == L.indices[touch], 1.0, 0.0)
+    _pin_rows(L.indptr, L.indices, L.data, pins)
     rhs[pins] = 0.0
+
+
+def graph_laplacian(nl: NeighbourList, idx: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+    """(L_g, inner): the zero-sum graph Laplacian on the particles `idx` (ascending)
+    and which of them have no partner outside `idx`.
+
+    (L_g)_ii is i's number of partners (all of them), (L_g)_ij = -1 between two of
+    `idx`; rows keep the list's column order.  One count and one fill, row by row in
+    parallel, from the list's pattern alone.
+    """
+    new_id = np.full(nl.n, -1, dtype=np.int64)
+    new_id[idx] = np.arange(idx.size)
+    threads_for(nl.nnz)
+    indptr, indices, data, inner = _graph_laplacian(nl.indptr, nl.indices, idx, new_id)
+    return sp.csr_matrix((data, indices, indptr), shape=(idx.size, idx.size)), inner
+
+
+@njit(cache=True, parallel=True)
+def _graph_laplacian(indptr, indices, idx, new_id):
+    m = idx.size
+    ptr = np.zeros(m + 1, dtype=np.int64)
+    for k in prange(m):
+        i = idx[k]
+        c = 0
+        for p in range(indptr[i], indptr[i + 1]):
+            c += new_id[indices[p]] >= 0
+        ptr[k + 1] = c
+    inner = np.empty(m, dtype=np.bool_)
+    for k in range(m):
+        inner[k] = ptr[k + 1] == indptr[idx[k] + 1] - indptr[idx[k]]
+        ptr[k + 1] += ptr[k]
+    out_idx = np.empty(ptr[m], dtype=np.int32)
+    out_val = np.empty(ptr[m])
+    for k in prange(m):
+        i = idx[k]
+        degree = indptr[i + 1] - indptr[i] - 1
+        q = ptr[k]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = new_id[indices[p]]
+            if j >= 0:
+                out_idx[q] = j
+                out_val[q] = degree if j == k else -1.0
+                q += 1
+    return ptr, out_idx, out_val, inner
+
+
+@njit(cache=True)
+def _pin_rows(indptr, indices, data, pins):
+    """The rows and columns of `pins` become the identity's (a symmetric pattern:
+    a pin's column entries are found from its row's partners)."""
+    for e in range(pins.size):
+        i = pins[e]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            data[p] = 1.0 if j == i else 0.0
+            if j != i:
+                for q in range(indptr[j], indptr[j + 1]):
+                    if indices[q] == i:
+                        data[q] = 0.0
 
 
 @njit(cache=True, parallel=True)
