@@ -251,6 +251,21 @@ def test_a_zero_start_spends_no_product_and_the_residual_is_not_recomputed(metho
 
 
 @pytest.mark.parametrize("method", SOLVERS.names())
+def test_a_start_no_nearer_than_zero_is_dropped(method: str) -> None:
+    """A warm start whose residual is no smaller than ||b|| (the last step's increment
+    of a noisy pressure) is dropped for zero: the same iterates as from x0 = None; a
+    nearer start is kept and saves iterations."""
+    case = CASES[3] if method != "cg" else CASES[1]
+    zero = solve(case.A, case.b, method=method, preconditioner="jacobi")
+    far = -3.0 * case.exact  # ||b - A x0|| = 4 ||b||
+    dropped = solve(case.A, case.b, method=method, preconditioner="jacobi", x0=far)
+    assert dropped.iterations == zero.iterations
+    np.testing.assert_array_equal(dropped.x, zero.x)
+    near = solve(case.A, case.b, method=method, preconditioner="jacobi", x0=0.99 * case.exact)
+    assert near.converged and near.iterations < zero.iterations
+
+
+@pytest.mark.parametrize("method", SOLVERS.names())
 def test_exact_initial_guess_needs_no_iteration(method: str) -> None:
     case = CASES[2]
     calls = []

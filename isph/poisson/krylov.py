@@ -269,8 +269,13 @@ def run(
     zero_start = x0 is None  # r = b: no product for it
     while True:
         r = b.copy() if zero_start else b - A @ x
-        zero_start = False
         rnorm = norm(r)
+        if runs == 0 and not zero_start and rnorm >= bnorm:
+            # a start no nearer than zero (a warm start whose noise the operator
+            # amplifies) is dropped: r = b is then the smaller residual to start from
+            x[:] = 0.0
+            r, rnorm = b.copy(), bnorm
+        zero_start = False
         if rnorm <= tol:
             mon.start(rnorm)
             return x, 0, np.array(mon.history)
