@@ -159,31 +159,44 @@ def test_amg_is_a_strong_preconditioner_for_cg() -> None:
     assert amg.iterations <= 20 < 100 <= jac.iterations
 
 
-def _hybrid_vcycle(levels, coarse: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The block V-cycle from dense matrices: forward Gauss-Seidel on D + L_B (the
+def _hybrid_cycle(levels, coarse: np.ndarray, b: np.ndarray, gamma: int) -> np.ndarray:
+    """The block cycle from dense matrices: forward Gauss-Seidel on D + L_B (the
     lower part inside the diagonal blocks) from zero, P^T of the residual, the
-    coarse correction, then Gauss-Seidel on D + L_B^T from the corrected x."""
+    coarse correction (`gamma` cycles of the next level, each on the last one's
+    residual; the coarsest solved), then Gauss-Seidel on D + L_B^T from the
+    corrected x."""
     lvl, rest = levels[0], levels[1:]
     A, P = lvl.A.toarray(), lvl.P.toarray()
     block = np.repeat(np.arange(lvl.cuts.size - 1), np.diff(lvl.cuts))
     M = np.tril(A) * (block[:, None] == block[None, :])
     x = np.linalg.solve(M, b)
     bc = P.T @ (b - A @ x)
-    xc = _hybrid_vcycle(rest, coarse, bc) if rest else coarse @ bc
+    if rest:
+        Ac = rest[0].A.toarray()
+        xc = np.zeros_like(bc)
+        for _ in range(gamma):
+            xc = xc + _hybrid_cycle(rest, coarse, bc - Ac @ xc, gamma)
+    else:
+        xc = coarse @ bc
     x = x + P @ xc
     return x + np.linalg.solve(M.T, b - A @ x)
 
 
+@pytest.mark.parametrize("cycle", ["V", "W"])
 @pytest.mark.parametrize("blocks", [1, 2, 3])
-def test_amg_block_sweeps_are_the_hybrid_gauss_seidel_cycle(blocks: int) -> None:
-    """Every level cut into row blocks swept at once is, entry for entry, the V-cycle
-    of Gauss-Seidel on each block's own rows; it stays symmetric (CG's need), and the
-    couplings it drops across the blocks cost no CG iterations on a 2D Laplacian."""
+def test_amg_block_sweeps_are_the_hybrid_gauss_seidel_cycle(blocks: int, cycle: str) -> None:
+    """Every level cut into row blocks swept at once is, entry for entry, the V- or
+    W-cycle of Gauss-Seidel on each block's own rows; it stays symmetric (CG's need),
+    and the couplings it drops across the blocks cost no CG iterations on a 2D
+    Laplacian."""
     A = sp.csr_array(poisson((14, 14), format="csr"))
-    M = PRECONDITIONERS.get("amg")(A, max_coarse=10, blocks=blocks, block_nnz=1)
+    M = PRECONDITIONERS.get("amg")(A, max_coarse=10, blocks=blocks, block_nnz=1, cycle=cycle)
     assert len(M.levels) >= 2 and all(lvl.cuts.size == blocks + 1 for lvl in M.levels)
+    gamma = {"V": 1, "W": 2}[cycle]
     dense = np.column_stack([M.matvec(e) for e in np.eye(A.shape[0])])
-    ref = np.column_stack([_hybrid_vcycle(M.levels, M.coarse, e) for e in np.eye(A.shape[0])])
+    ref = np.column_stack(
+        [_hybrid_cycle(M.levels, M.coarse, e, gamma) for e in np.eye(A.shape[0])]
+    )
     np.testing.assert_allclose(dense, ref, rtol=1e-11, atol=1e-13)
     np.testing.assert_allclose(dense, dense.T, rtol=1e-11, atol=1e-13)
     big = sp.csr_array(poisson((64, 64), format="csr"))
@@ -196,9 +209,22 @@ def test_amg_block_sweeps_are_the_hybrid_gauss_seidel_cycle(blocks: int) -> None
     assert its[1] <= its[0] + 1
 
 
-def test_amg_blocks_must_be_positive() -> None:
+def test_amg_blocks_and_cycle_are_checked() -> None:
     with pytest.raises(ValueError, match="blocks"):
         PRECONDITIONERS.get("amg")(MATRICES["spd"], blocks=0)
+    with pytest.raises(ValueError, match=r"cycle.*\['V', 'W'\]"):
+        PRECONDITIONERS.get("amg")(MATRICES["spd"], cycle="F")
+
+
+def test_the_w_cycle_takes_fewer_cg_iterations_than_the_v_cycle() -> None:
+    """On a 2D Laplacian of 1e5 unknowns (aggregates of ~9 points: levels 1e5, 1.1e4,
+    ...) the W-cycle's second coarse correction makes CG converge in fewer iterations."""
+    A = sp.csr_array(poisson((320, 320), format="csr"))
+    b = np.random.default_rng(2).standard_normal(A.shape[0])
+    its = {c: solve(A, b, method="cg", rtol=1e-8,
+                    preconditioner=PRECONDITIONERS.get("amg")(A, cycle=c)).iterations
+           for c in ("V", "W")}  # fmt: skip
+    assert its["W"] < its["V"]
 
 
 def test_amg_nonsymmetric_transpose_is_the_transposed_cycle() -> None:

@@ -221,46 +221,63 @@ def _correct_and_smooth(
 
 
 class _SymmetricAMG(Preconditioner):
-    """One SA V-cycle on a symmetric :math:`B = S A`, in numba, with preallocated vectors.
+    """One SA W- or V-cycle on a symmetric :math:`B = S A`, in numba, with preallocated
+    vectors.
 
     Per level: a forward Gauss-Seidel sweep from zero fused with the residual and
     its restriction by :math:`P^T` (one pass over :math:`A_l`), the coarse
     correction, a backward sweep; the coarsest level is solved by a dense
-    pseudo-inverse.  Forward and backward sweeps are adjoint and :math:`R = P^T`,
-    so :math:`M_B^{-1}` is symmetric: :math:`M_A^{-T} = S M_B^{-1}` is applied as
-    ``sign * vcycle(r)``.  The work vectors make one object unsafe to share
+    pseudo-inverse.  In a W-cycle (`gamma` = 2) the coarse correction of every
+    level above the coarsest is two cycles of the next one (the second on the
+    first's residual), which costs little: each level has a twentieth of the
+    entries of the one above it.  Forward and backward sweeps are adjoint,
+    :math:`R = P^T`, and two cycles of a symmetric one are symmetric, so
+    :math:`M_B^{-1}` is symmetric: :math:`M_A^{-T} = S M_B^{-1}` is applied as
+    ``sign * cycle(r)``.  The work vectors make one object unsafe to share
     between threads.
     """
 
-    def __init__(self, levels, coarse, sign) -> None:
+    def __init__(self, levels, coarse, sign, gamma: int = 2) -> None:
         super().__init__("amg", levels[0].A.shape[0], bool(np.all(sign == sign[0])))
-        self.levels, self.coarse, self.sign = levels, coarse, sign
+        self.levels, self.coarse, self.sign, self.gamma = levels, coarse, sign, gamma
         n = [lvl.A.shape[0] for lvl in levels] + [coarse.shape[0]]
         self._x = [np.empty(k) for k in n]
         self._b = [np.empty(k) for k in n]
+        self._r = [np.empty(k) for k in n]  # a level's residual and correction (W)
+        self._e = [np.empty(k) for k in n]
 
     def sign_symmetric(self, signs: np.ndarray) -> bool:
         return bool(np.array_equal(signs, self.sign))
 
     def _cycle(self, b0: np.ndarray, out: np.ndarray) -> np.ndarray:
-        xs, bs = [out, *self._x[1:]], [b0, *self._b[1:]]
-        for k, lvl in enumerate(self.levels):
-            A, P = lvl.A, lvl.P
-            threads_for(lvl.work)
-            _smooth_and_restrict(
-                A.indptr, A.indices, A.data, lvl.diag, lvl.dinv, bs[k], xs[k],
-                P.indptr, P.indices, P.data, bs[k + 1], lvl.parts, lvl.lag, lvl.cuts,
-            )  # fmt: skip
-        np.dot(self.coarse, bs[-1], out=xs[-1])
-        for k in range(len(self.levels) - 1, -1, -1):
-            lvl = self.levels[k]
-            A, P = lvl.A, lvl.P
-            threads_for(lvl.work)
-            _correct_and_smooth(
-                A.indptr, A.indices, A.data, lvl.dinv, bs[k], xs[k], P.indptr, P.indices,
-                P.data, xs[k + 1], lvl.held, lvl.lag, lvl.cuts,
-            )  # fmt: skip
+        self._visit(0, b0, out)
         return out
+
+    def _visit(self, k: int, b: np.ndarray, x: np.ndarray) -> None:
+        """x = the cycle on level k from x = 0 for the right-hand side b."""
+        if k == len(self.levels):
+            np.dot(self.coarse, b, out=x)
+            return
+        lvl = self.levels[k]
+        A, P = lvl.A, lvl.P
+        bc, xc = self._b[k + 1], self._x[k + 1]
+        threads_for(lvl.work)
+        _smooth_and_restrict(
+            A.indptr, A.indices, A.data, lvl.diag, lvl.dinv, b, x,
+            P.indptr, P.indices, P.data, bc, lvl.parts, lvl.lag, lvl.cuts,
+        )  # fmt: skip
+        self._visit(k + 1, bc, xc)
+        if k + 1 < len(self.levels):
+            rc, ec = self._r[k + 1], self._e[k + 1]
+            for _ in range(self.gamma - 1):
+                np.subtract(bc, self.levels[k + 1].A @ xc, out=rc)
+                self._visit(k + 1, rc, ec)
+                xc += ec
+        threads_for(lvl.work)
+        _correct_and_smooth(
+            A.indptr, A.indices, A.data, lvl.dinv, b, x, P.indptr, P.indices, P.data,
+            xc, lvl.held, lvl.lag, lvl.cuts,
+        )  # fmt: skip
 
     def matvec_into(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
         return self._cycle(np.multiply(self.sign, r, out=self._b[0]), out)
@@ -342,6 +359,7 @@ def build_amg(
     sweeps: int = 1,
     blocks: int | None = None,
     block_nnz: int = PARALLEL_THRESHOLD,
+    cycle: str = "W",
 ) -> Preconditioner:
     """Smoothed-aggregation AMG (PyAMG [3]_), one V-cycle from a zero guess.
 
@@ -356,7 +374,13 @@ def build_amg(
     blocks), the backward one on :math:`D + L_B^T`, so the cycle stays symmetric;
     it loses only the couplings across the blocks' few boundary rows (particles
     are in space-filling-curve order).  The blocks are fixed at the set-up: the
-    result does not depend on the threads' timing.  The set-up
+    result does not depend on the threads' timing.  `cycle` "W" (default) or "V":
+    the W-cycle corrects every level but the coarsest with two cycles of the next
+    one; the aggregates are large (each level has ~1/20 of the entries of the one
+    above), so it costs a few per cent more than a V-cycle, and it cut the CG
+    iterations of the Lagrangian cavity's pressure at 1e5 unknowns from 36 to 23
+    (2D; the 3D dam break's 29 stay 29, bounded there by how far S is from K:
+    ``docs/benchmarks.md``).  The set-up
     takes the pattern of B as strength of connection (what PyAMG's default
     'symmetric' test with theta = 0 keeps), no candidate improvement, and the
     local (Gershgorin) Jacobi weight for the prolongator, which needs no
@@ -381,12 +405,18 @@ def build_amg(
     nb = max_threads() if blocks is None else int(blocks)
     if nb < 1:
         raise ValueError(f"blocks: must be at least 1, got {blocks}")
+    if cycle not in _GAMMA:
+        raise ValueError(f"cycle: must be one of {sorted(_GAMMA)}, got {cycle!r}")
     with _seeded_global_generator():
-        return _build_amg(A, max_coarse, sweeps, nb, int(block_nnz))
+        return _build_amg(A, max_coarse, sweeps, nb, int(block_nnz), _GAMMA[cycle])
+
+
+#: the coarse corrections per level of each cycle
+_GAMMA = {"V": 1, "W": 2}
 
 
 def _build_amg(
-    A: object, max_coarse: int, sweeps: int, blocks: int, block_nnz: int
+    A: object, max_coarse: int, sweeps: int, blocks: int, block_nnz: int, gamma: int
 ) -> Preconditioner:
     """The set-up of :func:`build_amg`."""
     import pyamg
@@ -411,7 +441,7 @@ def _build_amg(
         coarse = scipy.linalg.pinv(Ac)
         coarse = 0.5 * (coarse + coarse.T)  # pinv of a symmetric matrix, symmetric to round-off
         if levels is not None and levels:
-            return _SymmetricAMG(levels, coarse, sign)
+            return _SymmetricAMG(levels, coarse, sign, gamma)
         # a level without a positive diagonal: PyAMG's symmetric Gauss-Seidel cycle
         levels = [
             _Level(lvl.A, lvl.P, lvl.R, lvl.presmoother, lvl.postsmoother) for lvl in ml.levels[:-1]
