@@ -160,12 +160,19 @@ def _apply_bytes(M, n: int) -> float | None:
     if name == "ic":  # forward and backward solve with L, 6 vector passes
         return 2.0 * _csr_bytes(M.L) + 48.0 * n
     if name == "amg" and hasattr(M, "coarse") and not hasattr(M, "levels_t"):
-        # the numba cycle: per level two passes over A_l and P_l and ~8 vector passes
-        # (sweep, residual, scatter, correction); the sign multiply; the dense coarse solve
-        total = 24.0 * n + 8.0 * M.coarse.size
-        for A, _, _, P, _ in M.levels:
-            total += 2.0 * _csr_bytes(A) + 2.0 * _csr_bytes(P) + 64.0 * A.shape[0]
-        return total
+        # the numba cycle: per visit of a level two passes over A_l and P_l and ~8
+        # vector passes (sweep, residual, scatter, correction), level l visited
+        # gamma^l times (W: gamma = 2), each visit after a level's first preceded by a
+        # residual (a pass over A_l, 3 vector passes); the sign multiply; the dense
+        # coarse solve once per visit of the last smoothed level
+        total, visits = 24.0 * n, 1
+        for k, lvl in enumerate(M.levels):
+            A, P = lvl.A, lvl.P
+            total += visits * (2.0 * _csr_bytes(A) + 2.0 * _csr_bytes(P) + 64.0 * A.shape[0])
+            if k > 0:
+                total += (visits - visits // M.gamma) * (_csr_bytes(A) + 24.0 * A.shape[0])
+            visits *= M.gamma
+        return total + 8.0 * M.coarse.size * (visits // M.gamma)
     if name == "ilu":  # one pass over L and U, permutations and 6 vector passes
         lu = M.lu
         return 12.0 * (lu.L.nnz + lu.U.nnz) + 8.0 * 2 * (n + 1) + 48.0 * n + 16.0 * n
