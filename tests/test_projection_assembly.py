@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 
 from isph.flow.projection.galerkin import compact_laplacian
-from isph.flow.projection.sparse import gram_product, transpose, weighted_product
+from isph.flow.projection.sparse import from_entries, gram_product, transpose, weighted_product
 from isph.neighbours import find_neighbours
 from isph.operators import kernel_gradient_factor
 from isph.poisson.laplacian import ETA2
@@ -67,3 +67,21 @@ def test_compact_laplacian_equals_its_pairwise_formula():
                 ref[where[i], where[j]] -= c
     np.testing.assert_allclose(S, ref, rtol=1e-12, atol=1e-15 * np.abs(ref).max())
     np.testing.assert_allclose(S, S.T, atol=1e-14 * np.abs(S).max())
+
+
+def test_from_entries_is_scipys_coo_conversion():
+    """Unique (row, column) entries in any order give scipy's canonical CSR, entry for
+    entry (sorted columns, every row, empty rows and columns included)."""
+    rng = np.random.default_rng(7)
+    shape = (60, 45)
+    flat = rng.choice(shape[0] * shape[1], size=700, replace=False)  # unique, shuffled
+    rows, cols = np.divmod(flat, shape[1])
+    vals = rng.standard_normal(flat.size)
+    vals[:5] = 0.0  # explicit zeros are kept, as scipy keeps them
+    got = from_entries(rows, cols, vals, shape)
+    want = sp.csr_matrix((vals, (rows, cols)), shape=shape)
+    want.sum_duplicates()
+    assert got.shape == want.shape and got.nnz == want.nnz == flat.size
+    np.testing.assert_array_equal(got.indptr, want.indptr)
+    np.testing.assert_array_equal(got.indices, want.indices)
+    np.testing.assert_array_equal(got.data, want.data)

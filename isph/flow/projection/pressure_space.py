@@ -34,6 +34,7 @@ from ...config import threads_for
 from ...neighbours import NeighbourList
 from ..walls import SlipReflections
 from .dense import cholesky_solve, well_conditioned
+from .sparse import from_entries
 
 __all__ = [
     "FIT_RANGE",
@@ -156,16 +157,11 @@ def pressure_space(
         MAX_CONDITION,
     )  # fmt: skip
     on_unknown = unknown[b_cols]
-    R = sp.csr_matrix(
-        (np.r_[np.ones(idx.size), b_vals[on_unknown]],
-         (np.r_[idx, b_rows[on_unknown]], np.r_[np.arange(idx.size), col[b_cols[on_unknown]]])),
-        shape=(n, idx.size),
-    )  # fmt: skip
-    data = sp.csr_matrix(
-        (np.r_[np.ones(surface.size), b_vals[~on_unknown]],
-         (np.r_[surface, b_rows[~on_unknown]], np.r_[surface, b_cols[~on_unknown]])),
-        shape=(n, n),
-    )  # fmt: skip
+    R = from_entries(np.r_[idx, b_rows[on_unknown]],
+                     np.r_[np.arange(idx.size), col[b_cols[on_unknown]]],
+                     np.r_[np.ones(idx.size), b_vals[on_unknown]], (n, idx.size))  # fmt: skip
+    data = from_entries(np.r_[surface, b_rows[~on_unknown]], np.r_[surface, b_cols[~on_unknown]],
+                        np.r_[np.ones(surface.size), b_vals[~on_unknown]], (n, n))  # fmt: skip
     ghost, wall_weight = sp.csr_matrix((n, n)), np.zeros(n)
     if mirror_offsets is not None:
         at_mirror = slip.mask(n) if slip is not None else np.zeros(n, dtype=bool)
@@ -173,7 +169,7 @@ def pressure_space(
             *args, np.ascontiguousarray(mirror_offsets, float), at_mirror, 2, radius, radius,
             MIN_FIT_QUADRATIC[d], MAX_CONDITION_GHOST,
         )  # fmt: skip
-        ghost = sp.csr_matrix((m_vals, (m_rows, m_cols)), shape=(n, n))
+        ghost = from_entries(m_rows, m_cols, m_vals, (n, n))
     return PressureSpace(idx, R, offset, int(linear), data, ghost, wall_weight, slip)
 
 

@@ -19,6 +19,7 @@ from numba import njit
 from ...neighbours import bin_offsets
 
 __all__ = [
+    "from_entries",
     "gram_product",
     "row_components",
     "scatter_row",
@@ -49,6 +50,33 @@ def _transpose(indptr, indices, data, ncols):
             out_val[fill[c]] = data[k]
             fill[c] += 1
     return ptr, out_idx, out_val
+
+
+def from_entries(
+    rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, shape: tuple[int, int]
+) -> sp.csr_matrix:
+    """The CSR matrix of the entries (rows[k], cols[k], vals[k]), each (row, column)
+    at most once (a fit's weights), columns sorted in every row: scipy's COO
+    conversion without its sort and duplicate pass.  Two counting sorts: by column
+    (the entries of A^T, rows in input order), then the transpose of that."""
+    ptr, idx, val = _by_column(np.asarray(rows, np.int64), np.asarray(cols, np.int64),
+                               np.asarray(vals, np.float64), int(shape[1]))  # fmt: skip
+    out_ptr, out_idx, out_val = _transpose(ptr, idx, val, int(shape[0]))
+    return sp.csr_matrix((out_val, out_idx, out_ptr), shape=shape)
+
+
+@njit(cache=True)
+def _by_column(rows, cols, vals, ncols):
+    ptr = bin_offsets(cols, ncols)
+    fill = ptr[:-1].copy()
+    idx = np.empty(rows.size, dtype=np.int32)
+    val = np.empty(rows.size)
+    for k in range(rows.size):
+        c = cols[k]
+        idx[fill[c]] = rows[k]
+        val[fill[c]] = vals[k]
+        fill[c] += 1
+    return ptr, idx, val
 
 
 def weighted_product(
