@@ -1,9 +1,10 @@
 """Smoothed-aggregation algebraic multigrid as a preconditioner: the "amg" entry.
 
-The set-up is PyAMG's; the V-cycle of a symmetric system runs in numba
-(:class:`_SymmetricAMG`: a forward Gauss-Seidel sweep fused with the residual and
-its restriction, the coarse correction, a backward sweep), a non-symmetric one
-through PyAMG's levels with damped Jacobi (:class:`_AMG`).  See
+The set-up is PyAMG's; the W- (default) or V-cycle of a symmetric system runs in
+numba (:class:`_SymmetricAMG`: a forward Gauss-Seidel sweep fused with the residual
+and its restriction, the coarse correction, a backward sweep, the sweeps of a large
+level in row blocks on every thread), the V-cycle of a non-symmetric one through
+PyAMG's levels with damped Jacobi (:class:`_AMG`).  See
 :func:`build_amg` and :mod:`isph.poisson.preconditioners` for the row scaling.
 """
 
@@ -361,7 +362,7 @@ def build_amg(
     block_nnz: int = PARALLEL_THRESHOLD,
     cycle: str = "W",
 ) -> Preconditioner:
-    """Smoothed-aggregation AMG (PyAMG [3]_), one V-cycle from a zero guess.
+    """Smoothed-aggregation AMG (PyAMG [3]_), one cycle from a zero guess.
 
     Symmetric :math:`B`: one forward Gauss-Seidel sweep before and one backward
     sweep after each coarse correction, :math:`R = P^T` (a symmetric operator,
