@@ -97,14 +97,7 @@ class NeighbourList:
         Pairs with both ends in the subset are kept, in order (so rows stay
         sorted).  Returns the new list and the original indices of its particles.
         """
-        keep = np.asarray(mask, dtype=np.bool_)
-        idx = np.flatnonzero(keep)
-        new_id = np.full(self.n, -1, dtype=np.int64)
-        new_id[idx] = np.arange(idx.size)
-        threads_for(self.n)
-        indptr = np.zeros(idx.size + 1, dtype=np.int64)
-        _subset_count(self.indptr, self.indices, idx, new_id, indptr)
-        np.cumsum(indptr, out=indptr)
+        idx, new_id, indptr = self.subset_pattern(mask)
         indices = np.empty(indptr[-1], dtype=np.int32)
         dx = np.empty((indptr[-1], self.dim))
         r = np.empty(indptr[-1])
@@ -112,6 +105,18 @@ class NeighbourList:
             self.indptr, self.indices, self.dx, self.r, idx, new_id, indptr, indices, dx, r
         )
         return NeighbourList(indptr, indices, dx, r, self.h[idx], self.support), idx
+
+    def subset_pattern(self, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(idx, new_id, indptr) of :meth:`subset`: the particles of `mask`, every
+        particle's index among them (-1 outside), and the subset list's row pointer."""
+        idx = np.flatnonzero(np.asarray(mask, dtype=np.bool_))
+        new_id = np.full(self.n, -1, dtype=np.int64)
+        new_id[idx] = np.arange(idx.size)
+        threads_for(self.n)
+        indptr = np.zeros(idx.size + 1, dtype=np.int64)
+        _subset_count(self.indptr, self.indices, idx, new_id, indptr)
+        np.cumsum(indptr, out=indptr)
+        return idx, new_id, indptr
 
     def rows(self) -> np.ndarray:
         """Row index of every stored pair, shape (nnz,)."""

@@ -279,7 +279,7 @@ def test_the_zero_sum_graph_laplacian_is_the_subset_lists(make):
     rows = np.zeros(nl.n, dtype=bool)
     rows[ops.space.unknowns] = True
     idx = np.flatnonzero(rows)
-    L, inner = graph_laplacian(nl, idx)
+    L, inner = graph_laplacian(nl, rows)
     sub, kept = nl.subset(rows)
     assert np.array_equal(kept, idx)
     degree = nl.counts()[idx]

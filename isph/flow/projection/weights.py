@@ -238,7 +238,7 @@ def zero_row_sums(
     lam = np.zeros((nl.n, nl.dim))
     if idx.size == 0:
         return lam
-    L, inner = graph_laplacian(nl, idx)
+    L, inner = graph_laplacian(nl, rows)
     rhs = -row_sums(nl, F)[idx]
     if inner.any():
         _pin_closed_groups(L, inner, rhs)
@@ -264,9 +264,9 @@ class ZeroSumSolver:
     a poor start (the row sums are the particles' disorder, which moves faster than
     its own size: the start's relative residual is 0.2-2), so every decade of `rtol`
     costs about 1.5 iterations: at nx 316, 10-12 a component at 1e-6, 4-6 at 1e-4.
-    What the settling moves then stays small: at 1e-4 at most 1.4e-5 (Lagrangian
+    What the settling moves then stays small: at 1e-4 at most 1.3e-5 (Lagrangian
     cavity) and 1.8e-3 (Taylor-Green, one closed group settled through one root) of
-    max |F|, against 1e-7 and 1.6e-5 at 1e-6 (``docs/benchmarks.md``).
+    max |F|, against 8e-8 and 1.6e-5 at 1e-6 (``docs/benchmarks.md``).
     """
 
     rtol: float = 1e-4
@@ -323,35 +323,25 @@ def _pin_closed_groups(L: sp.csr_matrix, inner: np.ndarray, rhs: np.ndarray) -> 
     rhs[pins] = 0.0
 
 
-def graph_laplacian(nl: NeighbourList, idx: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
-    """(L_g, inner): the zero-sum graph Laplacian on the particles `idx` (ascending)
-    and which of them have no partner outside `idx`.
+def graph_laplacian(nl: NeighbourList, rows: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+    """(L_g, inner): the zero-sum graph Laplacian on the particles of `rows` (bool)
+    and which of them have no partner outside `rows`.
 
     (L_g)_ii is i's number of partners (all of them), (L_g)_ij = -1 between two of
-    `idx`; rows keep the list's column order.  One count and one fill, row by row in
-    parallel, from the list's pattern alone.
+    `rows`; rows keep the list's column order.  The subset list's pattern
+    (:meth:`~isph.neighbours.NeighbourList.subset_pattern`), then one fill, row by
+    row in parallel, without the subset's dx and r.
     """
-    new_id = np.full(nl.n, -1, dtype=np.int64)
-    new_id[idx] = np.arange(idx.size)
+    idx, new_id, ptr = nl.subset_pattern(rows)
+    inner = np.diff(ptr) == np.diff(nl.indptr)[idx]
     threads_for(nl.nnz)
-    indptr, indices, data, inner = _graph_laplacian(nl.indptr, nl.indices, idx, new_id)
-    return sp.csr_matrix((data, indices, indptr), shape=(idx.size, idx.size)), inner
+    indices, data = _graph_laplacian(nl.indptr, nl.indices, idx, new_id, ptr)
+    return sp.csr_matrix((data, indices, ptr), shape=(idx.size, idx.size)), inner
 
 
 @njit(cache=True, parallel=True)
-def _graph_laplacian(indptr, indices, idx, new_id):
+def _graph_laplacian(indptr, indices, idx, new_id, ptr):
     m = idx.size
-    ptr = np.zeros(m + 1, dtype=np.int64)
-    for k in prange(m):
-        i = idx[k]
-        c = 0
-        for p in range(indptr[i], indptr[i + 1]):
-            c += new_id[indices[p]] >= 0
-        ptr[k + 1] = c
-    inner = np.empty(m, dtype=np.bool_)
-    for k in range(m):
-        inner[k] = ptr[k + 1] == indptr[idx[k] + 1] - indptr[idx[k]]
-        ptr[k + 1] += ptr[k]
     out_idx = np.empty(ptr[m], dtype=np.int32)
     out_val = np.empty(ptr[m])
     for k in prange(m):
@@ -364,7 +354,7 @@ def _graph_laplacian(indptr, indices, idx, new_id):
                 out_idx[q] = j
                 out_val[q] = degree if j == k else -1.0
                 q += 1
-    return ptr, out_idx, out_val, inner
+    return out_idx, out_val
 
 
 @njit(cache=True)
