@@ -16,7 +16,7 @@ import pytest
 import scipy.sparse as sp
 
 from isph.flow.projection import StepState, step_operators
-from isph.flow.projection.gauge import pin
+from isph.flow.projection.gauge import compatible_boundary_flux, pin
 from isph.flow.projection.weights import row_sums, zero_row_sums
 from isph.flow.scene import FluidBlock, Scene, TimeSettings
 from isph.flow.simulation import Simulation
@@ -123,7 +123,7 @@ def test_gradient_of_a_constant_vanishes_on_every_fluid_particle(name):
     _, ops, _ = operators(sim)
     proj = ops.projection
     assert proj.fluid.size == sim.particles.fluid.sum()
-    g = proj.gradient(np.ones(proj.space.unknowns.size), affine=False)
+    g = proj.gradient(np.ones(proj.space.unknowns.size))
     scale = 1.0 / sim.scene.dx  # the gradient of a field of slope 1 per dx
     assert np.abs(g).max() < 1e-9 * scale
 
@@ -135,7 +135,7 @@ def test_gradient_of_a_linear_pressure_is_exact_on_a_lattice(dim):
     x = sim.particles.x
     slope = np.arange(1.0, dim + 1.0)
     p = x @ slope
-    g = ops.projection.gradient(p[ops.space.unknowns], affine=False)
+    g = ops.projection.gradient(p[ops.space.unknowns])
     # the wall particles' extrapolation is linear too, so this holds up to the walls
     np.testing.assert_allclose(g, np.broadcast_to(slope, g.shape), atol=1e-10)
 
@@ -144,14 +144,14 @@ def test_hydrostatic_pressure_is_reproduced_with_its_surface_level():
     """Tank: a linear pressure vanishing half a spacing above the top particles, the
     wall pressures extrapolated, balances the (well-balanced) gravity exactly."""
     sim = shaken(Simulation(tank()), 0.0)
-    ctx, ops, r = operators(sim)
+    ctx, ops, data = operators(sim)
     ps, scene = sim.particles, sim.scene
     top = ps.x[ps.fluid, 1].max() + 0.5 * scene.dx
     p = scene.rho0 * G * (top - ps.x[:, 1])
-    p_all = ops.space.extend(p[ops.space.unknowns], r)
+    p_all = ops.space.extend(p[ops.space.unknowns], data.r)
     near = np.abs(ops.space.R).sum(axis=1).A1 > 0
     np.testing.assert_allclose(p_all[ps.fluid | near], p[ps.fluid | near], atol=1e-9 * p.max())
-    force = ops.projection.gradient(p[ops.space.unknowns]) / scene.rho0
+    force = ops.projection.gradient(p[ops.space.unknowns], data) / scene.rho0
     gravity = np.einsum("iab,b->ia", ctx.first_moments()[ps.fluid], (0.0, -G))
     np.testing.assert_allclose(force, gravity, atol=1e-9 * G)
 
@@ -168,17 +168,17 @@ def test_the_divergence_constraint_holds_after_a_step(theta):
     # the step's own operators: built from a copy of the state it starts from (the
     # zero-sum solve's start is the last step's)
     state = copy.deepcopy(sim.step_state)
-    _, ops, _ = step_operators(sim.particles, scene, sim.physics, sim.t, dt, state)
+    _, ops, data = step_operators(sim.particles, scene, sim.physics, sim.t, dt, state)
     proj = ops.projection
     sim.step()
     u = sim.particles.v[proj.fluid]
     dp = sim.step_state.increment[proj.space.unknowns]
     Cs = proj.C / np.sqrt(np.repeat(proj.volume, proj.dim))
     Q = Cs @ Cs.T
-    defect = proj.divergence(u) + dt / scene.rho0 * ((proj.K.tocsr() - Q) @ dp)
-    assert np.abs(defect).max() < 1e-8 * np.abs(proj.c_b).max()
+    defect = proj.divergence(u, data) + dt / scene.rho0 * ((proj.K.tocsr() - Q) @ dp)
+    assert np.abs(defect).max() < 1e-8 * np.abs(data.c_b).max()
     if theta > 0:  # the stabilisation leaves a defect of its own
-        assert np.abs(proj.divergence(u)).max() > 10 * np.abs(defect).max()
+        assert np.abs(proj.divergence(u, data)).max() > 10 * np.abs(defect).max()
 
 
 @pytest.mark.parametrize(("form", "theta"), [("standard", "auto"), ("incremental", 0.0)])
@@ -292,10 +292,19 @@ def test_the_zero_sum_graph_laplacian_is_the_subset_lists(make):
 
 def test_wall_data_is_made_compatible_in_a_closed_cavity():
     sim = shaken(Simulation(cavity(10)), 0.2)
-    _, ops, _ = operators(sim)
+    ctx, ops, data = operators(sim)
     (group,) = ops.groups
+    assert abs(data.c_b[group].sum()) < 1e-13 * np.abs(data.c_b).sum()
+    # the data are a value: making the raw data compatible leaves them (and the
+    # projection, which a fixed frame keeps between steps) as they were
     proj = ops.projection
-    assert abs(proj.c_b[group].sum()) < 1e-13 * np.abs(proj.c_b).sum()
+    raw = proj.boundary_data(ctx.nl, ops.weights, sim.particles.v, data.r)
+    before = raw.c_b.copy()
+    assert abs(raw.c_b[group].sum()) > 1e-6 * np.abs(raw.c_b).sum()  # the lid corners
+    made = compatible_boundary_flux(proj, ctx.nl, ops.weights, group, raw)
+    np.testing.assert_array_equal(raw.c_b, before)
+    np.testing.assert_array_equal(made.c_b, data.c_b)
+    assert not hasattr(proj, "c_b")
 
 
 @pytest.mark.parametrize("method", ["qmr", "cg", "gmres", "bicg", "cgs", "bicgstab"])
@@ -309,10 +318,10 @@ def test_every_registered_method_solves_the_pressure_system(method, precondition
 
     sim = shaken(Simulation(cavity(10)), 0.25)
     sim.step()  # a flow to project
-    _, ops, _ = operators(sim)
+    _, ops, data = operators(sim)
     proj = ops.projection
     u = sim.particles.v[proj.fluid]
-    b = -proj.divergence(u)
+    b = -proj.divergence(u, data)
     K, b = pin(proj.K, b, ops.groups)
     exact = spla.spsolve(K.tocsr().tocsc(), b)
     res = solve(K, b, method=method, preconditioner=preconditioner, rtol=1e-10)

@@ -102,7 +102,7 @@ def test_gradient_of_a_constant_vanishes_beside_a_solid(name):
     _, ops, _ = operators(sim)
     proj = ops.projection
     assert proj.fluid.size == sim.particles.fluid.sum()
-    g = proj.gradient(np.ones(proj.space.unknowns.size), affine=False)
+    g = proj.gradient(np.ones(proj.space.unknowns.size))
     assert np.abs(g).max() < 1e-9 / sim.scene.dx
 
 
@@ -116,11 +116,11 @@ def test_the_divergence_constraint_holds_beside_a_solid():
     sim.step()
     dt = sim.next_dt(1.0)
     state = copy.deepcopy(sim.step_state)
-    _, ops, _ = step_operators(sim.particles, scene, sim.physics, sim.t, dt, state)
+    _, ops, data = step_operators(sim.particles, scene, sim.physics, sim.t, dt, state)
     proj = ops.projection
     sim.step()
-    defect = proj.divergence(sim.particles.v[proj.fluid])
-    assert np.abs(defect).max() < 1e-8 * np.abs(proj.c_b).max()
+    defect = proj.divergence(sim.particles.v[proj.fluid], data)
+    assert np.abs(defect).max() < 1e-8 * np.abs(data.c_b).max()
 
 
 def test_a_tank_with_a_slope_and_an_obstacle_stays_at_rest():

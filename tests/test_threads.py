@@ -26,12 +26,14 @@ def _jittered_3d_cavity() -> Simulation:
 
 
 def _build(monkeypatch, parallel: bool):
+    """The step operators and boundary data of a jittered 3D cavity on one or all threads."""
     monkeypatch.setattr(config, "PARALLEL_THRESHOLD", 0 if parallel else 10**12)
-    return operators(_jittered_3d_cavity())[1]
+    _, ops, data = operators(_jittered_3d_cavity())
+    return ops, data
 
 
 def test_the_wall_fits_are_the_same_on_every_thread_count(monkeypatch):
-    one, many = (_build(monkeypatch, p).space for p in (False, True))
+    one, many = (_build(monkeypatch, p)[0].space for p in (False, True))
     assert one.R.nnz > one.unknowns.size and one.ghost.nnz > 0  # walls were fitted
     for a, b in ((one.R, many.R), (one.data, many.data), (one.ghost, many.ghost)):
         np.testing.assert_array_equal(a.indptr, b.indptr)
@@ -42,7 +44,7 @@ def test_the_wall_fits_are_the_same_on_every_thread_count(monkeypatch):
 
 
 def test_the_matrix_free_product_is_the_same_on_every_thread_count(monkeypatch):
-    one, many = (_build(monkeypatch, p).projection.K for p in (False, True))
+    one, many = (_build(monkeypatch, p)[0].projection.K for p in (False, True))
     assert one._y.shape[0] == 1 and many._y.shape[0] == numba.config.NUMBA_NUM_THREADS
     rng = np.random.default_rng(4)
     x = rng.standard_normal(one.shape[0])
@@ -61,13 +63,14 @@ def test_the_matrix_free_product_is_the_same_on_every_thread_count(monkeypatch):
 def test_the_divergence_and_its_boundary_data_are_the_same_on_every_thread_count(monkeypatch):
     """The pair kernels (weights, their zero sums, C0, c_B, g_r, diag K) work row by
     row: bitwise the one-thread numbers."""
-    one, many = (_build(monkeypatch, p).projection for p in (False, True))
+    (one, data_one), (many, data_many) = (_build(monkeypatch, p) for p in (False, True))
+    one, many = one.projection, many.projection
     for a, b in ((one.C0, many.C0),):
         np.testing.assert_array_equal(a.indptr, b.indptr)
         np.testing.assert_array_equal(a.indices, b.indices)
         np.testing.assert_array_equal(a.data, b.data)
-    assert np.abs(one.c_b).max() > 0  # the lid moves: wall data were formed
-    np.testing.assert_array_equal(one.c_b, many.c_b)
-    np.testing.assert_array_equal(one.g_r, many.g_r)
+    assert np.abs(data_one.c_b).max() > 0  # the lid moves: wall data were formed
+    np.testing.assert_array_equal(data_one.c_b, data_many.c_b)
+    np.testing.assert_array_equal(data_one.g_r, data_many.g_r)
     np.testing.assert_array_equal(one.K.diagonal(), many.K.diagonal())
     np.testing.assert_array_equal(one.K.component_labels(), many.K.component_labels())

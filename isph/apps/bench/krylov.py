@@ -74,9 +74,10 @@ def pressure_system(scene, steps: int):
     for _ in range(steps):
         sim.step()
     dt = sim.records[-1].dt
-    _, ops, _ = step_operators(sim.particles, sim.scene, sim.physics, sim.t, dt, sim.step_state)
+    _, ops, data = step_operators(sim.particles, sim.scene, sim.physics, sim.t, dt,
+                                  sim.step_state)  # fmt: skip
     K = ops.projection.K
-    b = ops.projection.divergence(sim.particles.v[ops.projection.fluid])
+    b = ops.projection.divergence(sim.particles.v[ops.projection.fluid], data)
     b = b + 1e-3 * np.abs(b).max() * np.random.default_rng(0).standard_normal(b.size)
     Kp, bp = pin(K, b, ops.groups)
     M = PRECONDITIONERS.get("amg")(Kp.approximation())

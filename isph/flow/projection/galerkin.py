@@ -52,6 +52,7 @@ from .pressure_space import PressureSpace
 from .weights import row_sums
 
 __all__ = [
+    "BoundaryData",
     "Projection",
     "build_projection",
     "compact_laplacian",
@@ -60,9 +61,29 @@ __all__ = [
 ]
 
 
+@dataclass(frozen=True)
+class BoundaryData:
+    """The data of one step's projection (a value: a kept projection is not changed).
+
+    Attributes
+    ----------
+    r : ndarray (n,)
+        The affine pressure part of every particle (p_all = R p_I + r).
+    c_b : ndarray (n_I,)
+        c_B = R^T (V D)[:, B] u_B, the wall velocities' part of the divergence.
+    g_r : ndarray (n_F, d)
+        The gradient of r at the fluid.
+    """
+
+    r: np.ndarray
+    c_b: np.ndarray
+    g_r: np.ndarray
+
+
 @dataclass
 class Projection:
-    """The operators of one step's projection.
+    """The operators of one step's projection (position-dependent only: the step's
+    data are a :class:`BoundaryData` value, :meth:`boundary_data`).
 
     Attributes
     ----------
@@ -76,8 +97,6 @@ class Projection:
         (1 - theta) Q + theta S, matrix-free or assembled
         (:mod:`~isph.flow.projection.pressure_operator`).
     volume : ndarray (n_F,)
-    c_b, g_r : boundary data, set by :meth:`set_boundary_data`
-        c_B (n_I,) and the gradient of the affine pressure part r (n_F, d).
     """
 
     fluid: np.ndarray
@@ -85,8 +104,6 @@ class Projection:
     C0: sp.csr_matrix
     K: PressureOperator
     volume: np.ndarray
-    c_b: np.ndarray | None = None
-    g_r: np.ndarray | None = None
 
     @property
     def dim(self) -> int:
@@ -106,14 +123,14 @@ class Projection:
         c0 = _boundary_rows(nl.indptr, nl.indices, F, f_col, np.ascontiguousarray(ub, float))
         return self.space.R.T @ c0
 
-    def set_boundary_data(
+    def boundary_data(
         self,
         nl: NeighbourList,
         F: np.ndarray,
         ub: np.ndarray,
         r: np.ndarray,
         data_rows: np.ndarray | None = None,
-    ) -> None:
+    ) -> BoundaryData:
         """c_B from the wall velocities `ub` (n, d) and g_r from the affine part `r` (n,).
 
         On `data_rows` (bool (n,), fluid particles whose own pressure is data: a
@@ -123,26 +140,30 @@ class Projection:
         a truncated support, which no zero-sum correction can remove there (the
         support has no partners beyond the surface).  Data do not enter M.
         """
-        self.c_b = self.boundary_divergence(nl, F, ub)
+        c_b = self.boundary_divergence(nl, F, ub)
         v2 = np.repeat(self.volume, self.dim)
-        self.g_r = -(self.C0.T @ r / v2).reshape(-1, self.dim)
+        g_r = -(self.C0.T @ r / v2).reshape(-1, self.dim)
         if data_rows is not None and data_rows.any():
             on = data_rows[self.fluid]
             i = self.fluid[on]
-            self.g_r[on] -= 2.0 * r[i, None] * row_sums(nl, F)[i] / self.volume[on, None]
+            g_r[on] -= 2.0 * r[i, None] * row_sums(nl, F)[i] / self.volume[on, None]
+        return BoundaryData(r, c_b, g_r)
 
-    def divergence(self, u: np.ndarray) -> np.ndarray:
-        """C u_F + c_B for fluid velocities u (n_F, d): the tested divergence (n_I,)."""
-        return self.space.R.T @ (self.C0 @ u.ravel()) + self.c_b
+    def divergence(self, u: np.ndarray, data: BoundaryData | None = None) -> np.ndarray:
+        """C u_F (+ c_B of `data`) for fluid velocities u (n_F, d): the tested
+        divergence (n_I,)."""
+        div = self.space.R.T @ (self.C0 @ u.ravel())
+        return div if data is None else div + data.c_b
 
-    def gradient(self, p: np.ndarray, *, affine: bool = True) -> np.ndarray:
-        """G p on the fluid (n_F, d) from the unknowns p_I (`affine`: with g_r)."""
+    def gradient(self, p: np.ndarray, data: BoundaryData | None = None) -> np.ndarray:
+        """G p on the fluid (n_F, d) from the unknowns p_I (+ g_r of `data`: the
+        gradient of R p_I + r)."""
         g = -(self.C0.T @ (self.space.R @ p)).reshape(-1, self.dim) / self.volume[:, None]
-        return g + self.g_r if affine else g
+        return g if data is None else g + data.g_r
 
     def correct(self, u: np.ndarray, dp: np.ndarray, dt: float, rho: float) -> np.ndarray:
         """u - (dt / rho) G dp (linear part: the increment has no affine part)."""
-        return u - dt / rho * self.gradient(dp, affine=False)
+        return u - dt / rho * self.gradient(dp)
 
 
 def build_projection(

@@ -21,12 +21,14 @@ gets:
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
 from ...neighbours import NeighbourList
-from .galerkin import Projection, symmetric_gradient
+from .galerkin import BoundaryData, Projection, symmetric_gradient
 from .pressure_operator import PressureOperator
 from .sparse import row_components
 
@@ -94,18 +96,18 @@ def pin(K: sp.csr_matrix | PressureOperator, b: np.ndarray, groups: list[np.ndar
 
 
 def compatible_boundary_flux(
-    proj: Projection, nl: NeighbourList, F: np.ndarray, group: np.ndarray
-) -> float:
-    """Make the wall data of a closed group compatible (in place on ``proj.c_b``).
+    proj: Projection, nl: NeighbourList, F: np.ndarray, group: np.ndarray, data: BoundaryData
+) -> BoundaryData:
+    """The wall data of a closed group made compatible: `data` with its flux
+    1_c^T c_B over the group removed (a new value; `data` is not changed).
 
-    The flux 1_c^T c_B is linear in the wall velocities u_B with gradient
-    g_b = -(V G y)_b, y = R 1_c (the symmetric gradient at the wall particle);
-    u_B -> u_B - (flux / |g|^2) g is the smallest change that makes it zero.
-    Returns the flux removed.
+    The flux is linear in the wall velocities u_B with gradient g_b = -(V G y)_b,
+    y = R 1_c (the symmetric gradient at the wall particle); u_B -> u_B -
+    (flux / |g|^2) g is the smallest change that makes it zero.
     """
-    flux = float(proj.c_b[group].sum())
+    flux = float(data.c_b[group].sum())
     if flux == 0.0:
-        return 0.0
+        return data
     one = np.zeros(proj.space.R.shape[1])
     one[group] = 1.0
     y = proj.space.R @ one
@@ -114,6 +116,6 @@ def compatible_boundary_flux(
     g[proj.fluid] = 0.0
     norm2 = float((g * g).sum())
     if norm2 == 0.0:
-        return 0.0
-    proj.c_b -= flux / norm2 * proj.boundary_divergence(nl, F, g)
-    return flux
+        return data
+    c_b = data.c_b - flux / norm2 * proj.boundary_divergence(nl, F, g)
+    return dataclasses.replace(data, c_b=c_b)

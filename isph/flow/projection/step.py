@@ -51,11 +51,18 @@ from ...poisson import ConvergenceWarning, SolveResult, solve
 from ...poisson.tolerance import AUTO, step_rtol
 from .. import energy
 from ..physics import Physics
+from ..physics.free_surface import Surface
 from ..scene import Scene
 from ..walls import ghost_velocities, keep_inside, mirror_offsets, slip_reflections
 from .active import active_particles
 from .context import StepContext
-from .galerkin import Projection, build_projection, compact_laplacian, difference_gradient
+from .galerkin import (
+    BoundaryData,
+    Projection,
+    build_projection,
+    compact_laplacian,
+    difference_gradient,
+)
 from .gauge import compatible_boundary_flux, floating_groups, pin
 from .pressure_space import PressureSpace, pressure_space, surface_pressure
 from .state import StepState
@@ -249,10 +256,10 @@ def _advance(
         raise SolverBreakdownError(f"non-finite {bad} before the step at t = {t:.6g}")
     step = _Step.of(ps, scene, physics, t, dt, state)
     u_old = ps.v.copy()
-    ctx, geo, r = _prepare(step)  # 1-2: neighbours, surface, operators, boundary data
+    ctx, geo, data = _prepare(step)  # 1-2: neighbours, surface, operators, boundary data
     ub = ps.v.copy()  # wall velocities at t^{n+1}
     pred = _predict(step, ctx, geo, u_old)  # 3
-    corr = _project(step, ctx, geo, pred, r)  # 4
+    corr = _project(step, ctx, geo, pred, data)  # 4
     _shift_and_advect(step, ctx, geo, pred, corr, ub)  # 5-6
     return StepRecord(
         t=t + dt,
@@ -287,7 +294,7 @@ def _predict(step: _Step, ctx: StepContext, geo: StepOperators, u_old: np.ndarra
 
 
 def _project(
-    step: _Step, ctx: StepContext, geo: StepOperators, pred: _Prediction, r: np.ndarray
+    step: _Step, ctx: StepContext, geo: StepOperators, pred: _Prediction, data: BoundaryData
 ) -> _Correction:
     """The pressure right-hand side from u_hat, the solve of K dp, the correction of
     the fluid's velocity and the pressure of every particle (set on the particles)."""
@@ -297,8 +304,8 @@ def _project(
     rho = scene.rho0
     form = projection_form(scene, step.physics)
     p_old = ps.p[space.unknowns] if form == "incremental" else np.zeros(space.unknowns.size)
-    u_hat = pred.u_star - dt / rho * proj.gradient(p_old)
-    b = -(rho / dt) * proj.divergence(u_hat)
+    u_hat = pred.u_star - dt / rho * proj.gradient(p_old, data)
+    b = -(rho / dt) * proj.divergence(u_hat, data)
     source = step.physics.divergence_source(ctx, on="velocity")
     if source is not None:
         b += (rho / dt) * _compatible(source[space.unknowns], geo.groups)
@@ -313,8 +320,8 @@ def _project(
         v = space.volume_of(group, ps.volume)
         p_unknown[group] -= (v * p_unknown[group]).sum() / v.sum()
     state.increment = _on_particles(dp, space)
-    div_after = proj.divergence(u_new) / ps.volume[space.unknowns]
-    p_all = space.extend(p_unknown, r)
+    div_after = proj.divergence(u_new, data) / ps.volume[space.unknowns]
+    p_all = space.extend(p_unknown, data.r)
     ps.extra["divergence"] = np.zeros(ps.n)
     ps.extra["divergence"][space.unknowns] = div_after
     if ctx.surface_mask is not None:
@@ -398,17 +405,19 @@ def projection_form(scene: Scene, physics: Physics) -> str:
 
 def step_operators(
     ps: ParticleSet, scene: Scene, physics: Physics, t: float, dt: float, state: StepState
-) -> tuple[StepContext, StepOperators, np.ndarray]:
-    """The context, operators and affine pressure part of a step from (t, dt) at the
-    present positions, as :func:`advance` builds them (sets the walls' velocities at
-    t + dt and the free surface).  For diagnostics and tests of the projection."""
+) -> tuple[StepContext, StepOperators, BoundaryData]:
+    """The context, operators and boundary data (with the affine pressure part) of a
+    step from (t, dt) at the present positions, as :func:`advance` builds them (sets
+    the walls' velocities at t + dt and the free surface).  For diagnostics and tests
+    of the projection."""
     return _prepare(_Step.of(ps, scene, physics, t, dt, state))
 
 
-def _prepare(step: _Step) -> tuple[StepContext, StepOperators, np.ndarray]:
+def _prepare(step: _Step) -> tuple[StepContext, StepOperators, BoundaryData]:
     """The step's context (neighbours, wall velocities, free surface), its operators
-    (kept between steps by a fixed frame without a free surface) and the affine
-    pressure part r with the projection's boundary data."""
+    (kept between steps by a fixed frame without a free surface) and the step's
+    boundary data: the affine pressure part r, c_B and g_r (a value: the kept
+    projection is never changed)."""
     ps, scene, physics, state = step.ps, step.scene, step.physics, step.state
     fluid, wall = ps.kind == FLUID, ps.kind == WALL
     static = physics.fixed_frame and not physics.free_surface
@@ -431,11 +440,13 @@ def _prepare(step: _Step) -> tuple[StepContext, StepOperators, np.ndarray]:
         geo = kept
     ctx.kgf, ctx.weights, ctx.space = geo.kgf, geo.weights, geo.space
     with step.timer.stage("assembly"):
-        r = _boundary_data(step, ctx, geo, surface, wall)
-    return ctx, geo, r
+        data = _boundary_data(step, ctx, geo, surface, wall)
+    return ctx, geo, data
 
 
-def _boundary_data(step: _Step, ctx: StepContext, geo: StepOperators, surface, wall) -> np.ndarray:
+def _boundary_data(
+    step: _Step, ctx: StepContext, geo: StepOperators, surface: Surface | None, wall: np.ndarray
+) -> BoundaryData:
     """The affine pressure part r (walls' accelerations, the surface's pressures and
     stresses) and the projection's boundary data c_B, g_r of the step."""
     ps, scene, physics, nl = step.ps, step.scene, step.physics, ctx.nl
@@ -449,10 +460,10 @@ def _boundary_data(step: _Step, ctx: StepContext, geo: StepOperators, surface, w
         if stress is not None:
             p_surface += stress
     r = geo.space.affine(acc_b, scene.rho0, p_surface)
-    geo.projection.set_boundary_data(nl, geo.weights, ps.v, r, ctx.surface_mask)
+    data = geo.projection.boundary_data(nl, geo.weights, ps.v, r, ctx.surface_mask)
     for group in geo.groups:
-        compatible_boundary_flux(geo.projection, nl, geo.weights, group)
-    return r
+        data = compatible_boundary_flux(geo.projection, nl, geo.weights, group, data)
+    return data
 
 
 def ghost_field(ps: ParticleSet, scene: Scene, physics: Physics, t: float = 0.0) -> np.ndarray:
@@ -567,7 +578,7 @@ def _displacement(step: _Step, geo: StepOperators, target: np.ndarray, rtol: flo
                  _on_unknowns(state.relaxation, space))  # fmt: skip
     state.relaxation = _on_particles(res.x, space)
     out = np.zeros((space.n_particles, proj.dim))
-    out[proj.fluid] = -proj.gradient(res.x, affine=False)
+    out[proj.fluid] = -proj.gradient(res.x)
     return out
 
 
