@@ -121,11 +121,30 @@ def test_wall_particles_are_the_layers_behind_the_walls(name: str) -> None:
         assert np.all(ps.normal[on, a] == sgn)
 
 
-def test_every_term_declares_known_hooks_and_a_documented_formula() -> None:
+def test_every_term_provides_the_hooks_it_overrides_and_documents_its_formula() -> None:
+    """A term's hooks are the Term methods it overrides (HOOKS is derived from them);
+    asking a hook of a term that does not provide it names the term and the hook."""
+    from isph.flow.physics.base import Term
+
     for name in PHYSICS.names():
         cls = PHYSICS.get(name)
-        assert set(cls.HOOKS) <= set(HOOKS)
+        assert cls.HOOKS, name
+        assert set(cls.HOOKS) == {h for h in HOOKS if h in vars(cls)}, name
         assert cls.__doc__ and len(cls.__doc__) > 80, f"{name} lacks its formula/reference"
+    assert "set_wall_velocity" in PHYSICS.get("moving_walls").HOOKS  # called before step 1
+    assert PHYSICS.get("eulerian").HOOKS == ("acceleration", "dt_limit", "fixed_frame")
+
+    class Quiet(Term):
+        NAME = "quiet"
+        __doc__ = "x" * 100
+
+        def dt_limit(self, scene, ps) -> float:
+            return 1.0
+
+    assert Quiet.HOOKS == ("dt_limit",)
+    term = Quiet(SCENES["poiseuille"])
+    with pytest.raises(NotImplementedError, match="effect 'quiet' does not provide the hook 'shift'"):
+        term.shift(None)
 
 
 def test_term_parameters_are_validated() -> None:

@@ -10,26 +10,32 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from ...errors import InputError
+from ...particles import ParticleSet
 from ...registry import Registry
 
 if TYPE_CHECKING:
+    from ..projection.context import StepContext
     from ..scene import Scene
+    from ..solids import Solid
+    from .free_surface import Surface
 
 __all__ = ["HOOKS", "PHYSICS", "Param", "Physics", "Term"]
 
-#: every hook a term may implement, in the order a step calls them
+#: every hook a term may implement (a method of :class:`Term`), in the order a step
+#: calls them; a term provides the hooks it overrides
 HOOKS = (
-    "periodic_axes",  # -> which axes wrap (neighbour search, advection)
-    "wall_velocity",  # (ctx) -> wall velocities and accelerations at t + dt
-    "surface",  # (ctx) -> free-surface rows of the pressure equation
-    "surface_stress",  # (ctx) -> a normal stress the free surface carries (a pressure)
-    "body_force",  # () -> a uniform body force (gravity), for the wall pressures
-    "acceleration",  # (ctx) -> non-pressure accelerations of every particle (predictor)
-    "divergence_source",  # (ctx) -> a divergence asked of the velocity or of a particle move
-    "dt_limit",  # (scene, particles) -> the largest stable time step of the term
-    "shift",  # (ctx) -> particle shifts after the projection
-    "fixed_frame",  # (attribute) the particles do not move (Eulerian frame)
-    "place_solids",  # (solids, t) -> the scene's solids where they are at time t
+    "periodic_axes",
+    "set_wall_velocity",
+    "wall_velocity",
+    "surface",
+    "surface_stress",
+    "body_force",
+    "acceleration",
+    "divergence_source",
+    "dt_limit",
+    "shift",
+    "fixed_frame",
+    "place_solids",
 )
 
 
@@ -47,13 +53,16 @@ class Param:
 class Term:
     """Base class of a physics term.
 
-    Subclasses set ``NAME``, ``PARAMS`` (name -> :class:`Param`), ``HOOKS``
-    (the subset of :data:`HOOKS` they implement) and a docstring with the
-    formula and its reference.
+    Subclasses set ``NAME``, ``PARAMS`` (name -> :class:`Param`) and a docstring
+    with the formula and its reference, and override the hook methods below they
+    provide: ``HOOKS`` is derived from what they override (never written by hand),
+    and :class:`Physics` asks a hook only of the terms that provide it.  Every
+    hook of a step takes that step's :class:`~isph.flow.projection.context.StepContext`.
     """
 
     NAME: ClassVar[str] = ""
     PARAMS: ClassVar[dict[str, Param]] = {}
+    #: the hooks the class overrides (set for every subclass, :meth:`__init_subclass__`)
     HOOKS: ClassVar[tuple[str, ...]] = ()
     #: hooks asked only when some term of the scene provides another (hook -> hook)
     NEEDS: ClassVar[dict[str, str]] = {}
@@ -64,6 +73,75 @@ class Term:
     #: the kinematic viscosity the term applies (forces and time-step limits read the
     #: sum over the scene's terms, :attr:`Physics.viscosity`)
     nu: float = 0.0
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.HOOKS = tuple(h for h in HOOKS if getattr(cls, h) is not getattr(Term, h))
+
+    # --- the hooks (a term overrides those it provides) ----------------------------
+    def periodic_axes(self) -> np.ndarray:
+        """Mask (dim,) of the axes the term makes periodic."""
+        raise self._not_provided("periodic_axes")
+
+    def set_wall_velocity(self, ps: ParticleSet, t: float) -> None:
+        """Give the term's wall particles their velocity at time t (before a run's
+        first step; in place on ``ps.v``)."""
+        raise self._not_provided("set_wall_velocity")
+
+    def wall_velocity(self, ctx: StepContext) -> None:
+        """Set the term's wall particles' velocities at t + dt on ``ctx.particles`` and
+        their accelerations (and displacements, if they move) in `ctx`."""
+        raise self._not_provided("wall_velocity")
+
+    def surface(self, ctx: StepContext) -> Surface:
+        """The free surface of this step."""
+        raise self._not_provided("surface")
+
+    def surface_stress(self, ctx: StepContext) -> np.ndarray:
+        """A normal stress (n,) the free-surface particles carry, as a pressure."""
+        raise self._not_provided("surface_stress")
+
+    def body_force(self) -> np.ndarray:
+        """A uniform body force (dim,), which the wall pressures balance."""
+        raise self._not_provided("body_force")
+
+    def acceleration(self, ctx: StepContext) -> np.ndarray:
+        """The non-pressure acceleration (n, d) of every particle (the predictor)."""
+        raise self._not_provided("acceleration")
+
+    def divergence_source(self, ctx: StepContext) -> np.ndarray:
+        """V_i times the divergence (n,) asked of the velocity or of a move of the
+        particles (:attr:`source_on`)."""
+        raise self._not_provided("divergence_source")
+
+    def dt_limit(self, scene: Scene, ps: ParticleSet) -> float:
+        """The largest stable time step of the term."""
+        raise self._not_provided("dt_limit")
+
+    def shift(self, ctx: StepContext) -> np.ndarray:
+        """Particle shifts (n, d) after the projection."""
+        raise self._not_provided("shift")
+
+    def fixed_frame(self) -> bool:
+        """Whether the term holds the particles where they are (an Eulerian frame)."""
+        raise self._not_provided("fixed_frame")
+
+    def place_solids(self, solids: list[Solid], t: float) -> list[Solid]:
+        """`solids` with those the term moves where they are at time t.  A term that
+        provides it answers :meth:`moved_solids` and :meth:`solid_velocity` too."""
+        raise self._not_provided("place_solids")
+
+    def moved_solids(self) -> set[int]:
+        """The indices of the scene's solids the term moves (with ``place_solids``)."""
+        return set()
+
+    def solid_velocity(self, k: int, x: np.ndarray, t: float) -> np.ndarray | None:
+        """Solid k's rigid velocity at points x (n, d) at time t (None: the term does
+        not move it; with ``place_solids``)."""
+        return None
+
+    def _not_provided(self, hook: str) -> NotImplementedError:
+        return NotImplementedError(f"effect {self.NAME!r} does not provide the hook {hook!r}")
 
     def __init__(self, scene: Scene, **params: Any) -> None:
         self.scene = scene
@@ -105,9 +183,6 @@ PHYSICS: Registry[type[Term]] = Registry("effect")
 
 def register(cls: type[Term], *aliases: str) -> type[Term]:
     """Add a term class under its NAME (and aliases)."""
-    bad = set(cls.HOOKS) - set(HOOKS)
-    if bad:
-        raise ValueError(f"{cls.__name__} declares unknown hooks {sorted(bad)}")
     for name in (cls.NAME, *aliases):
         PHYSICS.add(name, cls)
     return cls
@@ -145,7 +220,7 @@ class Physics:
     @property
     def fixed_frame(self) -> bool:
         """The particles do not move (an Eulerian frame)."""
-        return self.provides("fixed_frame")
+        return any(term.fixed_frame() for term in self._hooks["fixed_frame"])
 
     @property
     def viscosity(self) -> float:
@@ -167,35 +242,35 @@ class Physics:
             mask |= term.periodic_axes()
         return mask
 
-    def set_wall_velocities(self, ps: Any, t: float) -> None:
+    def set_wall_velocities(self, ps: ParticleSet, t: float) -> None:
         """Give the moving walls their velocity at time t."""
-        for term in self._hooks["wall_velocity"]:
-            term.set_velocity(ps, t)
+        for term in self._hooks["set_wall_velocity"]:
+            term.set_wall_velocity(ps, t)
 
-    def wall_velocity(self, ctx: Any) -> None:
+    def wall_velocity(self, ctx: StepContext) -> None:
         """Wall velocities and accelerations at t + dt into `ctx` (in place)."""
         for term in self._hooks["wall_velocity"]:
             term.wall_velocity(ctx)
 
-    def place_solids(self, solids: list, t: float) -> list:
+    def place_solids(self, solids: list[Solid], t: float) -> list[Solid]:
         """The scene's solids where they are at time t (as given without moving ones)."""
         for term in self._hooks["place_solids"]:
-            solids = term.place(solids, t)
+            solids = term.place_solids(solids, t)
         return solids
 
     def moving_solids(self) -> set[int]:
         """The indices of the scene's solids that some term moves."""
-        return {k for term in self._hooks["place_solids"] for k in term.moves()}
+        return {k for term in self._hooks["place_solids"] for k in term.moved_solids()}
 
     def solid_velocity(self, k: int, x: np.ndarray, t: float) -> np.ndarray:
         """The velocity of solid k at points x (n, d) at time t (zero unless it moves)."""
         for term in self._hooks["place_solids"]:
-            v = term.rigid_velocity(k, x, t)
+            v = term.solid_velocity(k, x, t)
             if v is not None:
                 return v
         return np.zeros_like(x)
 
-    def surface(self, ctx: Any) -> Any:
+    def surface(self, ctx: StepContext) -> Surface | None:
         """The free surface of this step (:class:`~isph.flow.physics.free_surface.Surface`),
         None without a free-surface term."""
         found = None
@@ -203,7 +278,7 @@ class Physics:
             found = term.surface(ctx)
         return found
 
-    def surface_stress(self, ctx: Any) -> np.ndarray | None:
+    def surface_stress(self, ctx: StepContext) -> np.ndarray | None:
         """The sum of the terms' normal stresses at the free-surface particles (n,;
         None without one): the pressure the stress-free surface condition
         -p + sigma_nn = 0 asks there besides the level's."""
@@ -219,7 +294,7 @@ class Physics:
             out = out + term.body_force()
         return out
 
-    def accelerations(self, ctx: Any) -> dict[str, np.ndarray]:
+    def accelerations(self, ctx: StepContext) -> dict[str, np.ndarray]:
         """Each named term's non-pressure acceleration of every particle, by name
         (the energy books take each one's work)."""
         return {name: self.terms[name].acceleration(ctx)
@@ -230,7 +305,7 @@ class Physics:
         having = {id(t) for t in self._hooks[hook]}
         return [name for name, term in self.terms.items() if id(term) in having]
 
-    def divergence_source(self, ctx: Any, on: str) -> np.ndarray | None:
+    def divergence_source(self, ctx: StepContext, on: str) -> np.ndarray | None:
         """The sum of the named divergence sources of every particle that act `on`
         "velocity" (V_i div u_i asked of the projection) or "positions" (V_i div dx_i
         asked of a move of the particles), None without one."""
@@ -250,12 +325,12 @@ class Physics:
     def _source_terms(self, on: str) -> list[Term]:
         return [t for t in self._hooks["divergence_source"] if t.source_on == on]
 
-    def dt_limit(self, scene: Scene, ps: Any) -> float:
+    def dt_limit(self, scene: Scene, ps: ParticleSet) -> float:
         """The smallest of the terms' stable time steps (inf without one)."""
         return min((term.dt_limit(scene, ps) for term in self._hooks["dt_limit"]),
                    default=math.inf)  # fmt: skip
 
-    def shift(self, ctx: Any) -> np.ndarray | None:
+    def shift(self, ctx: StepContext) -> np.ndarray | None:
         """The sum of the named shifts of every particle, None without shifting."""
         if not self.shifting:
             return None

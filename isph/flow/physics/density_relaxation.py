@@ -3,12 +3,17 @@ concentration."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ...errors import InputError
 from ...kernels import lattice_concentration
 from ...operators import shepard_sum
-from .base import Param, Term, register
+from .base import Param, Physics, Term, register
+
+if TYPE_CHECKING:
+    from ..projection.context import StepContext
 
 __all__ = ["SOURCE_ON", "DensityRelaxation"]
 
@@ -63,7 +68,6 @@ class DensityRelaxation(Term):
                       "relative residual of the positions form's solve (at least the "
                       "pressure solve's)"),
     }  # fmt: skip
-    HOOKS = ("divergence_source",)
 
     def __init__(self, scene, **params) -> None:
         super().__init__(scene, **params)
@@ -71,7 +75,7 @@ class DensityRelaxation(Term):
         self.source_on = self.params["on"]
         self.source_rtol = float(self.params["rtol"])
 
-    def bind(self, physics) -> None:
+    def bind(self, physics: Physics) -> None:
         if physics.fixed_frame:
             names = ", ".join(repr(n) for n in physics.names_providing("fixed_frame"))
             raise InputError(
@@ -79,7 +83,7 @@ class DensityRelaxation(Term):
                 f"{names} (fixed particles, whose concentration cannot change)"
             )
 
-    def divergence_source(self, ctx) -> np.ndarray:
+    def divergence_source(self, ctx: StepContext) -> np.ndarray:
         """The target V_i div w_i of every particle (zero off the fluid)."""
         ps = ctx.particles
         speed = ps.max_speed()

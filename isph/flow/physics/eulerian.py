@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .base import Term, register
+from .base import Physics, Term, register
+
+if TYPE_CHECKING:
+    from ...particles import ParticleSet
+    from ..projection.context import StepContext
+    from ..scene import Scene
 
 
 class Eulerian(Term):
@@ -25,17 +31,19 @@ class Eulerian(Term):
 
     NAME = "eulerian"
     PARAMS = {}
-    HOOKS = ("acceleration", "fixed_frame", "dt_limit")
 
-    def acceleration(self, ctx) -> np.ndarray:
+    def acceleration(self, ctx: StepContext) -> np.ndarray:
         out = -np.einsum("ia,iab->ib", ctx.u, ctx.velocity_gradient())
         out[~ctx.fluid] = 0.0
         return out
 
-    def bind(self, physics) -> None:
+    def fixed_frame(self) -> bool:
+        return True
+
+    def bind(self, physics: Physics) -> None:
         self._nu = physics.viscosity  # the advection's stability needs the diffusion
 
-    def dt_limit(self, scene, ps) -> float:
+    def dt_limit(self, scene: Scene, ps: ParticleSet) -> float:
         """Forward Euler on central advection-diffusion: dt <= nu / |u|^2 (half of 2 nu/|u|^2)."""
         nu = self._nu
         speed2 = float((ps.v**2).sum(axis=1).max())

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ...operators import apply_weights
 from .base import Param, Term, register
+
+if TYPE_CHECKING:
+    from ..projection.context import StepContext
 
 #: Lee et al. (2008) thresholds on div r (about d inside the fluid, d/2 at a surface)
 DEFAULT_THRESHOLD = {2: 1.5, 3: 2.4}
@@ -60,13 +64,12 @@ class FreeSurface(Term):
             0.5, lambda v, s: 0 <= float(v) <= 1.5, "distance of p = 0 beyond the particle", "dx"
         ),
     }
-    HOOKS = ("surface",)
 
     def threshold(self) -> float:
         t = self.params["threshold"]
         return DEFAULT_THRESHOLD[self.scene.dim] if t == "auto" else float(t)
 
-    def surface(self, ctx) -> Surface:
+    def surface(self, ctx: StepContext) -> Surface:
         """The surface particles over the full particle set (fluid particles only)."""
         grad_c, div_r = ctx.kernel_sums()
         ps = ctx.particles

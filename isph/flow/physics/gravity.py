@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .base import Param, Term, register
+
+if TYPE_CHECKING:
+    from ...particles import ParticleSet
+    from ..projection.context import StepContext
+    from ..scene import Scene
 
 
 def _vector(value, scene) -> bool:
@@ -37,7 +43,6 @@ class Gravity(Term):
 
     NAME = "gravity"
     PARAMS = {"g": Param(None, _vector, "acceleration vector, one component per axis", "m/s^2")}
-    HOOKS = ("body_force", "acceleration", "dt_limit")
 
     def __init__(self, scene, **params) -> None:
         super().__init__(scene, **params)
@@ -46,11 +51,11 @@ class Gravity(Term):
     def body_force(self) -> np.ndarray:
         return self.g
 
-    def acceleration(self, ctx) -> np.ndarray:
+    def acceleration(self, ctx: StepContext) -> np.ndarray:
         a = np.einsum("iab,b->ia", ctx.first_moments(), self.g)
         return np.where(ctx.fluid[:, None], a, 0.0)
 
-    def dt_limit(self, scene, ps) -> float:
+    def dt_limit(self, scene: Scene, ps: ParticleSet) -> float:
         g = float(np.linalg.norm(self.g))
         return scene.time.force * math.sqrt(scene.h / g) if g > 0 else math.inf
 

@@ -12,7 +12,7 @@ exactly by that map every step (from their place at t to t + dt: no drift), carr
 the rigid velocity V + Omega x (x_s - c) of their closest surface point x_s (central
 differences of d and theta where they are callables) as their no-slip value, and
 the acceleration of that velocity enters the wall pressures as a moving wall's does.
-The solid's shape moves with it (:meth:`MovingSolids.place`): the mirrors, the clamp,
+The solid's shape moves with it (:meth:`MovingSolids.place_solids`): the mirrors, the clamp,
 the checks and the forces use it at the step's times.  A motion starts where its
 shape is given: d(0) = 0 and theta(0) = 0.
 """
@@ -20,7 +20,7 @@ shape is given: d(0) = 0 and theta(0) = 0.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +29,11 @@ from ...particles import WALL
 from ...shapes import Transformed, rotation_2d
 from ..solids import SOLID_BASE
 from .base import Param, Term, register
+
+if TYPE_CHECKING:
+    from ...particles import ParticleSet
+    from ..projection.context import StepContext
+    from ..solids import Solid
 
 #: the step of the central differences of callable motions (relative to 1 + |t|)
 EPSILON = 1e-6
@@ -123,7 +128,6 @@ class MovingSolids(Term):
             "mapping solid name -> {velocity | displacement, angular_velocity | angle, centre}",
         ),
     }
-    HOOKS = ("wall_velocity", "place_solids")
 
     def __init__(self, scene, **params) -> None:
         super().__init__(scene, **params)
@@ -146,14 +150,14 @@ class MovingSolids(Term):
         motion = self.motions[k]
         return motion.velocity(motion.placed(self.shapes[k], t).closest_point(x), t)
 
-    def set_velocity(self, ps, t: float) -> None:
+    def set_wall_velocity(self, ps: ParticleSet, t: float) -> None:
         """The moving solids' particles take their face's rigid velocity at t."""
         for k in self.motions:
             on = self._on(ps, k)
             if on.any():
                 ps.v[on] = self._face_velocity(k, ps.x[on], t)
 
-    def wall_velocity(self, ctx) -> None:
+    def wall_velocity(self, ctx: StepContext) -> None:
         """Velocities at t + dt where the particles will be, their acceleration, and the
         displacement that places them there."""
         ps, t, dt = ctx.particles, ctx.t, ctx.dt
@@ -169,16 +173,16 @@ class MovingSolids(Term):
             ctx.wall_acceleration[on] = (new - old) / dt
             ctx.wall_displacement[on] = x1 - x0
 
-    def moves(self) -> set[int]:
+    def moved_solids(self) -> set[int]:
         """The indices of the scene's solids this term moves."""
         return set(self.motions)
 
-    def rigid_velocity(self, k: int, x: np.ndarray, t: float) -> np.ndarray | None:
+    def solid_velocity(self, k: int, x: np.ndarray, t: float) -> np.ndarray | None:
         """Solid k's rigid velocity at points x at time t (None: this term does not move
         it)."""
         return self.motions[k].velocity(x, t) if k in self.motions else None
 
-    def place(self, solids: list, t: float) -> list:
+    def place_solids(self, solids: list[Solid], t: float) -> list[Solid]:
         """`solids` with the moving ones where they are at time t."""
         out = list(solids)
         for k, motion in self.motions.items():

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ...geometry import SIDES
 from ...particles import WALL
 from .base import Param, Term, register
+
+if TYPE_CHECKING:
+    from ...particles import ParticleSet
+    from ..projection.context import StepContext
 
 
 def _motions(value, scene) -> bool:
@@ -46,7 +51,6 @@ class MovingWalls(Term):
         "velocity": Param(None, _motions, "mapping side -> velocity vector or callable(t)", "m/s"),
         "move": Param(False, lambda v, s: isinstance(v, bool), "advect the wall particles"),
     }
-    HOOKS = ("wall_velocity",)
 
     def __init__(self, scene, **params) -> None:
         super().__init__(scene, **params)
@@ -54,12 +58,12 @@ class MovingWalls(Term):
         for side, vel in self.params["velocity"].items():
             self.motions[SIDES.index(side)] = vel if callable(vel) else _constant(vel)
 
-    def set_velocity(self, ps, t: float) -> None:
+    def set_wall_velocity(self, ps: ParticleSet, t: float) -> None:
         """Set v of the moving walls' particles to U(t)."""
         for side, f in self.motions.items():
             ps.v[(ps.kind == WALL) & (ps.wall == side)] = np.asarray(f(t), dtype=float)
 
-    def wall_velocity(self, ctx) -> None:
+    def wall_velocity(self, ctx: StepContext) -> None:
         """Set v of the moving walls' particles to U(t + dt); record their acceleration."""
         ps = ctx.particles
         for side, f in self.motions.items():

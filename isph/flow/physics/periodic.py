@@ -23,7 +23,6 @@ class Periodic(Term):
 
     NAME = "periodic"
     PARAMS = {"axes": Param(None, _axes, "axis names, e.g. ['x'] or ['x', 'y']")}
-    HOOKS = ("periodic_axes",)
 
     def periodic_axes(self) -> np.ndarray:
         mask = np.zeros(self.scene.dim, dtype=bool)

@@ -4,12 +4,18 @@ from __future__ import annotations
 
 import functools
 import itertools
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ...kernels import get_kernel, lattice_offsets
 from ...operators import apply_weights
 from .base import Param, Term, register
+
+if TYPE_CHECKING:
+    from ...particles import ParticleSet
+    from ..projection.context import StepContext
+    from ..scene import Scene
 
 __all__ = ["AMBIGUOUS", "LIMITS", "Shifting", "band_normals", "monotone_limit"]
 
@@ -106,7 +112,6 @@ class Shifting(Term):
             "or 'none'",
         ),
     }
-    HOOKS = ("shift", "dt_limit")
 
     def _cap(self) -> float:
         """The largest D (0: no cap)."""
@@ -114,7 +119,7 @@ class Shifting(Term):
         scene = self.scene
         return factor * monotone_limit(scene.kernel, scene.dim, scene.h_factor) * scene.h**2
 
-    def dt_limit(self, scene, ps) -> float:
+    def dt_limit(self, scene: Scene, ps: ParticleSet) -> float:
         """dt <= cap / (A h U_max) with ``limit = "dt"`` (Lind's law), else no limit."""
         if self.params["limit"] != "dt" or self.params["kind"] != "lind" or not ps.fluid.any():
             return np.inf
@@ -123,7 +128,7 @@ class Shifting(Term):
             return np.inf
         return self._cap() / (float(self.params["A"]) * scene.h * speed)
 
-    def shift(self, ctx) -> np.ndarray:
+    def shift(self, ctx: StepContext) -> np.ndarray:
         """Shift vectors of every particle (zero except on fluid particles)."""
         ps = ctx.particles
         h, dt = self.scene.h, ctx.dt
@@ -150,7 +155,7 @@ class Shifting(Term):
         dr[big] *= (cap / size[big])[:, None]
         return dr
 
-    def _xu(self, ctx) -> np.ndarray:
+    def _xu(self, ctx: StepContext) -> np.ndarray:
         nl = ctx.nl
         r = nl.r
         inv3 = np.divide(1.0, r**3, out=np.zeros_like(r), where=r > 0)  # the self pair: 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit, prange
@@ -10,7 +11,12 @@ from numba import njit, prange
 from ...config import threads_for
 from ...operators import apply_weights, least_squares_weights
 from ...poisson.laplacian import ETA2
-from .base import Param, Term, register
+from .base import Param, Physics, Term, register
+
+if TYPE_CHECKING:
+    from ...particles import ParticleSet
+    from ..projection.context import StepContext
+    from ..scene import Scene
 
 
 def _consistent(ctx, u: np.ndarray, nu: float) -> np.ndarray:
@@ -73,7 +79,6 @@ class Viscosity(Term):
             "'auto' or one of " + ", ".join(map(repr, OPERATORS)),
         ),
     }
-    HOOKS = ("acceleration", "dt_limit", "surface_stress")
     NEEDS = {"surface_stress": "surface"}  # a stress the free surface carries
 
     def __init__(self, scene, **params: object) -> None:
@@ -81,15 +86,15 @@ class Viscosity(Term):
         self.operator = self.params["operator"]
         self.nu = float(self.params["nu"])
 
-    def bind(self, physics) -> None:
+    def bind(self, physics: Physics) -> None:
         if self.operator == "auto":
             self.operator = "morris" if physics.shifting else "consistent"
 
-    def acceleration(self, ctx) -> np.ndarray:
+    def acceleration(self, ctx: StepContext) -> np.ndarray:
         u = ctx.mirrored(ctx.u)
         return OPERATORS[self.operator](ctx, u, self.nu)
 
-    def surface_stress(self, ctx) -> np.ndarray:
+    def surface_stress(self, ctx: StepContext) -> np.ndarray:
         """2 mu n . grad u . n on the free-surface particles (0 elsewhere): the viscous
         normal stress of the stress-free surface, -p + 2 mu e_nn = 0 (Lamb 1932, §348:
         what damps a wave's irrotational motion, whose nu Lap u vanishes).  grad u
@@ -110,7 +115,7 @@ class Viscosity(Term):
         out[rows] = 2.0 * ctx.scene.rho0 * self.nu * e_nn
         return out
 
-    def dt_limit(self, scene, ps) -> float:
+    def dt_limit(self, scene: Scene, ps: ParticleSet) -> float:
         return scene.time.viscous * scene.h**2 / self.nu
 
 
