@@ -3,6 +3,8 @@ against a brute-force one, and the relaxation rate against its definition."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -102,8 +104,9 @@ def test_the_concentration_error_decays_at_the_stated_rate(on):
 def test_the_move_is_solved_to_its_own_tolerance():
     """The positions form's solve stops at the term's rtol (looser than the pressure's),
     the velocity form has no solve of its own; at a tight rtol the decay is the same."""
-    assert Physics(_box({"density_relaxation": {}})).source_rtol("positions") == 1e-2
-    assert Physics(_box({"density_relaxation": {"on": "velocity"}})).source_rtol("positions") == 0
+    (term,) = Physics(_box({"density_relaxation": {}})).position_sources()
+    assert term.source_rtol == 1e-2
+    assert Physics(_box({"density_relaxation": {"on": "velocity"}})).position_sources() == []
     loose, _ = _decay({"density_relaxation": {"tau": TAU}})
     tight, _ = _decay({"density_relaxation": {"tau": TAU, "rtol": 1e-10}})
     np.testing.assert_allclose(loose, tight, rtol=0.01)
@@ -124,3 +127,43 @@ def test_bad_settings_are_refused():
         Physics(_box({"density_relaxation": {"rtol": 1.0}}))
     with pytest.raises(InputError, match="eulerian"):
         Physics(_box({"density_relaxation": {}, "eulerian": {}}))
+
+
+def test_the_term_keeps_its_move_potential_through_sorts_and_checkpoints():
+    """The positions form's warm start is the term's own memory (by the run's particle
+    index): the step keeps every unknown's psi there, a sort of the particles relabels
+    it with them, a saved state carries it, and a state saved when the step state held
+    it (``state.relaxation``, before the term did) loads into the term."""
+    from isph.flow.physics.memory import ParticleMemory
+
+    sim = Simulation(_box({"density_relaxation": {"tau": TAU}}))
+    sim.step()
+    sim.step()
+    (term,) = sim.physics.position_sources()
+    psi = term.potential.get(np.arange(sim.particles.n))
+    assert np.abs(psi).max() > 0 and np.array_equal(term.potential.ids, np.arange(sim.particles.n))
+    # a sort: particle k of the new order is old particle order[k], and so is its psi
+    order = np.random.default_rng(1).permutation(sim.particles.n)
+    term.permute(order)
+    np.testing.assert_array_equal(term.potential.get(np.arange(order.size)), psi[order])
+    term.permute(np.argsort(order))
+    # a saved state, and one written before the term kept its memory
+    arrays, meta = sim.state()
+    assert "physics.density_relaxation.values" in arrays and "state.relaxation" not in arrays
+    after = copy.deepcopy(sim)
+    after.step()
+    for old_style in (False, True):
+        if old_style:
+            arrays = {k: v for k, v in arrays.items() if not k.startswith("physics.")}
+            arrays["state.relaxation"] = psi
+            meta = {k: v for k, v in meta.items() if k != "physics"}
+        back = Simulation(sim.scene).restore(arrays, meta)
+        np.testing.assert_array_equal(back.physics.position_sources()[0].potential.get(
+            np.arange(sim.particles.n)), psi)  # fmt: skip
+        back.step()
+        np.testing.assert_array_equal(back.particles.x, after.particles.x)
+    # the memory answers zero for a particle it holds nothing of, None before any
+    mem = ParticleMemory()
+    assert mem.get(np.arange(3)) is None
+    mem.set(np.array([5, 2]), np.array([1.0, 2.0]))
+    np.testing.assert_array_equal(mem.get(np.array([2, 3, 5, 9])), [2.0, 0.0, 1.0, 0.0])

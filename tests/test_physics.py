@@ -143,7 +143,7 @@ def test_every_term_provides_the_hooks_it_overrides_and_documents_its_formula() 
 
     assert Quiet.HOOKS == ("dt_limit",)
     term = Quiet(SCENES["poiseuille"])
-    with pytest.raises(NotImplementedError, match="effect 'quiet' does not provide the hook 'shift'"):
+    with pytest.raises(NotImplementedError, match="'quiet' does not provide the hook 'shift'"):
         term.shift(None)
 
 

@@ -45,4 +45,5 @@ def reorder_if_due(sim: Simulation) -> bool:
     order = spatial_order(sim.particles.x)
     sim.particles.permute(order)
     sim.step_state = sim.step_state.permuted(order)
+    sim.physics.permute(order)
     return True

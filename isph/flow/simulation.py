@@ -238,17 +238,21 @@ class Simulation:
         """Everything a restart needs, as (arrays, meta); arrays are copies.
 
         ``arrays``: ``particles.<name>`` (every :meth:`ParticleSet.arrays` entry,
-        extras included), ``state.<name>`` (:meth:`StepState.state_dict`) and,
+        extras included), ``state.<name>`` (:meth:`StepState.state_dict`),
+        ``physics.<term>.<name>`` (the terms' memories, :meth:`Physics.state_dict`) and,
         with `records`, the step records as columns ``records.<field>`` and
         ``records.timings.<key>``.  ``meta`` (JSON-able): ``t``, ``steps``,
         ``step`` (= steps), ``dt`` (of the last step, or None), ``records`` (how
-        many), ``wall_time``, ``state`` (the step state's meta) and ``scene``
-        (:meth:`Scene.to_dict`).  Without `records` the state stands for the first
-        ``meta["records"]`` records of this run (a cheap in-memory snapshot).
+        many), ``wall_time``, ``state`` (the step state's meta), ``physics`` (the
+        terms') and ``scene`` (:meth:`Scene.to_dict`).  Without `records` the state
+        stands for the first ``meta["records"]`` records of this run (a cheap in-memory
+        snapshot).
         """
         arrays = {f"particles.{k}": np.array(v) for k, v in self.particles.arrays().items()}
         step_arrays, step_meta = self.step_state.state_dict()
         arrays.update({f"state.{k}": v for k, v in step_arrays.items()})
+        physics_arrays, physics_meta = self.physics.state_dict()
+        arrays.update({f"physics.{k}": v for k, v in physics_arrays.items()})
         if records and self.records:
             arrays.update(record_columns(self.records))
         meta = {
@@ -259,6 +263,7 @@ class Simulation:
             "records": len(self.records),
             "wall_time": self.wall_time,
             "state": step_meta,
+            "physics": physics_meta,
             "scene": self.scene.to_dict(),
         }
         return arrays, meta
@@ -284,6 +289,8 @@ class Simulation:
         )
         if geometry is not None and self.physics.fixed_frame:
             self.step_state.geometry = geometry
+        self.physics.load_state_dict(_physics_arrays(arrays, meta, self.physics),
+                                     meta.get("physics") or {})  # fmt: skip
         if any(k.startswith("records.") for k in arrays):
             self.records = records_from_columns(arrays)
         else:
@@ -305,3 +312,17 @@ def _spread(values: list[float]) -> dict[str, float]:
     if not v.size:
         return {}
     return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
+
+
+def _physics_arrays(arrays: dict[str, np.ndarray], meta: dict, physics: Physics) -> dict:
+    """The terms' memories of a saved state (``physics.<term>.<key>``).  A state saved
+    before the terms kept their own holds a positions source's potential as the step
+    state's ``relaxation`` (every particle's): it becomes that term's."""
+    pre = "physics."
+    out = {k[len(pre) :]: v for k, v in arrays.items() if k.startswith(pre)}
+    legacy = arrays.get("state.relaxation")
+    if "physics" not in meta and legacy is not None:
+        for term in physics.position_sources():
+            out[f"{term.NAME}.ids"] = np.arange(len(legacy))
+            out[f"{term.NAME}.values"] = np.array(legacy)
+    return out

@@ -12,6 +12,7 @@ import numpy as np
 from ...errors import InputError
 from ...particles import ParticleSet
 from ...registry import Registry
+from .memory import ParticleMemory
 
 if TYPE_CHECKING:
     from ..projection.context import StepContext
@@ -73,6 +74,9 @@ class Term:
     #: the kinematic viscosity the term applies (forces and time-step limits read the
     #: sum over the scene's terms, :attr:`Physics.viscosity`)
     nu: float = 0.0
+    #: a "positions" source's memory of its move's potential psi, by particle: the warm
+    #: start of its next solve, which the step reads and keeps (None: no memory)
+    potential: ParticleMemory | None = None
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -139,6 +143,20 @@ class Term:
         """Solid k's rigid velocity at points x (n, d) at time t (None: the term does
         not move it; with ``place_solids``)."""
         return None
+
+    # --- the term's own memory (checkpoints gather it: Physics.state_dict) ----------
+    def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """The term's memory as (arrays, JSON-able meta): its :attr:`potential`."""
+        return self.potential.state_dict() if self.potential is not None else ({}, {})
+
+    def load_state_dict(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        if self.potential is not None:
+            self.potential.load_state_dict(arrays, meta)
+
+    def permute(self, order: np.ndarray) -> None:
+        """Relabel the memory after the run's particles were put in `order`."""
+        if self.potential is not None:
+            self.potential.permute(order)
 
     def _not_provided(self, hook: str) -> NotImplementedError:
         return NotImplementedError(f"effect {self.NAME!r} does not provide the hook {hook!r}")
@@ -317,10 +335,10 @@ class Physics:
             out += term.divergence_source(ctx)
         return out
 
-    def source_rtol(self, on: str) -> float:
-        """The loosest relative residual the divergence sources acting `on` accept
-        for their solve (0 without one: the pressure solve's)."""
-        return max((t.source_rtol for t in self._source_terms(on)), default=0.0)
+    def position_sources(self) -> list[Term]:
+        """The divergence sources that move the particles alone: the step solves each
+        one's move on its own (to its ``source_rtol``, from its :attr:`Term.potential`)."""
+        return self._source_terms("positions")
 
     def _source_terms(self, on: str) -> list[Term]:
         return [t for t in self._hooks["divergence_source"] if t.source_on == on]
@@ -338,6 +356,28 @@ class Physics:
         for term in self._hooks["shift"]:
             out += term.shift(ctx)
         return out
+
+    def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """The terms' memories: arrays ``<name>.<key>``, meta by term name."""
+        arrays: dict[str, np.ndarray] = {}
+        meta: dict[str, Any] = {}
+        for name, term in self.terms.items():
+            a, m = term.state_dict()
+            if a or m:
+                arrays.update({f"{name}.{k}": v for k, v in a.items()})
+                meta[name] = m
+        return arrays, meta
+
+    def load_state_dict(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        for name, term in self.terms.items():
+            pre = f"{name}."
+            term.load_state_dict({k[len(pre) :]: v for k, v in arrays.items()
+                                  if k.startswith(pre)}, meta.get(name) or {})  # fmt: skip
+
+    def permute(self, order: np.ndarray) -> None:
+        """Relabel every term's memory after the particles were put in `order`."""
+        for term in self.terms.values():
+            term.permute(order)
 
     def active(self) -> list[str]:
         """Names of the terms built for this scene (what runs)."""

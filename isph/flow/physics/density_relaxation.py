@@ -11,6 +11,7 @@ from ...errors import InputError
 from ...kernels import lattice_concentration
 from ...operators import shepard_sum
 from .base import Param, Physics, Term, register
+from .memory import ParticleMemory
 
 if TYPE_CHECKING:
     from ..projection.context import StepContext
@@ -74,6 +75,8 @@ class DensityRelaxation(Term):
         self.c0 = lattice_concentration(scene.kernel, scene.dim, scene.h_factor)
         self.source_on = self.params["on"]
         self.source_rtol = float(self.params["rtol"])
+        if self.source_on == "positions":
+            self.potential = ParticleMemory()  # its move's psi, the next solve's start
 
     def bind(self, physics: Physics) -> None:
         if physics.fixed_frame:

@@ -21,19 +21,18 @@ __all__ = ["PreconditionerCache", "StepState", "ToleranceCache"]
 
 
 #: the per-particle arrays of the step state (sliced to a step's active part, saved)
-PER_PARTICLE = ("increment", "relaxation")
+PER_PARTICLE = ("increment",)
 
 
 @dataclass
 class StepState:
-    """Step-to-step memory of the projection step.
+    """Step-to-step memory of the projection step (a physics term keeps its own:
+    :meth:`isph.flow.physics.Physics.state_dict`).
 
     Attributes
     ----------
     increment : ndarray (n,) or None
         The last pressure increment of every particle (warm start of the next solve).
-    relaxation : ndarray (n,) or None
-        The last potential of the density relaxation's move (its warm start).
     scheme : TimeScheme or None
         The time scheme of the explicit accelerations with its own history
         (:meth:`time_scheme`; None until the first step).
@@ -50,7 +49,6 @@ class StepState:
     """
 
     increment: np.ndarray | None = None
-    relaxation: np.ndarray | None = None
     scheme: TimeScheme | None = None
     preconditioner: PreconditionerCache = field(default_factory=PreconditionerCache)
     tolerance: ToleranceCache = field(default_factory=ToleranceCache)

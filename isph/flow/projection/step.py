@@ -52,6 +52,7 @@ from ...poisson.tolerance import AUTO, step_rtol
 from .. import energy
 from ..physics import Physics
 from ..physics.free_surface import Surface
+from ..physics.memory import ParticleMemory
 from ..scene import Scene
 from ..walls import ghost_velocities, keep_inside, mirror_offsets, slip_reflections
 from .active import active_particles
@@ -346,10 +347,10 @@ def _shift_and_advect(
     m, g, books = ps.m[f_idx], pred.g, pred.books
     x_old = ps.x[f_idx].copy()
     shift = physics.shift(ctx)
-    source = physics.divergence_source(ctx, on="positions")
-    if source is not None:
-        move_rtol = max(corr.rtol, physics.source_rtol("positions"))
-        moved = _displacement(step, geo, dt * source[space.unknowns], move_rtol)
+    for term in physics.position_sources():
+        target = dt * term.divergence_source(ctx)[space.unknowns]
+        moved = _displacement(step, geo, target, max(corr.rtol, term.source_rtol),
+                              term.potential)  # fmt: skip
         shift = moved if shift is None else shift + moved
     if shift is None:
         shift = np.zeros_like(ps.x)
@@ -567,16 +568,19 @@ def _solve(
     return res
 
 
-def _displacement(step: _Step, geo: StepOperators, target: np.ndarray, rtol: float) -> np.ndarray:
+def _displacement(
+    step: _Step, geo: StepOperators, target: np.ndarray, rtol: float, potential: ParticleMemory
+) -> np.ndarray:
     """The particle displacement dx = V^-1 C^T psi, K psi = `target`, whose tested
     divergence C dx is the target's (exactly where K = Q): a move of the particles
     alone, not of their velocities.  Solved with the pressure solve's matrix and
-    preconditioner to `rtol` from the last step's psi; returns (n, d), zero off
+    preconditioner to `rtol` from the last psi the source term keeps (`potential`,
+    by the run's particle index), which takes this one; returns (n, d), zero off
     the fluid."""
-    proj, space, state = geo.projection, geo.space, step.state
-    res = _solve(step, geo, _compatible(target, geo.groups), rtol,
-                 _on_unknowns(state.relaxation, space))  # fmt: skip
-    state.relaxation = _on_particles(res.x, space)
+    proj, space = geo.projection, geo.space
+    ids = step.state.particle_ids(space.unknowns)
+    res = _solve(step, geo, _compatible(target, geo.groups), rtol, potential.get(ids))
+    potential.set(ids, res.x)
     out = np.zeros((space.n_particles, proj.dim))
     out[proj.fluid] = -proj.gradient(res.x)
     return out
