@@ -57,3 +57,38 @@ def test_missing_petsc_is_a_clear_error_before_any_work(monkeypatch) -> None:
     # the scipy backend is untouched
     res = solve_poisson(**p.arguments())
     assert res.converged and p.error(res.u) < 0.05
+
+
+def test_a_backend_gets_the_settings_as_one_checked_options_object(monkeypatch) -> None:
+    """solve() hands the backend one SolverOptions (the tolerance resolved, b scaled,
+    restart and the PETSc options in it) and a prebuilt preconditioner beside it; the
+    isph backend then solves as it was asked (GMRES's restart length reaches it)."""
+    import dataclasses
+
+    from isph.poisson import SolverOptions
+    from isph.poisson.fallback import DEFAULT_CHAIN
+
+    import scipy.sparse as sp
+
+    T = sp.diags_array([-np.ones(19), 2.0 * np.ones(20), -np.ones(19)], offsets=[-1, 0, 1])
+    A = sp.csr_array(sp.kron(T, sp.eye(20)) + sp.kron(sp.eye(20), T))  # a 20 x 20 Laplacian
+    b = np.random.default_rng(0).standard_normal(A.shape[0])
+    isph = BACKENDS.get("isph")
+    seen = []
+
+    def spy(A, b, settings, **kwargs):
+        seen.append((settings, kwargs.get("prebuilt")))
+        return isph.solve(A, b, settings, **kwargs)
+
+    monkeypatch.setitem(BACKENDS._items, "isph", dataclasses.replace(isph, solve=spy))
+    short = solve(A, b, method="gmres", preconditioner="none", rtol=1e-10, restart=2)
+    full = solve(A, b, method="gmres", preconditioner="none", rtol=1e-10, restart=200)
+    (s2, pre2), (s200, _) = seen
+    assert isinstance(s2, SolverOptions) and (s2.method, s2.rtol, s2.restart) == ("gmres", 1e-10, 2)
+    assert pre2 is None and s2.preconditioner == "none" and s200.restart == 200
+    assert short.converged and full.converged and short.iterations > full.iterations
+    M = PRECONDITIONERS.get("jacobi")(A)
+    solve(A, b, preconditioner=M, rtol=1e-8)
+    assert seen[-1][1] is M
+    with pytest.raises(InputError, match="stagnation is set by the fallback chain"):
+        SolverOptions(stagnation=5, fallback=DEFAULT_CHAIN).check()

@@ -18,6 +18,7 @@ from isph.poisson.boundary import assemble_system, parse_boundary
 from isph.poisson.distributed import _merge_labels, assemble_local
 from isph.poisson.gallery import annulus_problem, box_problem
 from isph.poisson.laplacian import LAPLACIANS
+from isph.poisson.options import SolverOptions
 from isph.poisson.partition import (
     BITS,
     block_bounds,
@@ -94,8 +95,8 @@ def test_ranks_assemble_the_global_rows(make, laplacian: str) -> None:
     bc = parse_boundary(n, d, p.dirichlet, p.neumann)
     kernel = get_kernel("quartic")
     v, h = np.full(n, p.volume), np.full(n, p.h)
-    setup = PoissonSetup(p.points, p.f, v, h, bc, "quartic", laplacian, None, "qmr", "jacobi",
-                         1e-8, 0.0, None, None)  # fmt: skip
+    setup = PoissonSetup(p.points, p.f, v, h, bc, "quartic", laplacian, None,
+                         SolverOptions(method="qmr", preconditioner="jacobi", rtol=1e-8), None)
     nl = find_neighbours(p.points, h)
     ops = LAPLACIANS.get(laplacian).build(nl, v, None, kernel, bc, False)
     A, b = assemble_system(nl, ops, bc, p.f)

@@ -32,9 +32,10 @@ from isph.poisson import ConvergenceWarning, solve, solve_poisson
 from isph.poisson.boundary import parse_boundary
 from isph.poisson.fallback import DEFAULT_CHAIN, DirectLink, FallbackChain, KrylovLink
 from isph.poisson.gallery import box_problem
+from isph.poisson.options import SolverOptions
 from isph.poisson.petsc import KSP_TYPES, PC_TYPES, missing
 from isph.poisson.preconditioners import PRECONDITIONERS
-from isph.poisson.system import PoissonSystem, SolverOptions
+from isph.poisson.system import PoissonSystem
 
 MISSING = missing() or ("" if shutil.which("mpiexec") else "mpiexec is not on PATH")
 if MISSING and os.environ.get("CI"):

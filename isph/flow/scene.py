@@ -23,7 +23,7 @@ from ..kernels import KERNELS
 from ..poisson.backends import get_backend
 from ..poisson.defaults import DEFAULT_METHOD, DEFAULT_PRECONDITIONER, SCENE_RTOL
 from ..poisson.fallback import FallbackChain
-from ..poisson.system import SolverOptions
+from ..poisson.options import SolverOptions
 from ..poisson.tolerance import AUTO
 from ..shapes import Box, Shape, shape_from_dict
 from .integrators import SCHEMES

@@ -11,11 +11,12 @@ from . import (
 )
 from .backends import BACKENDS
 from .laplacian import LAPLACIANS, assemble_laplacian
+from .options import SolverOptions
 from .preconditioners import PRECONDITIONERS
 from .problem import poisson_system, solve_poisson
 from .result import PoissonResult
 from .solvers import SOLVERS, ConvergenceWarning, SolveResult, solve
-from .system import PoissonSystem, SolverOptions
+from .system import PoissonSystem
 
 __all__ = [
     "BACKENDS",

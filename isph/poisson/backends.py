@@ -37,9 +37,12 @@ class Backend:
     ----------
     name : str
     solve : callable
-        ``solve(A, b, *, method, preconditioner, x0, rtol, atol, maxiter,
-        callback, restart, stagnation, options) -> SolveResult``, arguments
-        already checked and b scaled into the safe range (:func:`isph.poisson.solve`).
+        ``solve(A, b, settings, *, x0, callback, prebuilt=None) -> SolveResult``:
+        `settings` a :class:`~isph.poisson.options.SolverOptions` (method and
+        preconditioner names, tolerances resolved, maxiter, restart, stagnation,
+        PETSc options), `prebuilt` a preconditioner object to use instead of
+        building the named one; arguments already checked and b scaled into the
+        safe range (:func:`isph.poisson.solve`).
     poisson : callable
         ``poisson(setup) -> PoissonResult`` for a checked
         :class:`~isph.poisson.problem.PoissonSetup`.

@@ -31,6 +31,7 @@ every rank, so no rank is left waiting.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -52,9 +53,10 @@ from .boundary import (
     connected_components,
     source_direction,
 )
-from .fallback import ChainedSolves, FallbackChain, KrylovLink, Link, LinkSkipped, run_links
+from .fallback import ChainedSolves, KrylovLink, Link, LinkSkipped, run_links
 from .floating import solve_floating
 from .laplacian import LAPLACIANS
+from .options import SolverOptions
 from .partition import LocalParticles, Partition, local_particles, partition
 from .petsc import (
     KSP_TYPES,
@@ -265,9 +267,9 @@ class _PetscSolves:
     (:class:`~isph.poisson.ConvergenceWarning`) once.
     """
 
-    def __init__(self, matrix: Any, settings: dict, chain: FallbackChain | None) -> None:
-        self.matrix, self.settings = matrix, settings
-        self.chained = None if chain is None else ChainedSolves(chain)
+    def __init__(self, matrix: Any, solver: SolverOptions) -> None:
+        self.matrix, self.solver = matrix, solver
+        self.chained = None if solver.fallback is None else ChainedSolves(solver.fallback)
         self.ksps: dict[str, PetscKrylov] = {}
 
     @property
@@ -280,22 +282,22 @@ class _PetscSolves:
 
     def _ksp(self, link: KrylovLink, requested: bool) -> PetscKrylov:
         if link.name not in self.ksps:
-            s = self.settings
-            self.ksps[link.name] = PetscKrylov(
-                self.matrix, link.method, link.preconditioner, s["rtol"], s["atol"],
-                link.maxiter, options=s["options"] if requested else None,
-                stagnation=link.stagnation,
+            settings = dataclasses.replace(
+                self.solver, method=link.method, preconditioner=link.preconditioner,
+                maxiter=link.maxiter, options=self.solver.options if requested else None,
+                stagnation=link.stagnation, fallback=None,
             )  # fmt: skip
+            self.ksps[link.name] = PetscKrylov(self.matrix, settings)
         return self.ksps[link.name]
 
     def solve(self, b: np.ndarray, x0: np.ndarray | None, callback=None) -> SolveResult:
         """Solve with this rank's rows of the (row-scaled) right-hand side."""
-        s = self.settings
+        s = self.solver
         if self.chained is None:
-            link = KrylovLink(s["method"], s["preconditioner"], s["maxiter"], stagnation=None)
+            link = KrylovLink(s.method, s.preconditioner, s.maxiter, stagnation=None)
             return warn_unconverged(self._ksp(link, True).solve(b, x0, callback), stacklevel=3)
         requested, links = self.chained.chain.plan(
-            s["method"], s["preconditioner"], s["maxiter"], self.chained.start, "petsc"
+            s.method, s.preconditioner, s.maxiter, self.chained.start, "petsc"
         )
 
         def attempt(link: Link, start: np.ndarray | None) -> SolveResult:
@@ -386,13 +388,13 @@ def _distribute(s: PoissonSetup, comm: Any, mpi: Any) -> _Distributed:
     system = collectively(mpi, lambda: assemble_local(s, local, position))
     signs = row_signs(system.rows.diagonal(k=int(part.bounds[comm.getRank()])))
     mat = aij_matrix(row_scaled(system.rows, signs), comm)
-    collectively(mpi, lambda: _check_symmetric(mat, system.rows, s.method, mpi))
+    collectively(mpi, lambda: _check_symmetric(mat, system.rows, s.solver.method, mpi))
     gauge = distributed_gauge(local, system.kind, s.bc.anchored[owned], position[local.ids], mpi)
     timings = {"neighbours": t_nl, "assembly": time.perf_counter() - t1}
     return _Distributed(part, owned, system, signs, mat, gauge, timings)
 
 
-def _solve_floating(d: _Distributed, s: PoissonSetup, settings: dict, b, u0, callback,
+def _solve_floating(d: _Distributed, s: PoissonSetup, solver: SolverOptions, b, u0, callback,
                     dirichlet, mpi):  # fmt: skip
     """The pinned solve(s) of a floating problem; (FloatingSolution, solves, pinned matrix)."""
     gauge, system, PETSc = d.gauge, d.system, petsc()
@@ -401,13 +403,13 @@ def _solve_floating(d: _Distributed, s: PoissonSetup, settings: dict, b, u0, cal
     pinned.zeroRowsColumns((d.part.bounds[rank] + gauge.pins).astype(PETSc.IntType), diag=1.0)
     pin_signs = d.signs.copy()
     pin_signs[gauge.pins] = 1.0
-    solves = _PetscSolves(pinned, settings, s.fallback)
+    solves = _PetscSolves(pinned, solver)
     # any Neumann row on a floating component: no closed-form left null vector
     neumann = bool((system.kind[gauge.floating] == ROW_NEUMANN).any())
     y = None if mpi.allreduce(neumann, op=_op("LOR")) else system.left_null
     sol = solve_floating(
         PetscPinned(d.matrix, solves, d.signs, pin_signs, gauge, pinned), gauge, b,
-        source_direction(system.kind, system.f_coef), y, s.volume[d.owned], u0, s.rtol,
+        source_direction(system.kind, system.f_coef), y, s.volume[d.owned], u0, solver.rtol,
         callback, dirichlet=dirichlet,
     )  # fmt: skip
     return sol, solves, pinned
@@ -426,19 +428,18 @@ def solve_distributed(setup: PoissonSetup) -> PoissonResult:
     b = d.system.rhs / scale
     u0 = np.zeros(d.owned.size) if s.x0 is None else s.x0[d.owned] / scale
     u0[dirichlet] = 0.0  # the homogeneous form
-    settings = dict(method=s.method, preconditioner=s.preconditioner, rtol=s.rtol,
-                    atol=s.atol / scale, maxiter=s.maxiter, options=s.options)  # fmt: skip
+    solver = dataclasses.replace(s.solver, atol=s.solver.atol / scale)
     callback = None
     full = with_dirichlet_values(s.callback, s.bc.dirichlet, s.bc.values[s.bc.dirichlet])
     if full is not None:
         callback = lambda x: full(scale * _in_caller_order(x, d.part, comm))  # noqa: E731
     defect, pinned = None, None
     if d.gauge is None:
-        solves = _PetscSolves(d.matrix, settings, s.fallback)
+        solves = _PetscSolves(d.matrix, solver)
         res = solves.solve(d.signs * np.where(dirichlet, 0.0, b), u0, callback)
         u, iterations, t_solve = res.x, res.iterations, res.timings["solve"]
     else:
-        sol, solves, pinned = _solve_floating(d, s, settings, b, u0, callback, dirichlet, mpi)
+        sol, solves, pinned = _solve_floating(d, s, solver, b, u0, callback, dirichlet, mpi)
         u, b, res, iterations = sol.u, sol.rhs, sol.main, sol.iterations
         defect, t_solve = sol.defect, sol.solve_seconds
     u[dirichlet] = b[dirichlet]
@@ -455,15 +456,15 @@ def solve_distributed(setup: PoissonSetup) -> PoissonResult:
     fell_back = bool(solves.fallbacks)
     return PoissonResult(
         u=unscaled(_in_caller_order(u, d.part, comm), scale),
-        converged=bool(rnorm <= max(s.rtol * bnorm, s.atol / scale)),
+        converged=bool(rnorm <= max(solver.rtol * bnorm, solver.atol)),
         iterations=iterations,
         residual_norm=rnorm / bnorm if bnorm > 0 else rnorm * scale,
         residuals=res.residuals,
         timings=timings,
         matrix=None,
         rhs=scale * _in_caller_order(b, d.part, comm),
-        method=res.method if fell_back else s.method,
-        preconditioner=res.preconditioner if fell_back else s.preconditioner,
+        method=res.method if fell_back else solver.method,
+        preconditioner=res.preconditioner if fell_back else solver.preconditioner,
         kernel=get_kernel(s.kernel).name,
         laplacian=s.laplacian,
         compatibility_defect=defect,

@@ -65,6 +65,7 @@ from ..errors import BackendUnavailableError, InputError
 from ..registry import Registry
 from .krylov import STAGNATED, StagnationTest
 from .operator import Operator
+from .options import SolverOptions
 from .partition import block_bounds
 from .solvers import MAX_RESTARTS, SolveResult, convergence_message, default_maxiter
 from .symmetry import is_symmetric
@@ -333,26 +334,18 @@ class PetscKrylov:
     matrix : petsc4py.PETSc.Mat
         The (row-scaled) system; its communicator is the KSP's.  A shell matrix
         (:func:`shell_matrix`) needs `pmat`.
-    method, preconditioner : str
-        Names in :data:`KSP_TYPES`, :data:`PC_TYPES`.
-    rtol, atol, maxiter, restart, options
-        As in :func:`isph.poisson.solve`.
-    stagnation : int, optional
-        The window of isph's stagnation test (:class:`~isph.poisson.krylov.StagnationTest`),
-        run as the KSP's convergence test; None: PETSc's default test.
+    settings : SolverOptions
+        Its method and preconditioner names in :data:`KSP_TYPES`, :data:`PC_TYPES`;
+        rtol, atol, maxiter, restart and the PETSc options as in
+        :func:`isph.poisson.solve`; ``stagnation``, the window of isph's stagnation
+        test (:class:`~isph.poisson.krylov.StagnationTest`), run as the KSP's
+        convergence test (None: PETSc's default test).
     pmat : petsc4py.PETSc.Mat, optional
         The assembled matrix the preconditioner is built from (default `matrix`).
     """
 
     matrix: Any
-    method: str
-    preconditioner: str
-    rtol: float
-    atol: float = 0.0
-    maxiter: int | None = None
-    restart: int | None = None
-    options: Mapping[str, object] | None = None
-    stagnation: int | None = None
+    settings: SolverOptions
     pmat: Any = None
     setup_seconds: float = field(init=False, default=0.0)
 
@@ -360,8 +353,11 @@ class PetscKrylov:
         PETSc = petsc()
         comm = self.matrix.getComm()
         n = self.matrix.getSize()[0]
-        self.maxiter = self.maxiter or default_maxiter(n)
-        user = {k.lstrip("-"): v for k, v in (self.options or {}).items()}
+        s = self.settings
+        self.method, self.preconditioner = s.method, s.preconditioner
+        self.rtol, self.atol, self.stagnation = s.rtol, s.atol, s.stagnation
+        self.maxiter = s.maxiter or default_maxiter(n)
+        user = {k.lstrip("-"): v for k, v in (s.options or {}).items()}
         taken = sorted(set(user) & set(_OWN_OPTIONS))
         if taken:
             raise InputError(
@@ -376,7 +372,7 @@ class PetscKrylov:
                 f"preconditioner={self.preconditioner!r} lacks in PETSc; use method='bicgstab'"
             )
         values = {
-            **self.kind.settings(self.restart),
+            **self.kind.settings(s.restart),
             **PC_TYPES.get(self.preconditioner).settings(comm.getSize()),
             **user,
         }
@@ -519,19 +515,15 @@ class PetscKrylov:
 def solve_petsc(
     A: sp.csr_array | Operator,
     b: np.ndarray,
+    settings: SolverOptions,
     *,
-    method: str,
-    preconditioner: str,
     x0: np.ndarray | None,
-    rtol: float,
-    atol: float,
-    maxiter: int | None,
     callback: Callable[[np.ndarray], object] | None = None,
-    restart: int | None = None,
-    stagnation: int | None = None,
-    options: Mapping[str, object] | None = None,
+    prebuilt: None = None,
 ) -> SolveResult:
-    """The petsc backend of :func:`isph.poisson.solve` (arguments checked there).
+    """The petsc backend of :func:`isph.poisson.solve` (arguments checked there; PETSc
+    builds its preconditioner from ``settings.preconditioner``, it takes no prebuilt
+    one).
 
     Every rank passes the same A and b; rank r hands PETSc its block of rows
     (:func:`block_bounds`), and every rank gets the whole x.  An
@@ -542,11 +534,11 @@ def solve_petsc(
     """
     PETSc = petsc()
     comm = PETSc.COMM_WORLD
-    kind = KSP_TYPES.get(method)
+    kind = KSP_TYPES.get(settings.method)
     free = isinstance(A, Operator)
     if kind.symmetric_only and not (A.symmetric if free else is_symmetric(A)):
         raise InputError(
-            f"method={method!r} needs a symmetric matrix and A is not symmetric; "
+            f"method={settings.method!r} needs a symmetric matrix and A is not symmetric; "
             "use method='qmr', 'gmres' or 'bicgstab'"
         )
     lo, hi = block_bounds(A.shape[0], comm.getSize())[comm.getRank() : comm.getRank() + 2]
@@ -558,9 +550,7 @@ def solve_petsc(
     else:
         mat = aij_matrix(row_scaled(A[lo:hi], s), comm)  # A is canonical: sorted columns
         pmat = None
-    krylov = PetscKrylov(
-        mat, method, preconditioner, rtol, atol, maxiter, restart, options, stagnation, pmat
-    )
+    krylov = PetscKrylov(mat, settings, pmat)
     local = None if callback is None else (lambda x: callback(allgather(x, comm)))
     res = krylov.solve(s * b[lo:hi], None if x0 is None else x0[lo:hi], local)
     krylov.destroy()

@@ -22,10 +22,11 @@ from .boundary import BoundaryConditions, parse_boundary
 from .defaults import DEFAULT_METHOD, DEFAULT_PRECONDITIONER, DEFAULT_RTOL
 from .fallback import FallbackChain
 from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS
+from .options import SolverOptions
 from .preconditioners import PRECONDITIONERS
 from .result import PoissonResult
 from .solvers import SOLVERS, solve_scipy
-from .system import PoissonSystem, SolverOptions, check_rows, with_dirichlet_values
+from .system import PoissonSystem, check_rows, with_dirichlet_values
 from .tolerance import AUTO, auto_rtol, resolve_rtol
 
 __all__ = [
@@ -56,17 +57,11 @@ class PoissonSetup:
     kernel: str
     laplacian: str
     density: np.ndarray | None
-    method: str
-    preconditioner: str
-    rtol: float
-    atol: float
-    maxiter: int | None
+    solver: SolverOptions  # the tolerance resolved to a number
     x0: np.ndarray | None
     periodic: Sequence[bool] | None = None
     box: tuple | None = None
     callback: Callable[[np.ndarray], None] | None = None
-    options: Mapping[str, object] | None = None
-    fallback: FallbackChain | None = None
 
     @property
     def n(self) -> int:
@@ -76,13 +71,6 @@ class PoissonSetup:
     def support(self) -> float:
         """The kernel support kappa (in units of h)."""
         return get_kernel(self.kernel).support
-
-    def solver_settings(self) -> dict:
-        """The Krylov settings, as keywords of :func:`isph.poisson.solve`."""
-        return dict(
-            method=self.method, rtol=self.rtol, atol=self.atol, maxiter=self.maxiter,
-            options=self.options,
-        )  # fmt: skip
 
 
 def lonely_particles(counts: np.ndarray, dirichlet: np.ndarray) -> np.ndarray:
@@ -212,10 +200,12 @@ def solve_poisson(
     setup = PoissonSetup(
         points=x, f=as_field(f, n, "f"), volume=as_field(volume, n, "volume", positive=True),
         h=as_field(h, n, "h", positive=True), bc=parse_boundary(n, d, dirichlet, neumann, robin),
-        kernel=kernel, laplacian=laplacian, density=rho, method=method,
-        preconditioner=preconditioner, rtol=rtol, atol=atol, maxiter=maxiter,
+        kernel=kernel, laplacian=laplacian, density=rho,
+        solver=SolverOptions(method=method, preconditioner=preconditioner, rtol=rtol,
+                             atol=atol, maxiter=maxiter, backend=backend, options=options,
+                             fallback=fallback),
         x0=None if x0 is None else as_field(x0, n, "x0"), periodic=periodic, box=box,
-        callback=callback, options=options, fallback=fallback,
+        callback=callback,
     )  # fmt: skip
     res = engine.poisson(setup)
     res.rtol = rtol
@@ -231,8 +221,7 @@ def _solve_here(setup: PoissonSetup) -> PoissonResult:
     t_nl = time.perf_counter() - t0
     res = solve_on_neighbours(
         nl, s.f, volume=s.volume, bc=s.bc, laplacian=s.laplacian, kernel=s.kernel,
-        density=s.density, preconditioner=s.preconditioner, x0=s.x0, callback=s.callback,
-        fallback=s.fallback, **s.solver_settings(),
+        density=s.density, x0=s.x0, callback=s.callback, solver=s.solver,
     )  # fmt: skip
     res.timings = {"neighbours": t_nl, **res.timings}
     return res
@@ -295,35 +284,26 @@ def solve_on_neighbours(
     laplacian: str = DEFAULT_LAPLACIAN,
     kernel: str = DEFAULT_KERNEL,
     density: np.ndarray | None = None,
-    method: str = "qmr",
-    preconditioner: str = "jacobi",
-    rtol: float = 1e-8,
-    atol: float = 0.0,
-    maxiter: int | None = None,
     x0: np.ndarray | None = None,
     callback: Callable[[np.ndarray], None] | None = None,
-    fallback: FallbackChain | None = None,
-    backend: str = DEFAULT_BACKEND,
-    options: Mapping[str, object] | None = None,
+    solver: SolverOptions | None = None,
 ) -> PoissonResult:
     """The stages of :func:`solve_poisson` after the neighbour search: one
-    :class:`~isph.poisson.system.PoissonSystem` set up on `nl` and solved once (its
-    set-up counted in the result's ``assembly`` time).  To solve the same particles
-    for several right-hand sides, keep the system and call its ``solve``.
+    :class:`~isph.poisson.system.PoissonSystem` set up on `nl` and solved once with
+    `solver` (:class:`~isph.poisson.options.SolverOptions`; its defaults when None),
+    the set-up counted in the result's ``assembly`` time.  To solve the same
+    particles for several right-hand sides, keep the system and call its ``solve``.
 
-    `fallback` (a :class:`~isph.poisson.fallback.FallbackChain`) takes over a solve
-    that fails; the links used are in ``result.fallbacks``.  `backend` and `options`
-    choose who solves the assembled system (:func:`isph.poisson.solve`): with
-    ``"petsc"`` under ``mpiexec``, every rank holds the same system and PETSc
-    spreads its rows over the ranks.
+    The solver's ``fallback`` (a :class:`~isph.poisson.fallback.FallbackChain`) takes
+    over a solve that fails; the links used are in ``result.fallbacks``.  Its
+    ``backend`` and ``options`` choose who solves the assembled system
+    (:func:`isph.poisson.solve`): with ``"petsc"`` under ``mpiexec``, every rank holds
+    the same system and PETSc spreads its rows over the ranks.
     """
     t_start = time.perf_counter()
     system = PoissonSystem(nl, volume=volume, bc=bc, laplacian=laplacian, kernel=kernel,
                            density=density)  # fmt: skip
-    opts = SolverOptions(method=method, preconditioner=preconditioner, rtol=rtol,
-                         atol=atol, maxiter=maxiter, backend=backend, options=options,
-                         fallback=fallback)  # fmt: skip
-    res = system.solve(f, x0=x0, options=opts, callback=callback)
+    res = system.solve(f, x0=x0, options=solver or SolverOptions(), callback=callback)
     res.timings["assembly"] += system.setup_seconds
     res.timings["total"] = time.perf_counter() - t_start
     return res

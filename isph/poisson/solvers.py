@@ -77,6 +77,7 @@ from .krylov import (
     run,
 )
 from .operator import Operator
+from .options import SolverOptions
 from .preconditioners import PRECONDITIONERS, Preconditioner, as_square_csr
 from .symmetry import is_symmetric
 from .tolerance import resolve_rtol
@@ -410,11 +411,11 @@ def solve(
         x0 = None if x0 is None else x0 / scale
         atol = atol / sb
         callback = _scaled_callback(callback, scale)
-    result = engine.solve(
-        A, b, method=method, preconditioner=preconditioner, x0=x0, rtol=rtol, atol=atol,
-        maxiter=maxiter, callback=callback, restart=restart, stagnation=stagnation,
-        options=options,
-    )  # fmt: skip
+    settings = SolverOptions(method=method, preconditioner=pc_name, rtol=rtol, atol=atol,
+                             maxiter=maxiter, backend=backend, options=options,
+                             restart=restart, stagnation=stagnation)  # fmt: skip
+    result = engine.solve(A, b, settings, x0=x0, callback=callback,
+                          prebuilt=preconditioner if prebuilt else None)  # fmt: skip
     if scale != 1.0:
         result.x = unscaled(result.x, scale)
     result.rtol = rtol
@@ -460,37 +461,31 @@ def warn_unconverged(result: SolveResult, stacklevel: int = 2) -> SolveResult:
 def solve_scipy(
     A: sp.csr_array,
     b: np.ndarray,
+    settings: SolverOptions,
     *,
-    method: str,
-    preconditioner: str | Preconditioner,
     x0: np.ndarray | None,
-    rtol: float,
-    atol: float,
-    maxiter: int | None,
     callback: Callable[[np.ndarray], object] | None,
-    restart: int | None,
-    stagnation: int | None = None,
-    options: Mapping[str, object] | None = None,
+    prebuilt: Preconditioner | None = None,
 ) -> SolveResult:
-    """The isph backend of :func:`solve` (arguments checked and scaled there, b != 0;
-    `options` is for backends that take them and is empty here)."""
+    """The isph backend of :func:`solve` (arguments checked and scaled there, b != 0):
+    isph's method ``settings.method`` preconditioned by `prebuilt`, or else by
+    ``settings.preconditioner`` built from A here (the PETSc options are empty)."""
+    method = settings.method
     func = SOLVERS.get(method)
-    build = PRECONDITIONERS.get(preconditioner) if isinstance(preconditioner, str) else None
-    pc_name = (
-        preconditioner
-        if build is not None
-        else getattr(preconditioner, "name", type(preconditioner).__name__)
-    )
-    kwargs = {} if restart is None else {"restart": int(restart)}
+    build = PRECONDITIONERS.get(settings.preconditioner) if prebuilt is None else None
+    pc_name = settings.preconditioner
+    if prebuilt is not None:
+        pc_name = getattr(prebuilt, "name", type(prebuilt).__name__)
+    kwargs = {} if settings.restart is None else {"restart": int(settings.restart)}
     with one_blas_thread():
         t0 = time.perf_counter()
-        M = preconditioner
+        M = prebuilt
         if build is not None:  # a name: built from A (an operator's approximation of it)
             M = build(A.approximation() if isinstance(A, Operator) else A)
         t1 = time.perf_counter()
         x, info, history = func(
-            A, b, x0, rtol=rtol, atol=atol, maxiter=maxiter, M=M, callback=callback,
-            stagnation=stagnation, **kwargs,
+            A, b, x0, rtol=settings.rtol, atol=settings.atol, maxiter=settings.maxiter, M=M,
+            callback=callback, stagnation=settings.stagnation, **kwargs,
         )  # fmt: skip
         t2 = time.perf_counter()
     # the driver ends on the true residual of the x it returns (history[-1] = ||b - A x||

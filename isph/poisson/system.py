@@ -12,8 +12,7 @@ points; :func:`isph.poisson.solve_poisson` is one set-up and one solve.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -22,7 +21,7 @@ import scipy.sparse.linalg as spla
 from ..errors import InputError, NeighbourError, particle_list
 from ..kernels import DEFAULT_KERNEL, get_kernel
 from ..neighbours import NeighbourList
-from .backends import BACKENDS, DEFAULT_BACKEND, get_backend
+from .backends import BACKENDS
 from .boundary import (
     ROW_DIRICHLET,
     BoundaryConditions,
@@ -32,63 +31,16 @@ from .boundary import (
     pinned,
     source_direction,
 )
-from .defaults import DEFAULT_METHOD, DEFAULT_PRECONDITIONER, DEFAULT_RTOL
-from .fallback import ChainedSolves, FallbackChain
+from .defaults import DEFAULT_PRECONDITIONER
+from .fallback import ChainedSolves
 from .floating import CsrPinned, solve_floating
 from .laplacian import DEFAULT_LAPLACIAN, LAPLACIANS
+from .options import SolverOptions
 from .preconditioners import PRECONDITIONERS
 from .result import PoissonResult
 from .solvers import SolveResult, safe_norm, solve
 
-__all__ = ["PoissonSystem", "SolverOptions", "check_rows", "with_dirichlet_values"]
-
-
-@dataclass(frozen=True)
-class SolverOptions:
-    """How a Poisson system is solved, in scipy's terms.
-
-    Attributes
-    ----------
-    method, preconditioner : str
-        Names of the backend's methods and preconditioners (:mod:`isph.poisson.defaults`:
-        QMR + AMG).
-    rtol, atol, maxiter
-        Stop when ||b - A u|| <= max(rtol ||b||, atol), or after `maxiter` iterations.
-    backend : str
-        Who solves the assembled system (:data:`isph.poisson.BACKENDS`).
-    options : mapping, optional
-        The backend's own options (PETSc's).
-    fallback : FallbackChain, optional
-        What takes over a failed solve (:mod:`isph.poisson.fallback`).
-    """
-
-    method: str = DEFAULT_METHOD
-    preconditioner: str = DEFAULT_PRECONDITIONER
-    rtol: float = DEFAULT_RTOL
-    atol: float = 0.0
-    maxiter: int | None = None
-    backend: str = DEFAULT_BACKEND
-    options: Mapping[str, object] | None = None
-    fallback: FallbackChain | None = None
-
-    def check(self) -> SolverOptions:
-        """Refuse unknown names and bad numbers (naming the field); returns self."""
-        get_backend(self.backend).check(self.method, self.preconditioner, self.options)
-        if self.fallback is not None:
-            self.fallback.plan(self.method, self.preconditioner, self.maxiter,
-                               backend=self.backend)  # fmt: skip
-        for name in ("rtol", "atol"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
-                raise InputError(f"{name} must be a finite number >= 0; got {value!r}")
-        if self.maxiter is not None and not (isinstance(self.maxiter, int) and self.maxiter > 0):
-            raise InputError(f"maxiter must be a positive integer or None; got {self.maxiter!r}")
-        return self
-
-    def krylov(self) -> dict:
-        """The keywords of :func:`isph.poisson.solve` (but the preconditioner)."""
-        return dict(method=self.method, rtol=self.rtol, atol=self.atol, maxiter=self.maxiter,
-                    backend=self.backend, options=self.options)  # fmt: skip
+__all__ = ["PoissonSystem", "check_rows", "with_dirichlet_values"]
 
 
 class PoissonSystem:
