@@ -65,10 +65,10 @@ def test_a_backend_gets_the_settings_as_one_checked_options_object(monkeypatch) 
     isph backend then solves as it was asked (GMRES's restart length reaches it)."""
     import dataclasses
 
+    import scipy.sparse as sp
+
     from isph.poisson import SolverOptions
     from isph.poisson.fallback import DEFAULT_CHAIN
-
-    import scipy.sparse as sp
 
     T = sp.diags_array([-np.ones(19), 2.0 * np.ones(20), -np.ones(19)], offsets=[-1, 0, 1])
     A = sp.csr_array(sp.kron(T, sp.eye(20)) + sp.kron(sp.eye(20), T))  # a 20 x 20 Laplacian

@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..integrators import SCHEMES, AdamsBashforth, TimeScheme
 from .caches import PreconditionerCache, ToleranceCache
 from .weights import ZeroSumSolver
+
+if TYPE_CHECKING:
+    from .step import StepOperators
 
 __all__ = ["PreconditionerCache", "StepState", "ToleranceCache"]
 
@@ -39,7 +42,7 @@ class StepState:
     preconditioner : PreconditionerCache
     tolerance : ToleranceCache
         The resolved ``rtol = "auto"`` of the pressure solve.
-    geometry : object
+    geometry : StepOperators or None
         Transient: a fixed frame's neighbours and operators (never saved; rebuilt
         identically from the positions).
     ids : ndarray of int or None
@@ -53,7 +56,7 @@ class StepState:
     preconditioner: PreconditionerCache = field(default_factory=PreconditionerCache)
     tolerance: ToleranceCache = field(default_factory=ToleranceCache)
     zero_sums: ZeroSumSolver | None = None  # made by the step
-    geometry: Any = None
+    geometry: StepOperators | None = None
     ids: np.ndarray | None = None
 
     def time_scheme(self, name: str) -> TimeScheme:
