@@ -50,7 +50,8 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
     blocks = [(fluid, FLUID, None, -1)]
     owner = np.zeros(0, dtype=int)
     if scene.walls:
-        _, _, _, dummy, owner = box_walls(scene.lo, scene.hi, dx, scene.walls, scene.wall_layers)
+        lo, hi = _through_open_sides(scene, physics)
+        _, _, _, dummy, owner = box_walls(lo, hi, dx, scene.walls, scene.wall_layers)
         normals = np.zeros_like(dummy)
         for k, side in enumerate(SIDES[: 2 * d]):
             a, sgn = side_axis(side)
@@ -62,14 +63,30 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
         )
         blocks.append((solid_x, WALL, solid_normals, -1))
         owner = np.concatenate([owner, solid_owner])
+    buffers = physics.buffer_particles()
+    for points, label in buffers:
+        blocks.append((points, WALL, None, label))
     ps = ParticleSet.assemble(d, blocks, scene.rho0, dx**d)
-    ps.wall[fluid.shape[0] :] = owner
+    ps.wall[fluid.shape[0] : fluid.shape[0] + owner.size] = owner
     if scene.jitter > 0:
         f = ps.fluid
         moved = jitter(ps.x[f], dx, scene.jitter, seed=1)
         wrap(moved, scene, physics.periodic_axes(d))
         ps.x[f] = moved
     return apply_initial_fields(ps, scene)
+
+
+def _through_open_sides(scene: Scene, physics: Physics) -> tuple[np.ndarray, np.ndarray]:
+    """The box the walls are built on: the domain's, run on through the buffers of the
+    open faces (so that the fluid beside an inflow or outflow sees the walls)."""
+    lo, hi = np.array(scene.lo, float), np.array(scene.hi, float)
+    for side, depth in physics.open_sides().items():
+        a, sgn = side_axis(side)
+        if sgn > 0:
+            hi[a] += depth
+        else:
+            lo[a] -= depth
+    return lo, hi
 
 
 def apply_initial_fields(ps: ParticleSet, scene: Scene) -> ParticleSet:

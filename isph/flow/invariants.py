@@ -4,7 +4,8 @@
 after each step it checks what must hold exactly, whatever the flow does:
 
 * mass is conserved exactly: the fluid particles and their masses are those of
-  the start, bit for bit;
+  the start, bit for bit (with open boundaries: of the start and of those that
+  entered, less those that left, ``extra["open"]``);
 * no NaN or inf in positions, velocities or pressures;
 * no fluid particle inside a wall: every fluid coordinate on the fluid side of
   every wall face (:func:`isph.flow.walls.inside_walls`; the step holds particles a
@@ -55,6 +56,8 @@ class InvariantCheck:
     def __call__(self, sim: Simulation, record: object = None) -> None:
         ps, scene = sim.particles, sim.scene
         where = f"after step {sim.steps} (t = {sim.t:.6g})"
+        if "open" in ps.extra:  # open boundaries: the fluid that entered and left
+            self._exchange(ps)
         fluid, mass = self._fluid_masses(ps)
         if not np.array_equal(fluid, self.fluid):
             raise InvariantError(
@@ -73,6 +76,19 @@ class InvariantCheck:
         solids = sim.physics.place_solids(scene.solids, sim.t)
         for side, inside in inside_walls(ps, scene.walls, scene.dx, solids).items():
             raise InvariantError(f"fluid inside the {side} {where}: {_named(ps, inside)}")
+
+
+    def _exchange(self, ps) -> None:
+        """Take the step's exchange through open boundaries into the expected fluid:
+        the particles that left it (``extra["open"]`` -1) out, those that entered (+1)
+        in, with their masses."""
+        flag, ids = ps.extra["open"], ps.extra["id"]
+        keep = ~np.isin(self.fluid, ids[flag == -1])
+        entered = np.flatnonzero(flag == 1)
+        fluid = np.concatenate([self.fluid[keep], ids[entered]])
+        mass = np.concatenate([self.mass[keep], ps.m[entered]])
+        o = np.argsort(fluid, kind="stable")
+        self.fluid, self.mass = fluid[o], mass[o]
 
 
 def _named(ps, idx: np.ndarray) -> str:

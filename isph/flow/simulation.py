@@ -88,6 +88,8 @@ class Simulation:
         ps.extra.setdefault("divergence", np.zeros(ps.n))
         if self.physics.free_surface:
             ps.extra.setdefault("free_surface", np.zeros(ps.n, dtype=np.int8))
+        if self.physics.provides("exchange"):  # who entered (+1) and left (-1) the fluid
+            ps.extra.setdefault("open", np.zeros(ps.n, dtype=np.int8))
 
     @property
     def surfaces(self) -> list[SurfaceQuadrature]:

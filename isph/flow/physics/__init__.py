@@ -15,6 +15,7 @@ from . import (  # noqa: F401  (registration)
     gravity,
     moving_solids,
     moving_walls,
+    open_boundaries,
     periodic,
     shifting,
     viscosity,

@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from ..scene import Scene
     from ..solids import Solid
     from .free_surface import Surface
+    from .open_boundaries import Exchange
 
 __all__ = ["HOOKS", "PHYSICS", "Param", "Physics", "Term"]
 
@@ -37,6 +38,7 @@ HOOKS = (
     "shift",
     "fixed_frame",
     "place_solids",
+    "exchange",
 )
 
 
@@ -157,6 +159,31 @@ class Term:
         """Relabel the memory after the run's particles were put in `order`."""
         if self.potential is not None:
             self.potential.permute(order)
+
+    def exchange(self, ps: ParticleSet, t: float) -> Exchange:
+        """After a step: particles that enter and leave the fluid through open
+        boundaries (in place on `ps`).  A term that provides it answers
+        :meth:`open_sides`, :meth:`buffer_particles`, :meth:`buffer_rows` and
+        :meth:`outflow_rows` too."""
+        raise self._not_provided("exchange")
+
+    def open_sides(self) -> dict[str, float]:
+        """The domain faces the term opens, with the depth of their buffers (with
+        ``exchange``): the walls beside them run on through the buffers."""
+        return {}
+
+    def buffer_particles(self) -> list[tuple[np.ndarray, int]]:
+        """(points, wall label) blocks of boundary particles to build (with ``exchange``)."""
+        return []
+
+    def buffer_rows(self, ps: ParticleSet) -> np.ndarray:
+        """The term's boundary particles, data without ghost fits (with ``exchange``)."""
+        return np.zeros(ps.n, dtype=bool)
+
+    def outflow_rows(self, ps: ParticleSet) -> np.ndarray:
+        """The boundary particles whose velocity takes the closed problem's flux
+        correction (with ``exchange``)."""
+        return np.zeros(ps.n, dtype=bool)
 
     def _not_provided(self, hook: str) -> NotImplementedError:
         return NotImplementedError(f"effect {self.NAME!r} does not provide the hook {hook!r}")
@@ -356,6 +383,33 @@ class Physics:
         for term in self._hooks["shift"]:
             out += term.shift(ctx)
         return out
+
+    def open_sides(self) -> dict[str, float]:
+        """The domain faces open boundaries open, with their buffers' depths."""
+        return {s: depth for term in self._hooks["exchange"]
+                for s, depth in term.open_sides().items()}  # fmt: skip
+
+    def buffer_particles(self) -> list[tuple[np.ndarray, int]]:
+        """The open boundaries' particle blocks to build (points, wall label)."""
+        return [b for term in self._hooks["exchange"] for b in term.buffer_particles()]
+
+    def buffer_rows(self, ps: ParticleSet) -> np.ndarray | None:
+        """The open boundaries' particles (None without open boundaries)."""
+        terms = self._hooks["exchange"]
+        if not terms:
+            return None
+        return np.logical_or.reduce([term.buffer_rows(ps) for term in terms])
+
+    def outflow_rows(self, ps: ParticleSet) -> np.ndarray | None:
+        """The outflow particles that take the flux correction (None without)."""
+        terms = self._hooks["exchange"]
+        if not terms:
+            return None
+        return np.logical_or.reduce([term.outflow_rows(ps) for term in terms])
+
+    def exchange(self, ps: ParticleSet, t: float) -> list[Exchange]:
+        """Every open boundary's exchange after a step (empty without one)."""
+        return [term.exchange(ps, t) for term in self._hooks["exchange"]]
 
     def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """The terms' memories: arrays ``<name>.<key>``, meta by term name."""

@@ -96,14 +96,21 @@ def pin(K: sp.csr_matrix | PressureOperator, b: np.ndarray, groups: list[np.ndar
 
 
 def compatible_boundary_flux(
-    proj: Projection, nl: NeighbourList, F: np.ndarray, group: np.ndarray, data: BoundaryData
+    proj: Projection,
+    nl: NeighbourList,
+    F: np.ndarray,
+    group: np.ndarray,
+    data: BoundaryData,
+    on: np.ndarray | None = None,
 ) -> BoundaryData:
     """The wall data of a closed group made compatible: `data` with its flux
     1_c^T c_B over the group removed (a new value; `data` is not changed).
 
     The flux is linear in the wall velocities u_B with gradient g_b = -(V G y)_b,
     y = R 1_c (the symmetric gradient at the wall particle); u_B -> u_B -
-    (flux / |g|^2) g is the smallest change that makes it zero.
+    (flux / |g|^2) g is the smallest change that makes it zero.  `on` (bool (n,),
+    optional) restricts the change to those boundary particles (an outflow: the
+    mass that enters leaves there), when some of them are in reach.
     """
     flux = float(data.c_b[group].sum())
     if flux == 0.0:
@@ -114,6 +121,8 @@ def compatible_boundary_flux(
     volume = np.ones(nl.n)
     g = -symmetric_gradient(nl, F, y, volume)
     g[proj.fluid] = 0.0
+    if on is not None and (g[on] != 0.0).any():
+        g[~on] = 0.0
     norm2 = float((g * g).sum())
     if norm2 == 0.0:
         return data

@@ -123,6 +123,7 @@ def pressure_space(
     h: float,
     mirror_offsets: np.ndarray | None = None,
     slip: SlipReflections | None = None,
+    data_rows: np.ndarray | None = None,
 ) -> PressureSpace:
     """Build R and the affine offsets; see the module docstring.
 
@@ -140,6 +141,9 @@ def pressure_space(
     slip : SlipReflections, optional
         The free-slip boundary particles (:func:`isph.flow.walls.slip_reflections`):
         their ghost fits are evaluated at the mirror point, unconstrained.
+    data_rows : bool (n,), optional
+        Boundary particles whose own velocity is the data viscous terms read (open
+        boundaries' buffers): no ghost fit.
 
     The fit reaches ``FIT_RANGE`` h, beyond one support: its fluid is gathered in
     two hops through fluid neighbours of the list (pair vectors add up hop by hop,
@@ -169,6 +173,10 @@ def pressure_space(
             *args, np.ascontiguousarray(mirror_offsets, float), at_mirror, 2, radius, radius,
             MIN_FIT_QUADRATIC[d], MAX_CONDITION_GHOST,
         )  # fmt: skip
+        if data_rows is not None:  # their own velocity is the data: no ghost
+            keep = ~data_rows[m_rows]
+            m_rows, m_cols, m_vals = m_rows[keep], m_cols[keep], m_vals[keep]
+            wall_weight = np.where(data_rows, 0.0, wall_weight)
         ghost = from_entries(m_rows, m_cols, m_vals, (n, n))
     return PressureSpace(idx, R, offset, int(linear), data, ghost, wall_weight, slip)
 

@@ -121,7 +121,9 @@ class StepRecord:
     energy books of the step (:mod:`isph.flow.energy`: "start", "end", the entries
     and the "residual" they leave); ``spray`` counts the fluid particles that moved
     ballistically (:func:`spray_particles`); ``forces`` the force and moment on every
-    solid (:func:`isph.flow.forces.solid_forces`, empty without solids).
+    solid (:func:`isph.flow.forces.solid_forces`, empty without solids); ``mass`` the
+    fluid's mass after the step, of which ``mass_in`` entered and ``mass_out`` left
+    through open boundaries in it.
     """
 
     t: float
@@ -137,6 +139,9 @@ class StepRecord:
     energy: dict[str, float] = field(default_factory=dict)
     spray: int = 0
     forces: dict[str, float] = field(default_factory=dict)
+    mass: float = math.nan
+    mass_in: float = 0.0
+    mass_out: float = 0.0
 
 
 def time_step(ps: ParticleSet, scene: Scene, physics: Physics) -> float:
@@ -180,7 +185,9 @@ def advance(
     t_start = time.perf_counter()
     active = active_particles(ps, scene, physics)
     if active.all():
-        return _timed(_advance(ps, scene, physics, t, dt, state), t_start)
+        rec = _advance(ps, scene, physics, t, dt, state)
+        _exchange(ps, physics, t + dt, rec)
+        return _timed(rec, t_start)
     idx = np.flatnonzero(active)
     part = ps.take(idx)
     part_state = state.restricted(idx)
@@ -191,7 +198,31 @@ def advance(
     walls = StepContext.start(scene, ps, t, dt, None, u=ps.v)
     physics.wall_velocity(walls)  # idle walls move with their wall
     ps.x[idle] += walls.wall_displacement[idle]
+    _exchange(ps, physics, t + dt, rec)
     return _timed(rec, t_start)
+
+
+def _exchange(ps: ParticleSet, physics: Physics, t: float, rec: StepRecord) -> None:
+    """The open boundaries' exchange after the step: the fluid mass and the mechanical
+    energy that entered and left, booked in `rec` (E at the step's end is the new
+    fluid's), and each particle's part in it in ``extra["open"]`` (+1 entered, -1
+    left)."""
+    changes = physics.exchange(ps, t)
+    if not changes:
+        return
+    entered = np.concatenate([c.entered for c in changes])
+    left = np.concatenate([c.left for c in changes])
+    g = physics.body_force(ps.dim)
+    e_in, e_out = (energy.kinetic(ps.m[i], ps.v[i]) + energy.potential(ps.m[i], ps.x[i], g)
+                   for i in (entered, left))  # fmt: skip
+    rec.mass_in, rec.mass_out = float(ps.m[entered].sum()), float(ps.m[left].sum())
+    rec.mass = float(ps.m[ps.kind == FLUID].sum())
+    if rec.energy:
+        rec.energy["open.in"], rec.energy["open.out"] = e_in, -e_out
+        rec.energy["end"] += e_in - e_out
+    flags = np.zeros(ps.n, dtype=np.int8)
+    flags[entered], flags[left] = 1, -1
+    ps.extra["open"] = flags
 
 
 def _timed(rec: StepRecord, t_start: float) -> StepRecord:
@@ -275,6 +306,7 @@ def _advance(
         rtol=corr.rtol,
         energy=pred.books,
         spray=int(pred.spray.sum()),
+        mass=float(ps.m[ps.kind == FLUID].sum()),
     )
 
 
@@ -462,8 +494,9 @@ def _boundary_data(
             p_surface += stress
     r = geo.space.affine(acc_b, scene.rho0, p_surface)
     data = geo.projection.boundary_data(nl, geo.weights, ps.v, r, ctx.surface_mask)
+    outflow = physics.outflow_rows(ps)
     for group in geo.groups:
-        data = compatible_boundary_flux(geo.projection, nl, geo.weights, group, data)
+        data = compatible_boundary_flux(geo.projection, nl, geo.weights, group, data, outflow)
     return data
 
 
@@ -474,17 +507,22 @@ def ghost_field(ps: ParticleSet, scene: Scene, physics: Physics, t: float = 0.0)
     and centrelines interpolate."""
     nl = _neighbours(ps, scene, _periodic(physics, scene))
     fluid, wall = ps.kind == FLUID, ps.kind == WALL
-    space = _pressure_space(nl, ps, scene, fluid, fluid, physics.place_solids(scene.solids, t))
+    space = _pressure_space(nl, ps, scene, physics, fluid, fluid,
+                            physics.place_solids(scene.solids, t))  # fmt: skip
     return ghost_velocities(ps.v, space.ghost, space.wall_weight, wall, space.slip)
 
 
-def _pressure_space(nl, ps, scene: Scene, fluid, unknown, solids) -> PressureSpace:
+def _pressure_space(
+    nl, ps, scene: Scene, physics: Physics, fluid, unknown, solids
+) -> PressureSpace:
     """The step's pressure space, with the wall particles' mirror points and the
-    free-slip walls' reflections for the ghost velocities."""
+    free-slip walls' reflections for the ghost velocities (none for the open
+    boundaries' buffers, whose velocities are data)."""
     mirrors = mirror_offsets(ps, scene.walls, scene.dx, solids)
     slip = slip_reflections(ps, scene.walls, scene.free_slip, scene.dx, solids)
     return pressure_space(nl, fluid, unknown, ps.kind == WALL, h=scene.h,
-                          mirror_offsets=mirrors, slip=slip)  # fmt: skip
+                          mirror_offsets=mirrors, slip=slip,
+                          data_rows=physics.buffer_rows(ps))  # fmt: skip
 
 
 def _neighbours(ps: ParticleSet, scene: Scene, periodic) -> NeighbourList:
@@ -506,7 +544,7 @@ def _build_geometry(step: _Step, ctx: StepContext, fluid, unknown) -> StepOperat
             state.zero_sums = ZeroSumSolver()
         weights = pair_weights(scene.projection.weights, nl, kgf, V, fluid, unknown,
                                state.zero_sums)  # fmt: skip
-        space = _pressure_space(nl, ps, scene, fluid, unknown, ctx.solids)
+        space = _pressure_space(nl, ps, scene, step.physics, fluid, unknown, ctx.solids)
     with timer.stage("assembly"):
         eps = scene.projection.theta(ctx.surface_mask is not None)
         operator = scene.projection.operator

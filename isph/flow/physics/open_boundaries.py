@@ -1,0 +1,294 @@
+"""Open boundaries: an inflow with a prescribed velocity and a zero-gradient outflow.
+
+A scene names ``open_boundaries`` with an ``inflow`` and an ``outflow`` on two faces
+of its domain box that are not walls.  Beyond each such face lies a buffer of
+``layers`` lattice layers (at least the kernel's support, as wall layers are):
+
+* **inflow buffer**: boundary particles (kind WALL) carrying the prescribed velocity
+  u_in(x, t), moved with it; their velocity is the projection's wall data c_B, their
+  pressure is extrapolated from the fluid as a wall particle's is, with the
+  acceleration du_in/dt in its Neumann offset.  A buffer particle that crosses the
+  face becomes fluid (with the velocity it has), and a new buffer particle takes its
+  place one buffer length behind it (the same lane), so the buffer stays full;
+* **outflow buffer**: a fluid particle that crosses the outflow face becomes a
+  boundary particle whose velocity is the zero-gradient continuation of the fluid's,
+  the Shepard mean of the fluid velocities in its kernel support (a particle with no
+  fluid in reach keeps its velocity), and moves with it; past the buffer's end it is
+  removed.
+
+The wall data of the closed pressure problem are made compatible on the outflow
+particles alone (the net flux through the discrete boundary is taken off the
+outflow, :func:`isph.flow.projection.gauge.compatible_boundary_flux`): mass leaves as
+it enters.  Both buffers enter the step as boundary data only, so the projection's
+operators and their non-expansive bound are those of a walled scene.
+
+The particle count is kept: removed particles are parked in a reserve block beyond
+the outflow buffer (out of every fluid support, so no step computes with them), and
+new inflow particles are taken from it; ``reserve`` sets its size in buffer lengths.
+Each step records the fluid mass that entered and left (``StepRecord.mass_in``,
+``mass_out``), and the energy books the mechanical energy carried in and out
+(``open.in``, ``open.out``).  The buffer-particle method follows Lastiwka, Basa &
+Quinlan (2009), Int. J. Numer. Meth. Fluids 61:709, and the inlet/outlet managers of
+PySPH (Ramachandran et al. 2021); the zero-gradient outflow is their "do-nothing"
+condition on the velocity.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ...errors import InputError, SolverBreakdownError
+from ...geometry import SIDES, lattice, side_axis
+from ...kernels import get_kernel
+from ...particles import FLUID, WALL, ParticleSet
+from .base import Param, Term, register
+
+if TYPE_CHECKING:
+    from ..projection.context import StepContext
+
+__all__ = ["INFLOW", "OUTFLOW", "RESERVE", "Exchange", "OpenBoundaries"]
+
+#: the ``ParticleSet.wall`` labels of the buffers and the reserve (beyond the solids')
+INFLOW, OUTFLOW, RESERVE = 120, 121, 122
+
+
+@dataclass(frozen=True)
+class Exchange:
+    """What one step's exchange did: the particles that became fluid at the inflow
+    (`entered`) and those that left it at the outflow (`left`), as indices."""
+
+    entered: np.ndarray
+    left: np.ndarray
+
+
+def _side(value: Any, scene) -> bool:
+    return isinstance(value, str) and value in SIDES[: 2 * scene.dim] and value not in scene.walls
+
+
+def _inflow(value: Any, scene) -> bool:
+    if not isinstance(value, dict) or set(value) - {"side", "velocity"} or "side" not in value:
+        return False
+    if not _side(value["side"], scene):
+        return False
+    vel = value.get("velocity")
+    if callable(vel):
+        return True
+    v = np.asarray(vel, dtype=float)
+    return v.shape == (scene.dim,) and bool(np.isfinite(v).all())
+
+
+def _outflow(value: Any, scene) -> bool:
+    return (isinstance(value, dict) and set(value) <= {"side"} and "side" in value
+            and _side(value["side"], scene))  # fmt: skip
+
+
+class OpenBoundaries(Term):
+    """An inflow u = u_in(x, t) and a zero-gradient outflow through buffer layers of
+    boundary particles, particles created at the inflow and removed at the outflow
+    (see the module docstring; Lastiwka, Basa & Quinlan 2009)."""
+
+    NAME = "open_boundaries"
+    PARAMS = {
+        "inflow": Param(None, _inflow,
+                        "{'side': a face that is no wall, 'velocity': vector or u(x, t)}", "m/s"),
+        "outflow": Param(None, _outflow, "{'side': a face that is no wall}"),
+        "layers": Param(0, lambda v, s: isinstance(v, int) and v >= 0,
+                        "buffer layers (0: scene.wall_layers)"),
+        "reserve": Param(2.0, lambda v, s: 0 < float(v) < 100,
+                         "parked particles, in inflow buffers"),
+    }  # fmt: skip
+
+    def __init__(self, scene, **params) -> None:
+        super().__init__(scene, **params)
+        inflow, outflow = self.params["inflow"], self.params["outflow"]
+        if inflow["side"] == outflow["side"]:
+            raise InputError("effect 'open_boundaries': inflow and outflow need two faces")
+        self.layers = self.params["layers"] or scene.wall_layers
+        self.length = self.layers * scene.dx
+        vel = inflow.get("velocity", np.zeros(scene.dim))
+        self._velocity = vel if callable(vel) else _uniform(np.asarray(vel, dtype=float))
+        self.sides = (inflow["side"], outflow["side"])
+        self._next_id: int | None = None
+        self._check_periodic()
+
+    def _check_periodic(self) -> None:
+        periodic = self.scene.effects.get("periodic", {}) or {}
+        axes = set(periodic.get("axes", ()))
+        for side in self.sides:
+            if side[0] in axes:
+                raise InputError(f"effect 'open_boundaries': side {side!r} is on a periodic axis")
+
+    # --- geometry ------------------------------------------------------------------
+    def _face(self, side: str) -> tuple[int, int, float]:
+        a, sgn = side_axis(side)
+        return a, sgn, float(self.scene.hi[a] if sgn > 0 else self.scene.lo[a])
+
+    def _slab(self, side: str, start: float, depth: float) -> np.ndarray:
+        """Lattice points of the slab from `start` to `start + depth` (in units of the
+        face's outward direction) beyond `side`, across the domain."""
+        a, sgn, face = self._face(side)
+        lo, hi = np.array(self.scene.lo, float), np.array(self.scene.hi, float)
+        near, far = face + sgn * start, face + sgn * (start + depth)
+        lo[a], hi[a] = min(near, far), max(near, far)
+        return lattice(lo, hi, self.scene.dx)
+
+    def open_sides(self) -> dict[str, float]:
+        """The faces the term opens and its buffers' depth (the walls beside them run on
+        through the buffers)."""
+        return dict.fromkeys(self.sides, self.length)
+
+    def buffer_particles(self) -> list[tuple[np.ndarray, int]]:
+        """(points, label) of the inflow and outflow buffers and the reserve."""
+        sc = self.scene
+        support = 2.0 * sc.h * 2.0  # two supports of any registered kernel (kappa <= 2 h)
+        inflow = self._slab(self.sides[0], 0.0, self.length)
+        reserve_depth = max(1, round(float(self.params["reserve"]) * self.layers)) * sc.dx
+        gap = self.length + 2.0 * support
+        reserve = self._slab(self.sides[1], gap, reserve_depth)
+        return [(inflow, INFLOW), (np.zeros((0, sc.dim)), OUTFLOW), (reserve, RESERVE)]
+
+    def buffer_rows(self, ps: ParticleSet) -> np.ndarray:
+        """The open boundaries' particles (bool (n,)): boundary data without ghost fits."""
+        return (ps.kind == WALL) & (ps.wall >= INFLOW)
+
+    def outflow_rows(self, ps: ParticleSet) -> np.ndarray:
+        return (ps.kind == WALL) & (ps.wall == OUTFLOW)
+
+    # --- velocities ----------------------------------------------------------------
+    def _inflow_velocity(self, x: np.ndarray, t: float) -> np.ndarray:
+        v = np.asarray(self._velocity(x, t), dtype=float)
+        if v.shape != x.shape or not np.isfinite(v).all():
+            raise InputError(
+                f"effect 'open_boundaries': the inflow velocity must return finite values of "
+                f"shape {x.shape}; got {v.shape} at t = {t:.6g}"
+            )
+        return v
+
+    def set_wall_velocity(self, ps: ParticleSet, t: float) -> None:
+        on = (ps.kind == WALL) & (ps.wall == INFLOW)
+        ps.v[on] = self._inflow_velocity(ps.x[on], t)
+
+    def wall_velocity(self, ctx: StepContext) -> None:
+        """The inflow particles take u_in at t + dt (its change their acceleration) and
+        move with the step's mean; the outflow ones the zero-gradient velocity and move
+        with it."""
+        ps, t, dt = ctx.particles, ctx.t, ctx.dt
+        on = np.flatnonzero((ps.kind == WALL) & (ps.wall == INFLOW))
+        old = self._inflow_velocity(ps.x[on], t)
+        new = self._inflow_velocity(ps.x[on], t + dt)
+        ps.v[on] = new
+        ctx.wall_acceleration[on] = (new - old) / dt
+        ctx.wall_displacement[on] = 0.5 * (old + new) * dt
+        out = np.flatnonzero(self.outflow_rows(ps))
+        if out.size and ctx.nl is not None:
+            ps.v[out] = _shepard_fluid_velocity(ctx, out)
+            ctx.wall_displacement[out] = ps.v[out] * dt
+
+    # --- the exchange after a step --------------------------------------------------
+    def exchange(self, ps: ParticleSet, t: float) -> Exchange:
+        """Inflow particles past the face become fluid (each replaced one buffer length
+        behind), fluid past the outflow face joins the outflow buffer, outflow particles
+        past its end are parked in the reserve; returns the change of the fluid."""
+        if self._next_id is None:
+            self._next_id = int(ps.extra["id"].max()) + 1 if ps.n else 0
+        a_in, s_in, f_in = self._face(self.sides[0])
+        depth_in = s_in * (ps.x[:, a_in] - f_in)  # > 0 beyond the inflow face
+        entered = np.flatnonzero((ps.kind == WALL) & (ps.wall == INFLOW) & (depth_in < 0))
+        a_out, s_out, f_out = self._face(self.sides[1])
+        depth_out = s_out * (ps.x[:, a_out] - f_out)
+        left = np.flatnonzero((ps.kind == FLUID) & (depth_out > 0))
+        gone = np.flatnonzero((ps.kind == WALL) & (ps.wall == OUTFLOW)
+                              & (depth_out > self.length))  # fmt: skip
+        # the replacements of the entered ones, one buffer length behind each
+        fresh = ps.x[entered].copy()
+        fresh[:, a_in] += s_in * self.length
+        ps.kind[entered] = FLUID
+        ps.wall[entered] = -1
+        ps.kind[left] = WALL
+        ps.wall[left] = OUTFLOW
+        self._park(ps, gone)
+        self._place(ps, fresh, t)
+        return Exchange(entered, left)
+
+    def _park(self, ps: ParticleSet, idx: np.ndarray) -> None:
+        """Return particles to the reserve (at its free lattice points)."""
+        if not idx.size:
+            return
+        spots = self._free_reserve_spots(ps, idx.size)
+        ps.x[idx] = spots
+        ps.v[idx] = 0.0
+        ps.p[idx] = 0.0
+        ps.wall[idx] = RESERVE
+
+    def _free_reserve_spots(self, ps: ParticleSet, count: int) -> np.ndarray:
+        sc = self.scene
+        reserve = self.buffer_particles()[2][0]
+        taken = (ps.kind == WALL) & (ps.wall == RESERVE)
+        key = _keys(reserve, sc.lo, sc.dx)
+        used = set(map(tuple, _keys(ps.x[taken], sc.lo, sc.dx))) if taken.any() else set()
+        free = [k for k in range(reserve.shape[0]) if tuple(key[k]) not in used]
+        if len(free) < count:
+            raise SolverBreakdownError(
+                "effect 'open_boundaries': the reserve holds no free place for the particles "
+                "leaving the outflow buffer (a larger 'reserve')"
+            )
+        return reserve[free[:count]]
+
+    def _place(self, ps: ParticleSet, points: np.ndarray, t: float) -> None:
+        """New inflow particles at `points`, taken from the reserve."""
+        if not points.shape[0]:
+            return
+        pool = np.flatnonzero((ps.kind == WALL) & (ps.wall == RESERVE))
+        if pool.size < points.shape[0]:
+            raise SolverBreakdownError(
+                f"effect 'open_boundaries': the reserve ran out at t = {t:.6g} "
+                f"({pool.size} parked, {points.shape[0]} needed; set a larger 'reserve')"
+            )
+        idx = pool[-points.shape[0]:]  # the last parked first: the reserve stays packed
+        ps.x[idx] = points
+        ps.v[idx] = self._inflow_velocity(points, t)
+        ps.p[idx] = 0.0
+        ps.wall[idx] = INFLOW
+        ps.rho[idx] = self.scene.rho0
+        ps.m[idx] = self.scene.rho0 * self.scene.dx**self.scene.dim
+        ids = np.arange(self._next_id, self._next_id + idx.size)
+        ps.extra["id"][idx] = ids  # a new particle: a new id
+        self._next_id += idx.size
+
+    # --- memory ---------------------------------------------------------------------
+    def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        return {}, {"next_id": self._next_id}
+
+    def load_state_dict(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        self._next_id = meta.get("next_id")
+
+
+def _uniform(v: np.ndarray) -> Callable[[np.ndarray, float], np.ndarray]:
+    return lambda x, t: np.broadcast_to(v, x.shape).copy()
+
+
+def _keys(x: np.ndarray, lo, dx: float) -> np.ndarray:
+    return np.rint((x - np.asarray(lo)) / dx - 0.5).astype(np.int64)
+
+
+def _shepard_fluid_velocity(ctx: StepContext, rows: np.ndarray) -> np.ndarray:
+    """sum_j W_ij V_j u_j / sum_j W_ij V_j over the fluid neighbours j of each row
+    (rows without fluid in reach keep their velocity)."""
+    nl, ps = ctx.nl, ctx.particles
+    fluid = ps.kind == FLUID
+    out = ps.v[rows].copy()
+    kernel = get_kernel(ctx.scene.kernel)
+    for k, i in enumerate(rows):
+        sl = slice(nl.indptr[i], nl.indptr[i + 1])
+        js = nl.indices[sl]
+        w = kernel.W(nl.r[sl], nl.h[i], ps.dim) * ps.volume[js] * fluid[js]
+        if w.sum() > 0:
+            out[k] = w @ ps.v[js] / w.sum()
+    return out
+
+
+register(OpenBoundaries)
