@@ -45,28 +45,34 @@ def channel(nx: int = 10, nu: float = 1.0, t_end: float = 1.0, **open_kw) -> Sce
     )  # fmt: skip
 
 
-@pytest.fixture(scope="module")
-def steady() -> Simulation:
+def _steady(kind: str) -> Simulation:
     """The nx 10 channel at nu = 1 (Re 1) after 1.5 s, 1.5 viscous times H^2 / nu,
     with the invariant check on every step."""
-    sim = Simulation(channel(t_end=1.5))
+    sim = Simulation(channel(t_end=1.5, outflow={"side": "x+", "kind": kind}))
     sim.observers.append(InvariantCheck(sim))
     sim.run()
     return sim
 
 
-def test_the_channel_keeps_poiseuille_flow_and_its_pressure_gradient(steady):
+@pytest.fixture(scope="module")
+def steady() -> Simulation:
+    return _steady("zero_gradient")
+
+
+@pytest.mark.parametrize("kind", ["zero_gradient", "convective"])
+def test_the_channel_keeps_poiseuille_flow_and_its_pressure_gradient(kind, steady):
     """dp/dx = mu u'' = -8 mu U / H^2 drives the profile the inflow brings.  Measured at
-    nx 10, t = 1.5 (the middle half of the channel): u within 1.5 % of U, the pressure
-    gradient 2 % low (the no-slip ghosts' and the outflow's error)."""
-    ps, scene = steady.particles, steady.scene
+    nx 10, t = 1.5 (the middle half of the channel): u within 1.3 % of U, the pressure
+    gradient 3 % low (-7.74; nx 20 at t = 1: -7.79), either outflow."""
+    sim = steady if kind == "zero_gradient" else _steady(kind)
+    ps, scene = sim.particles, sim.scene
     f = ps.fluid
     x, v, p = ps.x[f], ps.v[f], ps.p[f]
     mid = (x[:, 0] > 0.5) & (x[:, 0] < 1.5)
     assert np.abs(v[mid, 0] - profile(x[mid, 1])).max() < 0.03 * U
     assert np.abs(v[mid, 1]).max() < 0.01 * U
     slope = np.polyfit(x[mid, 0], p[mid], 1)[0]
-    nu = steady.physics.viscosity
+    nu = sim.physics.viscosity
     assert slope == pytest.approx(-8.0 * scene.rho0 * nu * U / H**2, rel=0.05)
 
 

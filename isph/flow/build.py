@@ -63,9 +63,8 @@ def build_particles(scene: Scene, physics: Physics) -> ParticleSet:
         )
         blocks.append((solid_x, WALL, solid_normals, -1))
         owner = np.concatenate([owner, solid_owner])
-    buffers = physics.buffer_particles()
-    for points, label in buffers:
-        blocks.append((points, WALL, None, label))
+    for points, kind, label in physics.buffer_particles():
+        blocks.append((points, kind, None, label))
     ps = ParticleSet.assemble(d, blocks, scene.rho0, dx**d)
     ps.wall[fluid.shape[0] : fluid.shape[0] + owner.size] = owner
     if scene.jitter > 0:

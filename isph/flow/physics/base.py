@@ -172,8 +172,8 @@ class Term:
         ``exchange``): the walls beside them run on through the buffers."""
         return {}
 
-    def buffer_particles(self) -> list[tuple[np.ndarray, int]]:
-        """(points, wall label) blocks of boundary particles to build (with ``exchange``)."""
+    def buffer_particles(self) -> list[tuple[np.ndarray, int, int]]:
+        """(points, kind, wall label) blocks of particles to build (with ``exchange``)."""
         return []
 
     def buffer_rows(self, ps: ParticleSet) -> np.ndarray:
@@ -389,8 +389,8 @@ class Physics:
         return {s: depth for term in self._hooks["exchange"]
                 for s, depth in term.open_sides().items()}  # fmt: skip
 
-    def buffer_particles(self) -> list[tuple[np.ndarray, int]]:
-        """The open boundaries' particle blocks to build (points, wall label)."""
+    def buffer_particles(self) -> list[tuple[np.ndarray, int, int]]:
+        """The open boundaries' particle blocks to build (points, kind, wall label)."""
         return [b for term in self._hooks["exchange"] for b in term.buffer_particles()]
 
     def buffer_rows(self, ps: ParticleSet) -> np.ndarray | None:

@@ -11,10 +11,13 @@ of its domain box that are not walls.  Beyond each such face lies a buffer of
   face becomes fluid (with the velocity it has), and a new buffer particle takes its
   place one buffer length behind it (the same lane), so the buffer stays full;
 * **outflow buffer**: a fluid particle that crosses the outflow face becomes a
-  boundary particle whose velocity is the zero-gradient continuation of the fluid's,
-  the Shepard mean of the fluid velocities in its kernel support (a particle with no
-  fluid in reach keeps its velocity), and moves with it; past the buffer's end it is
-  removed.
+  boundary particle whose velocity continues the fluid's, and moves with it; past the
+  buffer's end it is removed.  ``kind = "zero_gradient"`` (default): its velocity is
+  the Shepard mean u_F of the fluid velocities in its kernel support;
+  ``"convective"``: du/dt + U_n du/dn = 0 (Orlanski's radiation condition with the
+  particle's own outward speed U_n), upwind from the fluid's mean, u <- u + min(1,
+  U_n dt / delta) (u_F - u) with delta the distance along the normal to the fluid
+  neighbours' mean position.  A particle with no fluid in reach keeps its velocity.
 
 The wall data of the closed pressure problem are made compatible on the outflow
 particles alone (the net flux through the discrete boundary is taken off the
@@ -40,6 +43,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ...errors import InputError, SolverBreakdownError
 from ...geometry import SIDES, lattice, side_axis
@@ -81,9 +85,14 @@ def _inflow(value: Any, scene) -> bool:
     return v.shape == (scene.dim,) and bool(np.isfinite(v).all())
 
 
+#: the outflow's velocity conditions
+OUTFLOW_KINDS = ("zero_gradient", "convective")
+
+
 def _outflow(value: Any, scene) -> bool:
-    return (isinstance(value, dict) and set(value) <= {"side"} and "side" in value
-            and _side(value["side"], scene))  # fmt: skip
+    return (isinstance(value, dict) and set(value) <= {"side", "kind"} and "side" in value
+            and _side(value["side"], scene)
+            and value.get("kind", "zero_gradient") in OUTFLOW_KINDS)  # fmt: skip
 
 
 class OpenBoundaries(Term):
@@ -95,7 +104,8 @@ class OpenBoundaries(Term):
     PARAMS = {
         "inflow": Param(None, _inflow,
                         "{'side': a face that is no wall, 'velocity': vector or u(x, t)}", "m/s"),
-        "outflow": Param(None, _outflow, "{'side': a face that is no wall}"),
+        "outflow": Param(None, _outflow, "{'side': a face that is no wall, 'kind': "
+                         "'zero_gradient' (default) or 'convective'}"),
         "layers": Param(0, lambda v, s: isinstance(v, int) and v >= 0,
                         "buffer layers (0: scene.wall_layers)"),
         "reserve": Param(2.0, lambda v, s: 0 < float(v) < 100,
@@ -112,6 +122,7 @@ class OpenBoundaries(Term):
         vel = inflow.get("velocity", np.zeros(scene.dim))
         self._velocity = vel if callable(vel) else _uniform(np.asarray(vel, dtype=float))
         self.sides = (inflow["side"], outflow["side"])
+        self.kind = outflow.get("kind", "zero_gradient")
         self._next_id: int | None = None
         self._check_periodic()
 
@@ -141,21 +152,31 @@ class OpenBoundaries(Term):
         through the buffers)."""
         return dict.fromkeys(self.sides, self.length)
 
-    def buffer_particles(self) -> list[tuple[np.ndarray, int]]:
-        """(points, label) of the inflow and outflow buffers and the reserve."""
+    def _reserve_spots(self) -> np.ndarray:
+        """The reserve's lattice points: beyond the outflow buffer by two supports (out
+        of reach of all fluid), twice as deep as the reserve holds at the start."""
         sc = self.scene
-        support = 2.0 * sc.h * 2.0  # two supports of any registered kernel (kappa <= 2 h)
+        layers = max(1, round(float(self.params["reserve"]) * self.layers))
+        support = 2.0 * 2.0 * sc.h  # two supports of any registered kernel (kappa <= 2)
+        return self._slab(self.sides[1], self.length + support, 2 * layers * sc.dx)
+
+    def buffer_particles(self) -> list[tuple[np.ndarray, int, int]]:
+        """(points, kind, label) of the inflow and outflow buffers and the reserve (its
+        nearer half filled)."""
         inflow = self._slab(self.sides[0], 0.0, self.length)
-        reserve_depth = max(1, round(float(self.params["reserve"]) * self.layers)) * sc.dx
-        gap = self.length + 2.0 * support
-        reserve = self._slab(self.sides[1], gap, reserve_depth)
-        return [(inflow, INFLOW), (np.zeros((0, sc.dim)), OUTFLOW), (reserve, RESERVE)]
+        outflow = self._slab(self.sides[1], 0.0, self.length)
+        spots = self._reserve_spots()
+        a, sgn, _ = self._face(self.sides[1])
+        near = np.argsort(sgn * spots[:, a], kind="stable")[: spots.shape[0] // 2]
+        return [(inflow, WALL, INFLOW), (outflow, WALL, OUTFLOW),
+                (spots[np.sort(near)], WALL, RESERVE)]  # fmt: skip
 
     def buffer_rows(self, ps: ParticleSet) -> np.ndarray:
-        """The open boundaries' particles (bool (n,)): boundary data without ghost fits."""
+        """The open boundaries' boundary particles (bool (n,)): data without ghost fits."""
         return (ps.kind == WALL) & (ps.wall >= INFLOW)
 
     def outflow_rows(self, ps: ParticleSet) -> np.ndarray:
+        """The outflow's particles (they take the closed problem's flux correction)."""
         return (ps.kind == WALL) & (ps.wall == OUTFLOW)
 
     # --- velocities ----------------------------------------------------------------
@@ -169,8 +190,13 @@ class OpenBoundaries(Term):
         return v
 
     def set_wall_velocity(self, ps: ParticleSet, t: float) -> None:
+        """The inflow's velocity at t; the outflow buffer starts with the scene's
+        initial velocity (the fluid's continued), if it names one."""
         on = (ps.kind == WALL) & (ps.wall == INFLOW)
         ps.v[on] = self._inflow_velocity(ps.x[on], t)
+        out = self.outflow_rows(ps)
+        if self.scene.initial_velocity is not None and out.any():
+            ps.v[out] = np.asarray(self.scene.initial_velocity(ps.x[out]), dtype=float)
 
     def wall_velocity(self, ctx: StepContext) -> None:
         """The inflow particles take u_in at t + dt (its change their acceleration) and
@@ -185,8 +211,19 @@ class OpenBoundaries(Term):
         ctx.wall_displacement[on] = 0.5 * (old + new) * dt
         out = np.flatnonzero(self.outflow_rows(ps))
         if out.size and ctx.nl is not None:
-            ps.v[out] = _shepard_fluid_velocity(ctx, out)
-            ctx.wall_displacement[out] = ps.v[out] * dt
+            mean, centre, reached = _fluid_means(ctx, out)
+            v = ps.v[out]
+            mean[~reached] = _along_lanes(ps.x[out], reached, mean, self._face(self.sides[1])[0])
+            reached[:] = True
+            if self.kind == "convective":  # du/dt + U_n du/dn = 0, upwind from the fluid's
+                a, sgn, _ = self._face(self.sides[1])
+                gap = np.maximum(sgn * (ps.x[out, a] - centre[:, a]), 0.5 * self.scene.dx)
+                rate = np.minimum(np.maximum(sgn * v[:, a], 0.0) * dt / gap, 1.0)
+                v[reached] += rate[reached, None] * (mean[reached] - v[reached])
+            else:
+                v[reached] = mean[reached]
+            ps.v[out] = v
+            ctx.wall_displacement[out] = v * dt
 
     # --- the exchange after a step --------------------------------------------------
     def exchange(self, ps: ParticleSet, t: float) -> Exchange:
@@ -201,8 +238,7 @@ class OpenBoundaries(Term):
         a_out, s_out, f_out = self._face(self.sides[1])
         depth_out = s_out * (ps.x[:, a_out] - f_out)
         left = np.flatnonzero((ps.kind == FLUID) & (depth_out > 0))
-        gone = np.flatnonzero((ps.kind == WALL) & (ps.wall == OUTFLOW)
-                              & (depth_out > self.length))  # fmt: skip
+        gone = np.flatnonzero(self.outflow_rows(ps) & (depth_out > self.length))
         # the replacements of the entered ones, one buffer length behind each
         fresh = ps.x[entered].copy()
         fresh[:, a_in] += s_in * self.length
@@ -210,8 +246,8 @@ class OpenBoundaries(Term):
         ps.wall[entered] = -1
         ps.kind[left] = WALL
         ps.wall[left] = OUTFLOW
+        self._place(ps, fresh, t)  # from the reserve first: it has room for the parked
         self._park(ps, gone)
-        self._place(ps, fresh, t)
         return Exchange(entered, left)
 
     def _park(self, ps: ParticleSet, idx: np.ndarray) -> None:
@@ -226,7 +262,7 @@ class OpenBoundaries(Term):
 
     def _free_reserve_spots(self, ps: ParticleSet, count: int) -> np.ndarray:
         sc = self.scene
-        reserve = self.buffer_particles()[2][0]
+        reserve = self._reserve_spots()
         taken = (ps.kind == WALL) & (ps.wall == RESERVE)
         key = _keys(reserve, sc.lo, sc.dx)
         used = set(map(tuple, _keys(ps.x[taken], sc.lo, sc.dx))) if taken.any() else set()
@@ -275,20 +311,36 @@ def _keys(x: np.ndarray, lo, dx: float) -> np.ndarray:
     return np.rint((x - np.asarray(lo)) / dx - 0.5).astype(np.int64)
 
 
-def _shepard_fluid_velocity(ctx: StepContext, rows: np.ndarray) -> np.ndarray:
-    """sum_j W_ij V_j u_j / sum_j W_ij V_j over the fluid neighbours j of each row
-    (rows without fluid in reach keep their velocity)."""
+def _along_lanes(x: np.ndarray, reached: np.ndarray, value: np.ndarray, axis: int) -> np.ndarray:
+    """For the rows not `reached` by fluid (deeper in the buffer), the value of the
+    reached row nearest across the outflow (its lane): zero gradient along the normal."""
+    if not reached.any():
+        return value[~reached]
+    lateral = np.delete(x, axis, axis=1)
+    tree = cKDTree(lateral[reached])
+    _, k = tree.query(lateral[~reached])
+    return value[reached][k]
+
+
+def _fluid_means(ctx: StepContext, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Shepard means sum_j W_ij V_j q_j / sum_j W_ij V_j over the fluid neighbours j
+    of each row of the velocity and the position (rows (k, d) each), and which rows
+    have fluid in reach (k,)."""
     nl, ps = ctx.nl, ctx.particles
     fluid = ps.kind == FLUID
-    out = ps.v[rows].copy()
     kernel = get_kernel(ctx.scene.kernel)
+    u, x = np.zeros((rows.size, ps.dim)), np.zeros((rows.size, ps.dim))
+    reached = np.zeros(rows.size, dtype=bool)
     for k, i in enumerate(rows):
         sl = slice(nl.indptr[i], nl.indptr[i + 1])
         js = nl.indices[sl]
         w = kernel.W(nl.r[sl], nl.h[i], ps.dim) * ps.volume[js] * fluid[js]
-        if w.sum() > 0:
-            out[k] = w @ ps.v[js] / w.sum()
-    return out
+        total = w.sum()
+        if total > 0:
+            reached[k] = True
+            u[k] = w @ ps.v[js] / total
+            x[k] = ps.x[i] - w @ nl.dx[sl] / total  # x_i - (x_i - x_j) averaged
+    return u, x, reached
 
 
 register(OpenBoundaries)

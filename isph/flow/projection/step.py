@@ -207,15 +207,19 @@ def _exchange(ps: ParticleSet, physics: Physics, t: float, rec: StepRecord) -> N
     energy that entered and left, booked in `rec` (E at the step's end is the new
     fluid's), and each particle's part in it in ``extra["open"]`` (+1 entered, -1
     left)."""
-    changes = physics.exchange(ps, t)
-    if not changes:
+    if not physics.provides("exchange"):
         return
+    before = (ps.m.copy(), ps.x.copy(), ps.v.copy())  # a particle that leaves is parked
+    changes = physics.exchange(ps, t)
     entered = np.concatenate([c.entered for c in changes])
     left = np.concatenate([c.left for c in changes])
     g = physics.body_force(ps.dim)
-    e_in, e_out = (energy.kinetic(ps.m[i], ps.v[i]) + energy.potential(ps.m[i], ps.x[i], g)
-                   for i in (entered, left))  # fmt: skip
-    rec.mass_in, rec.mass_out = float(ps.m[entered].sum()), float(ps.m[left].sum())
+
+    def books(i: np.ndarray, m: np.ndarray, x: np.ndarray, v: np.ndarray) -> float:
+        return energy.kinetic(m[i], v[i]) + energy.potential(m[i], x[i], g)
+
+    e_in, e_out = books(entered, ps.m, ps.x, ps.v), books(left, *before)
+    rec.mass_in, rec.mass_out = float(ps.m[entered].sum()), float(before[0][left].sum())
     rec.mass = float(ps.m[ps.kind == FLUID].sum())
     if rec.energy:
         rec.energy["open.in"], rec.energy["open.out"] = e_in, -e_out
