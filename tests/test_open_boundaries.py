@@ -56,15 +56,16 @@ def _steady(kind: str) -> Simulation:
 
 @pytest.fixture(scope="module")
 def steady() -> Simulation:
-    return _steady("zero_gradient")
+    return _steady("pressure")
 
 
-@pytest.mark.parametrize("kind", ["zero_gradient", "convective"])
+@pytest.mark.parametrize("kind", ["pressure", "zero_gradient", "convective"])
 def test_the_channel_keeps_poiseuille_flow_and_its_pressure_gradient(kind, steady):
     """dp/dx = mu u'' = -8 mu U / H^2 drives the profile the inflow brings.  Measured at
     nx 10, t = 1.5 (the middle half of the channel): u within 1.3 % of U, the pressure
-    gradient 3 % low (-7.74; nx 20 at t = 1: -7.79), either outflow."""
-    sim = steady if kind == "zero_gradient" else _steady(kind)
+    gradient 3-4 % low (-7.74 with the zero-gradient outflow; nx 20 at t = 1: -7.79),
+    each outflow."""
+    sim = steady if kind == "pressure" else _steady(kind)
     ps, scene = sim.particles, sim.scene
     f = ps.fluid
     x, v, p = ps.x[f], ps.v[f], ps.p[f]
@@ -72,6 +73,11 @@ def test_the_channel_keeps_poiseuille_flow_and_its_pressure_gradient(kind, stead
     assert np.abs(v[mid, 0] - profile(x[mid, 1])).max() < 0.03 * U
     assert np.abs(v[mid, 1]).max() < 0.01 * U
     slope = np.polyfit(x[mid, 0], p[mid], 1)[0]
+    out = (ps.kind == WALL) & (ps.wall == OUTFLOW)
+    if kind == "pressure":  # the outflow's Dirichlet p = 0; an extrapolated one elsewhere
+        assert out.sum() > 0 and not ps.p[out].any()
+    else:
+        assert np.abs(ps.p[out]).max() > 0
     nu = sim.physics.viscosity
     assert slope == pytest.approx(-8.0 * scene.rho0 * nu * U / H**2, rel=0.05)
 
@@ -124,10 +130,12 @@ def test_the_exchange_moves_particles_between_buffer_fluid_and_reserve():
 
 
 @pytest.mark.parametrize("theta", [0.0, 0.4])
-def test_the_step_with_open_boundaries_cannot_amplify(theta):
+@pytest.mark.parametrize("kind", ["pressure", "zero_gradient"])
+def test_the_step_with_open_boundaries_cannot_amplify(theta, kind):
     """M = I - V^-1 C^T K^-1 C of a jittered channel with both buffers: V-norm and
-    spectral radius <= 1 (the buffers are boundary data, as walls are)."""
-    scene = channel()
+    spectral radius <= 1 (the buffers are boundary data, as walls are; a pressure
+    outflow's a Dirichlet one)."""
+    scene = channel(outflow={"side": "x+", "kind": kind})
     scene.projection.stabilisation = theta
     sim = Simulation(scene)
     ps = sim.particles

@@ -185,6 +185,10 @@ class Term:
         correction (with ``exchange``)."""
         return np.zeros(ps.n, dtype=bool)
 
+    def pressure_rows(self, ps: ParticleSet) -> np.ndarray:
+        """The boundary particles at p = 0 (a pressure outflow; with ``exchange``)."""
+        return np.zeros(ps.n, dtype=bool)
+
     def _not_provided(self, hook: str) -> NotImplementedError:
         return NotImplementedError(f"effect {self.NAME!r} does not provide the hook {hook!r}")
 
@@ -406,6 +410,13 @@ class Physics:
         if not terms:
             return None
         return np.logical_or.reduce([term.outflow_rows(ps) for term in terms])
+
+    def pressure_rows(self, ps: ParticleSet) -> np.ndarray | None:
+        """The boundary particles at p = 0 of pressure outflows (None without)."""
+        terms = self._hooks["exchange"]
+        if not terms:
+            return None
+        return np.logical_or.reduce([term.pressure_rows(ps) for term in terms])
 
     def exchange(self, ps: ParticleSet, t: float) -> list[Exchange]:
         """Every open boundary's exchange after a step (empty without one)."""

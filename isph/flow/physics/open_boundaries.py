@@ -1,4 +1,4 @@
-"""Open boundaries: an inflow with a prescribed velocity and a zero-gradient outflow.
+"""Open boundaries: an inflow with a prescribed velocity and an outflow.
 
 A scene names ``open_boundaries`` with an ``inflow`` and an ``outflow`` on two faces
 of its domain box that are not walls.  Beyond each such face lies a buffer of
@@ -11,18 +11,22 @@ of its domain box that are not walls.  Beyond each such face lies a buffer of
   face becomes fluid (with the velocity it has), and a new buffer particle takes its
   place one buffer length behind it (the same lane), so the buffer stays full;
 * **outflow buffer**: a fluid particle that crosses the outflow face becomes a
-  boundary particle whose velocity continues the fluid's, and moves with it; past the
-  buffer's end it is removed.  ``kind = "zero_gradient"`` (default): its velocity is
-  the Shepard mean u_F of the fluid velocities in its kernel support;
-  ``"convective"``: du/dt + U_n du/dn = 0 (Orlanski's radiation condition with the
-  particle's own outward speed U_n), upwind from the fluid's mean, u <- u + min(1,
-  U_n dt / delta) (u_F - u) with delta the distance along the normal to the fluid
-  neighbours' mean position.  A particle with no fluid in reach keeps its velocity.
+  boundary particle, which moves with its velocity; past the buffer's end it is
+  parked.  ``kind = "pressure"`` (default): its velocity stays the one it crossed with
+  and its pressure is p = 0, data (a Dirichlet condition: no extrapolation), so the
+  pressure problem is not closed and the outflow's pressure level is zero;
+  ``"zero_gradient"``: its velocity is the Shepard mean u_F of the fluid velocities in
+  its kernel support (deeper in the buffer: the nearest such particle's across the
+  outflow) and its pressure is extrapolated as a wall's; ``"convective"``: du/dt +
+  U_n du/dn = 0 (Orlanski's radiation condition with the particle's own outward speed
+  U_n), upwind from the fluid's mean, u <- u + min(1, U_n dt / delta) (u_F - u) with
+  delta the distance along the normal to the fluid neighbours' mean position.
 
-The wall data of the closed pressure problem are made compatible on the outflow
-particles alone (the net flux through the discrete boundary is taken off the
-outflow, :func:`isph.flow.projection.gauge.compatible_boundary_flux`): mass leaves as
-it enters.  Both buffers enter the step as boundary data only, so the projection's
+With a velocity outflow the pressure problem is closed (velocity data on every
+boundary, the level its mean): the net flux of the discrete boundary data is taken
+off the outflow particles alone
+(:func:`isph.flow.projection.gauge.compatible_boundary_flux`), so mass leaves as it
+enters.  Both buffers enter the step as boundary data only, so the projection's
 operators and their non-expansive bound are those of a walled scene.
 
 The particle count is kept: removed particles are parked in a reserve block beyond
@@ -32,8 +36,9 @@ Each step records the fluid mass that entered and left (``StepRecord.mass_in``,
 ``mass_out``), and the energy books the mechanical energy carried in and out
 (``open.in``, ``open.out``).  The buffer-particle method follows Lastiwka, Basa &
 Quinlan (2009), Int. J. Numer. Meth. Fluids 61:709, and the inlet/outlet managers of
-PySPH (Ramachandran et al. 2021); the zero-gradient outflow is their "do-nothing"
-condition on the velocity.
+PySPH (Ramachandran et al. 2021); the pressure outflow (velocity carried out, p
+prescribed) is the usual SPH outlet (Tafuni et al. 2018, Comput. Methods Appl. Mech.
+Eng. 342:604).  Measured in docs/scenes.md, "Open boundaries".
 """
 
 from __future__ import annotations
@@ -86,18 +91,18 @@ def _inflow(value: Any, scene) -> bool:
 
 
 #: the outflow's velocity conditions
-OUTFLOW_KINDS = ("zero_gradient", "convective")
+OUTFLOW_KINDS = ("pressure", "zero_gradient", "convective")
 
 
 def _outflow(value: Any, scene) -> bool:
     return (isinstance(value, dict) and set(value) <= {"side", "kind"} and "side" in value
             and _side(value["side"], scene)
-            and value.get("kind", "zero_gradient") in OUTFLOW_KINDS)  # fmt: skip
+            and value.get("kind", "pressure") in OUTFLOW_KINDS)  # fmt: skip
 
 
 class OpenBoundaries(Term):
-    """An inflow u = u_in(x, t) and a zero-gradient outflow through buffer layers of
-    boundary particles, particles created at the inflow and removed at the outflow
+    """An inflow u = u_in(x, t) and an outflow (p = 0 by default) through buffer layers
+    of boundary particles, particles created at the inflow and removed at the outflow
     (see the module docstring; Lastiwka, Basa & Quinlan 2009)."""
 
     NAME = "open_boundaries"
@@ -105,7 +110,7 @@ class OpenBoundaries(Term):
         "inflow": Param(None, _inflow,
                         "{'side': a face that is no wall, 'velocity': vector or u(x, t)}", "m/s"),
         "outflow": Param(None, _outflow, "{'side': a face that is no wall, 'kind': "
-                         "'zero_gradient' (default) or 'convective'}"),
+                         "'pressure' (default), 'zero_gradient' or 'convective'}"),
         "layers": Param(0, lambda v, s: isinstance(v, int) and v >= 0,
                         "buffer layers (0: scene.wall_layers)"),
         "reserve": Param(2.0, lambda v, s: 0 < float(v) < 100,
@@ -122,7 +127,7 @@ class OpenBoundaries(Term):
         vel = inflow.get("velocity", np.zeros(scene.dim))
         self._velocity = vel if callable(vel) else _uniform(np.asarray(vel, dtype=float))
         self.sides = (inflow["side"], outflow["side"])
-        self.kind = outflow.get("kind", "zero_gradient")
+        self.kind = outflow.get("kind", "pressure")
         self._next_id: int | None = None
         self._check_periodic()
 
@@ -179,6 +184,12 @@ class OpenBoundaries(Term):
         """The outflow's particles (they take the closed problem's flux correction)."""
         return (ps.kind == WALL) & (ps.wall == OUTFLOW)
 
+    def pressure_rows(self, ps: ParticleSet) -> np.ndarray:
+        """A pressure outflow's particles, at p = 0."""
+        if self.kind != "pressure":
+            return np.zeros(ps.n, dtype=bool)
+        return self.outflow_rows(ps)
+
     # --- velocities ----------------------------------------------------------------
     def _inflow_velocity(self, x: np.ndarray, t: float) -> np.ndarray:
         v = np.asarray(self._velocity(x, t), dtype=float)
@@ -210,7 +221,7 @@ class OpenBoundaries(Term):
         ctx.wall_acceleration[on] = (new - old) / dt
         ctx.wall_displacement[on] = 0.5 * (old + new) * dt
         out = np.flatnonzero(self.outflow_rows(ps))
-        if out.size and ctx.nl is not None:
+        if out.size and ctx.nl is not None and self.kind != "pressure":
             mean, centre, reached = _fluid_means(ctx, out)
             v = ps.v[out]
             mean[~reached] = _along_lanes(ps.x[out], reached, mean, self._face(self.sides[1])[0])
@@ -223,7 +234,7 @@ class OpenBoundaries(Term):
             else:
                 v[reached] = mean[reached]
             ps.v[out] = v
-            ctx.wall_displacement[out] = v * dt
+        ctx.wall_displacement[out] = ps.v[out] * dt  # a pressure outflow's: as it crossed
 
     # --- the exchange after a step --------------------------------------------------
     def exchange(self, ps: ParticleSet, t: float) -> Exchange:

@@ -124,6 +124,7 @@ def pressure_space(
     mirror_offsets: np.ndarray | None = None,
     slip: SlipReflections | None = None,
     data_rows: np.ndarray | None = None,
+    pressure_data: np.ndarray | None = None,
 ) -> PressureSpace:
     """Build R and the affine offsets; see the module docstring.
 
@@ -144,6 +145,8 @@ def pressure_space(
     data_rows : bool (n,), optional
         Boundary particles whose own velocity is the data viscous terms read (open
         boundaries' buffers): no ghost fit.
+    pressure_data : bool (n,), optional
+        Boundary particles at p = 0 (a pressure outflow's buffer): no extrapolation.
 
     The fit reaches ``FIT_RANGE`` h, beyond one support: its fluid is gathered in
     two hops through fluid neighbours of the list (pair vectors add up hop by hop,
@@ -160,6 +163,10 @@ def pressure_space(
         *args, np.zeros((n, d)), np.zeros(n, dtype=bool), 1, h, radius, MIN_FIT[d],
         MAX_CONDITION,
     )  # fmt: skip
+    if pressure_data is not None:  # p = 0 there: no extrapolation, no offset
+        keep = ~pressure_data[b_rows]
+        b_rows, b_cols, b_vals = b_rows[keep], b_cols[keep], b_vals[keep]
+        offset[pressure_data] = 0.0
     on_unknown = unknown[b_cols]
     R = from_entries(np.r_[idx, b_rows[on_unknown]],
                      np.r_[np.arange(idx.size), col[b_cols[on_unknown]]],

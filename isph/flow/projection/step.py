@@ -525,8 +525,8 @@ def _pressure_space(
     mirrors = mirror_offsets(ps, scene.walls, scene.dx, solids)
     slip = slip_reflections(ps, scene.walls, scene.free_slip, scene.dx, solids)
     return pressure_space(nl, fluid, unknown, ps.kind == WALL, h=scene.h,
-                          mirror_offsets=mirrors, slip=slip,
-                          data_rows=physics.buffer_rows(ps))  # fmt: skip
+                          mirror_offsets=mirrors, slip=slip, data_rows=physics.buffer_rows(ps),
+                          pressure_data=physics.pressure_rows(ps))  # fmt: skip
 
 
 def _neighbours(ps: ParticleSet, scene: Scene, periodic) -> NeighbourList:
