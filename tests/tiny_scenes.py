@@ -55,8 +55,27 @@ def oscillating_lid(t_end: float = 0.1) -> Scene:
     )  # fmt: skip
 
 
+def channel_inflow(x: np.ndarray, t: float) -> np.ndarray:
+    """The parabolic profile u = 4 y (1 - y) entering the open channel."""
+    return np.c_[4.0 * x[:, 1] * (1.0 - x[:, 1]), np.zeros(len(x))]
+
+
+def open_channel(t_end: float = 0.2) -> Scene:
+    """A channel fed at x = 0 and drained at x = 1 (open boundaries: particles enter,
+    leave and are parked; restart must keep the exchange)."""
+    return Scene(
+        name="open_channel", dim=2, dx=DX, domain=((0.0, 0.0), (1.0, 1.0)),
+        fluid=[FluidBlock((0.0, 0.0), (1.0, 1.0))], walls=("y-", "y+"),
+        effects={"viscosity": {"nu": 0.05}, "shifting": {},
+                 "open_boundaries": {"inflow": {"side": "x-", "velocity": channel_inflow},
+                                     "outflow": {"side": "x+"}}},
+        initial_velocity=lambda x: channel_inflow(x, 0.0), time=TimeSettings(t_end=t_end),
+    )  # fmt: skip
+
+
 SCENES = {
     "taylor_green": taylor_green,
     "poiseuille": poiseuille,
     "oscillating_lid": oscillating_lid,
+    "open_channel": open_channel,
 }
