@@ -56,6 +56,10 @@ SMOKE = {
         ["--nx", "10", "--t-end", "0.05"], 76, {"steady": 1.0},
         "forces.csv",
     ),
+    "schaefer_turek": (  # 5 across the diameter, to t = 0.2: the start-up's drag (8.96)
+        ["--res", "5", "--t-end", "0.2"], 2177, {"cd": 20.0, "dp": 1.0},  # 0.13
+        "forces.csv",
+    ),
     "standing_wave": (  # 2 nx across the tank, nx deep; three zero crossings
         ["--nx", "10", "--periods", "1.5"], 20 * 10, {"period_error": 0.2},  # 0.115
         "wave.csv",
