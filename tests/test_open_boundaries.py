@@ -167,6 +167,8 @@ def test_bad_open_boundaries_are_refused_naming_the_setting():
     periodic.effects["periodic"] = {"axes": ["x"]}
     with pytest.raises(InputError, match="periodic"):
         Simulation(periodic)
+    with pytest.raises(InputError, match="less than the kernel's support"):
+        Simulation(channel(layers=1))
 
 
 def test_an_exhausted_reserve_stops_the_run_with_the_remedy():

@@ -54,7 +54,7 @@ from ...errors import InputError, SolverBreakdownError
 from ...geometry import SIDES, lattice, side_axis
 from ...kernels import get_kernel
 from ...particles import FLUID, WALL, ParticleSet
-from .base import Param, Term, register
+from .base import Param, Physics, Term, register
 
 if TYPE_CHECKING:
     from ..projection.context import StepContext
@@ -129,13 +129,17 @@ class OpenBoundaries(Term):
         self.sides = (inflow["side"], outflow["side"])
         self.kind = outflow.get("kind", "pressure")
         self._next_id: int | None = None
-        self._check_periodic()
+        reach = get_kernel(scene.kernel).support * scene.h
+        if self.length < reach:
+            raise InputError(
+                f"effect 'open_boundaries': layers = {self.layers} make buffers "
+                f"{self.length:.3g} deep, less than the kernel's support {reach:.3g}"
+            )
 
-    def _check_periodic(self) -> None:
-        periodic = self.scene.effects.get("periodic", {}) or {}
-        axes = set(periodic.get("axes", ()))
+    def bind(self, physics: Physics) -> None:
+        periodic = physics.periodic_axes(self.scene.dim)
         for side in self.sides:
-            if side[0] in axes:
+            if periodic[side_axis(side)[0]]:
                 raise InputError(f"effect 'open_boundaries': side {side!r} is on a periodic axis")
 
     # --- geometry ------------------------------------------------------------------
