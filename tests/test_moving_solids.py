@@ -122,6 +122,12 @@ def test_placed_shapes_and_bad_motions():
     scene.effects["moving_solids"] = {"motions": {"wheel": {"angular_velocity": 1.0}}}
     with pytest.raises(InputError, match="moving_solids"):
         scene.check()
+    # towed at 0.5 for t_end = 1: the paddle (x up to 0.75) would reach x = 1.25
+    scene.effects["moving_solids"] = {"motions": {"paddle": {"velocity": (0.5, 0.0)}}}
+    with pytest.raises(InputError, match=r"'paddle' leaves the domain at t = 0.5\d* along x"):
+        Simulation(scene)
+    scene.effects["moving_solids"] = {"motions": {"paddle": {"velocity": (0.2, 0.0)}}}
+    assert _quiet(lambda: Simulation(scene)).physics.moving_solids() == {0}  # stays inside
 
 
 def test_a_3d_motion_is_a_rigid_rotation_about_its_centre():

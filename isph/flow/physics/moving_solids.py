@@ -28,13 +28,15 @@ from ...errors import InputError
 from ...particles import WALL
 from ...shapes import Transformed, rotation_2d
 from ..solids import SOLID_BASE
-from .base import Param, Term, register
+from .base import Param, Physics, Term, register
 
 if TYPE_CHECKING:
     from ...particles import ParticleSet
     from ..projection.context import StepContext
     from ..solids import Solid
 
+#: the times a motion's path is checked at against the domain (end points included)
+PATH_SAMPLES = 201
 #: the step of the central differences of callable motions (relative to 1 + |t|)
 EPSILON = 1e-6
 
@@ -66,6 +68,7 @@ class Motion:
 
     def __init__(self, params: dict[str, Any], centre: np.ndarray, dim: int, name: str) -> None:
         self.dim, self.c0 = dim, np.asarray(params.get("centre", centre), dtype=float)
+        self.name = name
         spin_size = 1 if dim == 2 else 3
         self.displacement = self._path(params, "displacement", "velocity", dim, name)
         self.angle = self._path(params, "angle", "angular_velocity", spin_size, name)
@@ -139,6 +142,25 @@ class MovingSolids(Term):
             centre = 0.5 * (lo + hi) if np.isfinite(lo).all() and np.isfinite(hi).all() else lo * 0
             self.motions[k] = Motion(m, centre, scene.dim, name)
         self.shapes = {k: scene.solids[k].shape for k in self.motions}
+
+    def bind(self, physics: Physics) -> None:
+        """Refuse a motion that takes its solid out of the domain box before the end
+        time (sampled at :data:`PATH_SAMPLES` times; periodic axes wrap, unchecked)."""
+        sc = self.scene
+        wrap = physics.periodic_axes(sc.dim)
+        lo, hi = np.asarray(sc.lo, float), np.asarray(sc.hi, float)
+        tol = 1e-9 * np.maximum(hi - lo, 1.0)
+        for k, motion in self.motions.items():
+            for t in np.linspace(0.0, sc.time.t_end, PATH_SAMPLES):
+                b_lo, b_hi = motion.placed(self.shapes[k], float(t)).bounds()
+                out = ~wrap & np.isfinite(b_lo) & np.isfinite(b_hi) & (
+                    (b_lo < lo - tol) | (b_hi > hi + tol))
+                if out.any():
+                    raise InputError(
+                        f"effect 'moving_solids': solid {motion.name!r} leaves the domain at "
+                        f"t = {t:.4g} along {'xyz'[int(np.flatnonzero(out)[0])]} (its bounds "
+                        f"{b_lo.round(4).tolist()} .. {b_hi.round(4).tolist()})"
+                    )
 
     def _on(self, ps, k: int) -> np.ndarray:
         return (ps.kind == WALL) & (ps.wall == SOLID_BASE + k)
