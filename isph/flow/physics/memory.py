@@ -29,6 +29,8 @@ class ParticleMemory:
         first :meth:`set`."""
         if self.ids is None:
             return None
+        if self.ids.shape == ids.shape and np.array_equal(self.ids, ids):
+            return self.values.copy()  # the same particles as last time (most steps)
         out = np.zeros(ids.size)
         if self.ids.size:
             at = np.minimum(np.searchsorted(self.ids, ids), self.ids.size - 1)
@@ -38,9 +40,12 @@ class ParticleMemory:
 
     def set(self, ids: np.ndarray, values: np.ndarray) -> None:
         """Keep `values` of the particles `ids` (and nothing of the others)."""
-        order = np.argsort(ids, kind="stable")
-        self.ids = np.asarray(ids, dtype=np.int64)[order]
-        self.values = np.asarray(values, dtype=float)[order]
+        ids = np.asarray(ids, dtype=np.int64)
+        values = np.asarray(values, dtype=float)
+        if ids.size > 1 and not (ids[1:] > ids[:-1]).all():
+            order = np.argsort(ids, kind="stable")
+            ids, values = ids[order], values[order]
+        self.ids, self.values = ids.copy(), values.copy()
 
     def permute(self, order: np.ndarray) -> None:
         """Relabel after the run's particles were put in `order` (new k = old order[k])."""
