@@ -263,10 +263,15 @@ def neumann_laplacian_weights(
     return np.ascontiguousarray(out[:, nl.dim]), gcoef
 
 
+#: the least-squares fit's work per pair (its normal equations, then its weights) in
+#: units of a pair sum's, for the parallel threshold (:func:`isph.config.threads_for`)
+FIT_COST = 8
+
+
 def _fit(nl, volume, kernel, order, rows, normals, degenerate=None):
     """Run the fit; a degenerate row raises, or is flagged in `degenerate` if given."""
     v = as_field(volume, nl.n, "volume", positive=True)
-    threads_for(nl.nnz)
+    threads_for(nl.nnz * FIT_COST)
     kappa = get_kernel(kernel).support
     # the rows outside `rows` keep these zeros (the kernel skips them)
     out = np.zeros((nl.nnz, nl.dim + 1))
