@@ -1,5 +1,5 @@
 """Open boundaries (isph.flow.physics.open_boundaries): a channel fed by a parabolic
-inflow and drained by a zero-gradient outflow keeps Poiseuille's profile and pressure
+inflow and drained through an outflow (each kind) keeps Poiseuille's profile and pressure
 gradient, its mass and energy books balance to round-off, particles are exchanged as
 documented, and the step with buffers cannot amplify."""
 
