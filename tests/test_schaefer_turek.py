@@ -19,10 +19,22 @@ def test_the_published_ranges_are_shipped_for_both_benchmarks():
     assert st.mean_speed("2D-2") * st.D / st.NU == pytest.approx(100.0)
 
 
-def test_the_strouhal_frequency_of_a_sampled_sine():
-    t = np.sort(np.random.default_rng(0).uniform(0.0, 4.0, 4000))
-    f = st.strouhal(t, 0.3 + np.sin(2 * np.pi * 2.7 * t + 0.4))
-    assert f == pytest.approx(2.7, rel=2e-3)
+def test_the_shedding_frequency_and_maxima_of_a_noisy_sine():
+    """A sine of 2.7 Hz sampled at uneven times under white noise of 0.3 of its amplitude
+    (the force noise of an open channel): the spectral peak within the resolution of
+    4 s (0.25 Hz: the bin is 0.25 / 2 here), the smoothed maximum within 10 % of 1
+    (measured 1.073: the noise left after averaging ~46 samples, less the average's
+    2.6 % attenuation of the sine)."""
+    rng = np.random.default_rng(0)
+    t = np.sort(rng.uniform(0.0, 4.0, 4000))
+    clean = np.sin(2 * np.pi * 2.7 * t + 0.4)
+    noisy = 0.3 + clean + 0.3 * rng.standard_normal(t.size)
+    f = st.strouhal(t, noisy)
+    assert f == pytest.approx(2.7, abs=0.125)
+    assert noisy.max() > 1.8  # the raw maximum is the noise's
+    peak = st.smoothed(t, noisy, 1.0 / (st.SMOOTHING * f)).max() - 0.3
+    assert peak == pytest.approx(1.0, rel=0.1)
+    np.testing.assert_array_equal(st.smoothed(t, noisy, 0.0), noisy)
     assert np.isnan(st.strouhal(t[:10], np.ones(10)))
 
 

@@ -12,9 +12,10 @@ vortex shedding).  The benchmark's quantities:
 F the force the fluid exerts on the cylinder (pressure and viscous parts,
 :mod:`isph.flow.forces`), dp the pressure difference between the cylinder's front and
 back points; for 2D-2 the maximum C_D and C_L over a period and the Strouhal number
-St = D f / U of the lift's frequency f.  The published ranges (Schaefer & Turek,
-Notes Numer. Fluid Mech. 52 (1996) 547, Tables 3 and 4) are in
-``reference/schaefer_turek.csv``.  The runnable script is ``cases/schaefer_turek.py``.
+St = D f / U of the lift's frequency f (the spectral peak; the maxima of the forces
+averaged over an eighth of a period, the step-to-step force noise taken off).  The
+published ranges (Schaefer & Turek, Notes Numer. Fluid Mech. 52 (1996) 547, Tables 3
+and 4) are in ``reference/schaefer_turek.csv``.  The runnable script is ``cases/schaefer_turek.py``.
 """
 
 from __future__ import annotations
@@ -139,7 +140,8 @@ def coefficients(sim: Simulation, benchmark: str) -> tuple[np.ndarray, np.ndarra
 def validate(sim: Simulation, log: PressureLog, benchmark: str) -> dict[str, Any]:
     """The benchmark's quantities over the last quarter of the run against the published
     ranges: 2D-1 the means of C_D, C_L and dp (and their spread over the window);
-    2D-2 the maxima of C_D and C_L and St from the lift's zero crossings."""
+    2D-2 the maxima of C_D and C_L averaged over an eighth of the shedding period
+    (:func:`smoothed`; the raw maxima beside) and St from the lift's spectral peak."""
     t, cd, cl = coefficients(sim, benchmark)
     late = t >= t[-1] * (1.0 - WINDOW)
     dp_t, dp = np.array(log.t), np.array(log.dp)
@@ -151,8 +153,13 @@ def validate(sim: Simulation, log: PressureLog, benchmark: str) -> dict[str, Any
         out["spread"] = {"cd": float(cd[late].std()), "cl": float(cl[late].std()),
                          "dp": float(dp_late.std())}  # fmt: skip
     else:
-        values = {"cd_max": cd[late].max(), "cl_max": cl[late].max(),
-                  "st": strouhal(t[late], cl[late]) * D / mean_speed(benchmark)}  # fmt: skip
+        f = strouhal(t[late], cl[late])
+        window = 1.0 / (SMOOTHING * f) if np.isfinite(f) and f > 0 else 0.0
+        values = {"cd_max": smoothed(t, cd, window)[late].max(),
+                  "cl_max": smoothed(t, cl, window)[late].max(),
+                  "st": f * D / mean_speed(benchmark)}  # fmt: skip
+        out["raw_max"] = {"cd": float(cd[late].max()), "cl": float(cl[late].max())}
+        out["smoothing"] = window
     for name, value in values.items():
         lo, hi = ref[name]
         mid = 0.5 * (lo + hi)
@@ -163,11 +170,30 @@ def validate(sim: Simulation, log: PressureLog, benchmark: str) -> dict[str, Any
 
 
 def strouhal(t: np.ndarray, signal: np.ndarray) -> float:
-    """The frequency of `signal` from its upward zero crossings about its mean (nan
-    with fewer than two)."""
-    s = signal - signal.mean()
-    up = np.flatnonzero((s[:-1] < 0) & (s[1:] >= 0))
-    if up.size < 2:
+    """The dominant frequency of `signal` (nan for fewer than 16 samples): the peak of
+    the periodogram of its fluctuation, resampled on a uniform grid and Hann-windowed.
+    Robust to the step-to-step force noise, whose zero crossings a period count would
+    take for the shedding's (at D / dx = 10 they made St 1.11 instead of 0.300)."""
+    if t.size < 16 or t[-1] <= t[0]:
         return float("nan")
-    crossing = t[up] - s[up] * (t[up + 1] - t[up]) / (s[up + 1] - s[up])
-    return float((crossing.size - 1) / (crossing[-1] - crossing[0]))
+    grid = np.linspace(t[0], t[-1], max(1024, 2 * t.size))
+    y = np.interp(grid, t, signal)
+    y = (y - y.mean()) * np.hanning(y.size)
+    power = np.abs(np.fft.rfft(y)) ** 2
+    freq = np.fft.rfftfreq(y.size, grid[1] - grid[0])
+    return float(freq[1 + np.argmax(power[1:])])
+
+
+#: the maxima of 2D-2 are of the forces averaged over 1 / SMOOTHING of the period
+SMOOTHING = 8
+
+
+def smoothed(t: np.ndarray, signal: np.ndarray, window: float) -> np.ndarray:
+    """`signal` averaged over `window` (s) centred on every sample (itself when the
+    window holds one sample): the shedding's maxima without the step-to-step noise."""
+    if window <= 0:
+        return signal
+    cum = np.concatenate([[0.0], np.cumsum(signal)])
+    lo = np.searchsorted(t, t - window / 2, side="left")
+    hi = np.searchsorted(t, t + window / 2, side="right")
+    return (cum[hi] - cum[lo]) / np.maximum(hi - lo, 1)
