@@ -51,26 +51,14 @@ def test_the_matrix_free_product_is_the_assembled_matrix(name, theta):
         np.testing.assert_allclose(out, A @ x, rtol=0, atol=1e-12 * scale)
         assert dot == pytest.approx(x @ (dense @ x), rel=1e-10, abs=1e-12 * scale * x.size)
     np.testing.assert_allclose(K.diagonal(), np.diag(dense), rtol=1e-12, atol=1e-15)
-    # the pin: the gauge's on the assembled matrix, with the operator's penalty (the mean
-    # of its diagonal bound, above each diagonal entry and within a factor 8 of it:
-    # measured up to 4.9 in these 2D boxes, 7.0 in the jittered 3D one, 2.3 in the
-    # cavity at nx 50; exact without walls)
+    # the pin: the gauge's on the assembled matrix
     groups = ops.groups
     b = rng.standard_normal(K.shape[0])
     Kp, bp = pin(K, b, groups)
     Ap, bpa = pin(sp.csr_matrix(A), b, groups)
     np.testing.assert_allclose(bp, bpa, rtol=0, atol=0)
-    expected = dense.copy()
-    for g in groups:
-        expected[g[0], g[0]] += K.pin_penalty()
-    np.testing.assert_allclose(Kp.toarray(), expected, rtol=0, atol=1e-13 * np.abs(dense).max())
-    np.testing.assert_allclose(Kp @ b, expected @ b, rtol=0, atol=1e-12 * np.abs(dense).max() * 3)
-    bound = K.diagonal_bound()
-    assert np.all(bound >= K.diagonal() * (1 - 1e-12)) and np.all(bound <= 8.0 * K.diagonal())
-    if groups:  # the pinned solution does not depend on the penalty
-        x_op = np.linalg.solve(Kp.toarray(), bp)
-        x_mean = np.linalg.solve(Ap.toarray(), bpa)
-        np.testing.assert_allclose(x_op, x_mean, rtol=0, atol=1e-9 * np.abs(x_mean).max())
+    np.testing.assert_allclose(Kp.toarray(), Ap.toarray(), rtol=0, atol=1e-13 * np.abs(dense).max())
+    np.testing.assert_allclose(Kp @ b, Ap @ b, rtol=0, atol=1e-12 * np.abs(dense).max() * 3)
     assert not K.pin.any()  # pinning made a new operator
 
 
@@ -97,17 +85,10 @@ def test_the_preconditioner_source_is_s_with_the_pin():
     Kp = K.pinned(ops.groups)
     S = K.S.toarray()
     d = np.zeros(K.shape[0])
-    pinned = ops.groups[0][0]
-    d[pinned] = K.pin_penalty()
+    d[ops.groups[0][0]] = np.mean(K.diagonal())
     np.testing.assert_allclose(Kp.approximation().toarray(), S + np.diag(d), rtol=0, atol=1e-15)
-    whole = AssembledPressure(K.C0, K.R, K.inverse_volume, K.theta, K.S)
-    assembled = whole.pinned(ops.groups)
-    # the same matrix but the pin's penalty: the exact mean(diag K) there
-    shift = np.zeros_like(d)
-    shift[pinned] = whole.pin_penalty() - K.pin_penalty()
-    assert whole.pin_penalty() == pytest.approx(np.mean(K.diagonal()), rel=1e-12)
-    np.testing.assert_allclose(assembled.approximation().toarray(), Kp.toarray() + np.diag(shift),
-                               atol=1e-12)  # fmt: skip
+    assembled = AssembledPressure(K.C0, K.R, K.inverse_volume, K.theta, K.S).pinned(ops.groups)
+    np.testing.assert_allclose(assembled.approximation().toarray(), Kp.toarray(), atol=1e-12)
 
 
 def _run(scene, operator, steps, shake=0.0):

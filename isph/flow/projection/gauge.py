@@ -49,11 +49,10 @@ def floating_groups(K: sp.csr_matrix | PressureOperator, rtol: float = 1e-9) -> 
     rowsum = K @ np.ones(n)
     if isinstance(K, PressureOperator):
         labels = K.component_labels()
-        # ruled on an upper bound of the diagonal (exact on every fluid row without a
-        # wall in reach, up to 7 times the diagonal beside a wall, measured): a
-        # closed group's row sums are round-off, orders of magnitude below rtol times
-        # either, an open one's of the diagonal's size
-        closed = _closed(labels, rowsum, K.diagonal_bound(), rtol)
+        # ruled open on an upper bound of the diagonal, the exact one only if some
+        # group may be closed (a free surface opens every group it touches)
+        maybe = _closed(labels, rowsum, K.diagonal_bound(), rtol)
+        closed = _closed(labels, rowsum, K.diagonal(), rtol) if maybe.any() else maybe
     else:
         K = sp.csr_matrix(K)
         labels = row_components(K.indptr, K.indices, n, square=True)
@@ -76,9 +75,7 @@ def _closed(labels, rowsum, diag, rtol):
 def pin(K: sp.csr_matrix | PressureOperator, b: np.ndarray, groups: list[np.ndarray]):
     """(K with the first unknown of every group pinned, b with each group's mean removed).
 
-    The pin adds a penalty of the diagonal's scale to the diagonal of each group's first
-    unknown: mean(diag K) of a matrix, :meth:`PressureOperator.pin_penalty` of an
-    operator (the solution does not depend on it)."""
+    The pin adds mean(diag K) to the diagonal of each group's first unknown."""
     if not groups:
         return K, b
     b = b.copy()

@@ -165,20 +165,11 @@ class PressureOperator(Operator):
         return sp.csr_array(_with_diagonal(self.S, self.pin))
 
     # --- the gauge --------------------------------------------------------------------
-    def pin_penalty(self) -> float:
-        """What a pin adds to its unknown's diagonal: a number of the diagonal's scale,
-        here the mean of :meth:`diagonal_bound` (one pass; the exact diagonal costs a
-        sparse product per wall row, a quarter of a small closed cavity's step).  The
-        pinned system's solution does not depend on it (the pinned unknown is 0 for any
-        penalty > 0 when 1^T b = 0); its conditioning does, mildly."""
-        return float(np.mean(self.diagonal_bound()))
-
     def pinned(self, groups: Sequence[np.ndarray]) -> PressureOperator:
-        """The same K with the first unknown of every group pinned (:meth:`pin_penalty`
-        added to its diagonal)."""
+        """The same K with the first unknown of every group pinned (mean(diag K) added)."""
         out = self._copy()
         if groups:
-            penalty = self.pin_penalty()
+            penalty = float(np.mean(self.diagonal()))
             for g in groups:
                 out.pin[g[0]] += penalty
         return out
@@ -227,14 +218,10 @@ class AssembledPressure(PressureOperator):
     def component_labels(self) -> np.ndarray:
         return row_components(self.K.indptr, self.K.indices, self.K.shape[1], square=True)
 
-    def pin_penalty(self) -> float:
-        """mean(diag K), read off the assembled K."""
-        return float(np.mean(self.K.diagonal()))
-
     def pinned(self, groups: Sequence[np.ndarray]) -> AssembledPressure:
         out = self._copy()
         if groups:
-            penalty = self.pin_penalty()
+            penalty = float(np.mean(self.K.diagonal()))
             for g in groups:
                 out.pin[g[0]] += penalty
             out.K = sp.csr_array(_with_diagonal(self.K, out.pin - self.pin))
