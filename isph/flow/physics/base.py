@@ -399,24 +399,22 @@ class Physics:
 
     def buffer_rows(self, ps: ParticleSet) -> np.ndarray | None:
         """The open boundaries' particles (None without open boundaries)."""
-        terms = self._hooks["exchange"]
-        if not terms:
-            return None
-        return np.logical_or.reduce([term.buffer_rows(ps) for term in terms])
+        return self._open_rows("buffer_rows", ps)
 
     def outflow_rows(self, ps: ParticleSet) -> np.ndarray | None:
         """The outflow particles that take the flux correction (None without)."""
-        terms = self._hooks["exchange"]
-        if not terms:
-            return None
-        return np.logical_or.reduce([term.outflow_rows(ps) for term in terms])
+        return self._open_rows("outflow_rows", ps)
 
     def pressure_rows(self, ps: ParticleSet) -> np.ndarray | None:
         """The boundary particles at p = 0 of pressure outflows (None without)."""
+        return self._open_rows("pressure_rows", ps)
+
+    def _open_rows(self, which: str, ps: ParticleSet) -> np.ndarray | None:
+        """The union over the open-boundary terms of their rows `which` (None without)."""
         terms = self._hooks["exchange"]
         if not terms:
             return None
-        return np.logical_or.reduce([term.pressure_rows(ps) for term in terms])
+        return np.logical_or.reduce([getattr(term, which)(ps) for term in terms])
 
     def exchange(self, ps: ParticleSet, t: float) -> list[Exchange]:
         """Every open boundary's exchange after a step (empty without one)."""

@@ -129,6 +129,7 @@ class OpenBoundaries(Term):
         self.sides = (inflow["side"], outflow["side"])
         self.kind = outflow.get("kind", "pressure")
         self._next_id: int | None = None
+        self._spots = self._reserve_spots()
         reach = get_kernel(scene.kernel).support * scene.h
         if self.length < reach:
             raise InputError(
@@ -174,7 +175,7 @@ class OpenBoundaries(Term):
         nearer half filled)."""
         inflow = self._slab(self.sides[0], 0.0, self.length)
         outflow = self._slab(self.sides[1], 0.0, self.length)
-        spots = self._reserve_spots()
+        spots = self._spots
         a, sgn, _ = self._face(self.sides[1])
         near = np.argsort(sgn * spots[:, a], kind="stable")[: spots.shape[0] // 2]
         return [(inflow, WALL, INFLOW), (outflow, WALL, OUTFLOW),
@@ -277,7 +278,7 @@ class OpenBoundaries(Term):
 
     def _free_reserve_spots(self, ps: ParticleSet, count: int) -> np.ndarray:
         sc = self.scene
-        reserve = self._reserve_spots()
+        reserve = self._spots
         taken = (ps.kind == WALL) & (ps.wall == RESERVE)
         key = _keys(reserve, sc.lo, sc.dx)
         used = set(map(tuple, _keys(ps.x[taken], sc.lo, sc.dx))) if taken.any() else set()
