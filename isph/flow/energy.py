@@ -42,6 +42,7 @@ __all__ = [
     "cumulative",
     "entries",
     "kinetic",
+    "mechanical",
     "potential",
     "power",
 ]
@@ -64,6 +65,11 @@ def kinetic(m: np.ndarray, v: np.ndarray) -> float:
 def potential(m: np.ndarray, x: np.ndarray, g: np.ndarray) -> float:
     """-sum_i m_i g . x_i (zero without a body force)."""
     return float(-np.einsum("i,ia,a->", m, x, g)) if np.any(g) else 0.0
+
+
+def mechanical(m: np.ndarray, x: np.ndarray, v: np.ndarray, g: np.ndarray) -> float:
+    """E = K + P of particles of masses m at x moving at v under the body force g."""
+    return kinetic(m, v) + potential(m, x, g)
 
 
 def power(m: np.ndarray, v: np.ndarray, a: np.ndarray) -> float:

@@ -187,7 +187,7 @@ class OpenBoundaries(Term):
 
     def outflow_rows(self, ps: ParticleSet) -> np.ndarray:
         """The outflow's particles (they take the closed problem's flux correction)."""
-        return (ps.kind == WALL) & (ps.wall == OUTFLOW)
+        return _labelled(ps, OUTFLOW)
 
     def pressure_rows(self, ps: ParticleSet) -> np.ndarray:
         """A pressure outflow's particles, at p = 0."""
@@ -208,7 +208,7 @@ class OpenBoundaries(Term):
     def set_wall_velocity(self, ps: ParticleSet, t: float) -> None:
         """The inflow's velocity at t; the outflow buffer starts with the scene's
         initial velocity (the fluid's continued), if it names one."""
-        on = (ps.kind == WALL) & (ps.wall == INFLOW)
+        on = _labelled(ps, INFLOW)
         ps.v[on] = self._inflow_velocity(ps.x[on], t)
         out = self.outflow_rows(ps)
         if self.scene.initial_velocity is not None and out.any():
@@ -219,7 +219,7 @@ class OpenBoundaries(Term):
         move with the step's mean; the outflow ones the zero-gradient velocity and move
         with it."""
         ps, t, dt = ctx.particles, ctx.t, ctx.dt
-        on = np.flatnonzero((ps.kind == WALL) & (ps.wall == INFLOW))
+        on = np.flatnonzero(_labelled(ps, INFLOW))
         old = self._inflow_velocity(ps.x[on], t)
         new = self._inflow_velocity(ps.x[on], t + dt)
         ps.v[on] = new
@@ -250,7 +250,7 @@ class OpenBoundaries(Term):
             self._next_id = int(ps.extra["id"].max()) + 1 if ps.n else 0
         a_in, s_in, f_in = self._face(self.sides[0])
         depth_in = s_in * (ps.x[:, a_in] - f_in)  # > 0 beyond the inflow face
-        entered = np.flatnonzero((ps.kind == WALL) & (ps.wall == INFLOW) & (depth_in < 0))
+        entered = np.flatnonzero(_labelled(ps, INFLOW) & (depth_in < 0))
         a_out, s_out, f_out = self._face(self.sides[1])
         depth_out = s_out * (ps.x[:, a_out] - f_out)
         left = np.flatnonzero((ps.kind == FLUID) & (depth_out > 0))
@@ -279,7 +279,7 @@ class OpenBoundaries(Term):
     def _free_reserve_spots(self, ps: ParticleSet, count: int) -> np.ndarray:
         sc = self.scene
         reserve = self._spots
-        taken = (ps.kind == WALL) & (ps.wall == RESERVE)
+        taken = _labelled(ps, RESERVE)
         key = _keys(reserve, sc.lo, sc.dx)
         used = set(map(tuple, _keys(ps.x[taken], sc.lo, sc.dx))) if taken.any() else set()
         free = [k for k in range(reserve.shape[0]) if tuple(key[k]) not in used]
@@ -294,7 +294,7 @@ class OpenBoundaries(Term):
         """New inflow particles at `points`, taken from the reserve."""
         if not points.shape[0]:
             return
-        pool = np.flatnonzero((ps.kind == WALL) & (ps.wall == RESERVE))
+        pool = np.flatnonzero(_labelled(ps, RESERVE))
         if pool.size < points.shape[0]:
             raise SolverBreakdownError(
                 f"effect 'open_boundaries': the reserve ran out at t = {t:.6g} "
@@ -317,6 +317,11 @@ class OpenBoundaries(Term):
 
     def load_state_dict(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         self._next_id = meta.get("next_id")
+
+
+def _labelled(ps: ParticleSet, label: int) -> np.ndarray:
+    """The boundary particles of the buffer or reserve `label` (bool (n,))."""
+    return (ps.kind == WALL) & (ps.wall == label)
 
 
 def _uniform(v: np.ndarray) -> Callable[[np.ndarray, float], np.ndarray]:

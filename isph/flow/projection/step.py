@@ -186,18 +186,17 @@ def advance(
     active = active_particles(ps, scene, physics)
     if active.all():
         rec = _advance(ps, scene, physics, t, dt, state)
-        _exchange(ps, physics, t + dt, rec)
-        return _timed(rec, t_start)
-    idx = np.flatnonzero(active)
-    part = ps.take(idx)
-    part_state = state.restricted(idx)
-    rec = _advance(part, scene, physics, t, dt, part_state)
-    ps.put(idx, part)
-    state.absorb(part_state, idx, ps.n)
-    idle = ~active
-    walls = StepContext.start(scene, ps, t, dt, None, u=ps.v)
-    physics.wall_velocity(walls)  # idle walls move with their wall
-    ps.x[idle] += walls.wall_displacement[idle]
+    else:
+        idx = np.flatnonzero(active)
+        part = ps.take(idx)
+        part_state = state.restricted(idx)
+        rec = _advance(part, scene, physics, t, dt, part_state)
+        ps.put(idx, part)
+        state.absorb(part_state, idx, ps.n)
+        idle = ~active
+        walls = StepContext.start(scene, ps, t, dt, None, u=ps.v)
+        physics.wall_velocity(walls)  # idle walls move with their wall
+        ps.x[idle] += walls.wall_displacement[idle]
     _exchange(ps, physics, t + dt, rec)
     return _timed(rec, t_start)
 
@@ -214,12 +213,10 @@ def _exchange(ps: ParticleSet, physics: Physics, t: float, rec: StepRecord) -> N
     entered = np.concatenate([c.entered for c in changes])
     left = np.concatenate([c.left for c in changes])
     g = physics.body_force(ps.dim)
-
-    def books(i: np.ndarray, m: np.ndarray, x: np.ndarray, v: np.ndarray) -> float:
-        return energy.kinetic(m[i], v[i]) + energy.potential(m[i], x[i], g)
-
-    e_in, e_out = books(entered, ps.m, ps.x, ps.v), books(left, *before)
-    rec.mass_in, rec.mass_out = float(ps.m[entered].sum()), float(before[0][left].sum())
+    m0, x0, v0 = before
+    e_in = energy.mechanical(ps.m[entered], ps.x[entered], ps.v[entered], g)
+    e_out = energy.mechanical(m0[left], x0[left], v0[left], g)
+    rec.mass_in, rec.mass_out = float(ps.m[entered].sum()), float(m0[left].sum())
     rec.mass = float(ps.m[ps.kind == FLUID].sum())
     if rec.energy:
         rec.energy["open.in"], rec.energy["open.out"] = e_in, -e_out
@@ -320,7 +317,7 @@ def _predict(step: _Step, ctx: StepContext, geo: StepOperators, u_old: np.ndarra
     ps, physics, dt = step.ps, step.physics, step.dt
     f_idx = geo.projection.fluid
     m, g = ps.m[f_idx], physics.body_force(ps.dim)
-    books = {"start": energy.kinetic(m, u_old[f_idx]) + energy.potential(m, ps.x[f_idx], g)}
+    books = {"start": energy.mechanical(m, ps.x[f_idx], u_old[f_idx], g)}
     spray = spray_particles(ctx)
     accels = _ballistic(physics.accelerations(ctx), spray, physics.names_providing("body_force"), g)
     accel = sum(accels.values(), np.zeros_like(ps.v))
