@@ -164,8 +164,7 @@ def pressure_space(
         MAX_CONDITION,
     )  # fmt: skip
     if pressure_data is not None:  # p = 0 there: no extrapolation, no offset
-        keep = ~pressure_data[b_rows]
-        b_rows, b_cols, b_vals = b_rows[keep], b_cols[keep], b_vals[keep]
+        b_rows, b_cols, b_vals = _without_rows(pressure_data, b_rows, b_cols, b_vals)
         offset[pressure_data] = 0.0
     on_unknown = unknown[b_cols]
     R = from_entries(np.r_[idx, b_rows[on_unknown]],
@@ -181,11 +180,16 @@ def pressure_space(
             MIN_FIT_QUADRATIC[d], MAX_CONDITION_GHOST,
         )  # fmt: skip
         if data_rows is not None:  # their own velocity is the data: no ghost
-            keep = ~data_rows[m_rows]
-            m_rows, m_cols, m_vals = m_rows[keep], m_cols[keep], m_vals[keep]
+            m_rows, m_cols, m_vals = _without_rows(data_rows, m_rows, m_cols, m_vals)
             wall_weight = np.where(data_rows, 0.0, wall_weight)
         ghost = from_entries(m_rows, m_cols, m_vals, (n, n))
     return PressureSpace(idx, R, offset, int(linear), data, ghost, wall_weight, slip)
+
+
+def _without_rows(drop: np.ndarray, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray):
+    """The entries (rows, cols, vals) whose row is not marked in `drop` (bool (n,))."""
+    keep = ~drop[rows]
+    return rows[keep], cols[keep], vals[keep]
 
 
 @njit(cache=True)
